@@ -1,0 +1,13 @@
+"""mtrlx: multi-task RL with deep generative models on partially observed colour grid worlds."""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from .env import BatchedGridEnv, GridWorldEnv, register_envs  # noqa: E402
+from .errors import MtrlxError  # noqa: E402
+from .world import World, load_world  # noqa: E402
+
+register_envs()
+
+__all__ = ["BatchedGridEnv", "GridWorldEnv", "MtrlxError", "World", "load_world", "__version__"]

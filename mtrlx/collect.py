@@ -1,0 +1,192 @@
+"""The random collector: end-of-episode seen maps of epsilon = 1 episodes.
+
+A dataset file (``runs/<world>/dataset_seed<k>.npz``, written atomically, loaded with
+``allow_pickle=False``) holds:
+
+- ``images``   uint8 ``(N, 3, H, W)``: the seen map at the end of the episode, 0-255, unseen 0;
+- ``masks``    uint8 ``(N, H, W)``: 1 where the cell was seen;
+- ``variants`` int64 ``(N,)``: the episode's variant index;
+- ``lengths``  int64 ``(N,)``: steps taken;
+- ``outcomes`` int8  ``(N,)``: 1 success, -1 failure, 0 timeout;
+- ``meta``     a JSON string: world, seed, episodes, collector, format version, provenance.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .env import BatchedGridEnv, resolve_world
+from .errors import DataError
+from .io_utils import atomic_path, provenance
+from .world import World
+
+FORMAT_VERSION = 1
+
+
+@dataclass
+class CollectConfig:
+    """Random collection: ``episodes`` epsilon = 1 episodes, only actions that stay on the grid and off walls."""
+
+    world: str = "bw-h"
+    episodes: int = 400
+    seed: int = 0
+    batch_size: int = 1024  # episodes stepped together; does not change the data
+
+
+@dataclass
+class Dataset:
+    images: np.ndarray
+    masks: np.ndarray
+    variants: np.ndarray
+    lengths: np.ndarray
+    outcomes: np.ndarray
+    meta: dict
+
+    def __len__(self) -> int:
+        return int(self.variants.shape[0])
+
+    def float_images(self) -> np.ndarray:
+        """``(N, 3, H, W)`` float32 in [0, 1]."""
+        return self.images.astype(np.float32) / 255.0
+
+
+def collect(
+    world: World | str, episodes: int, seed: int, *, batch_size: int = 1024,
+    progress: Callable[[int], None] | None = None,
+) -> Dataset:
+    """Run ``episodes`` random episodes; episode ``i`` is independent of the batch size."""
+    w = resolve_world(world)
+    if episodes < 1:
+        raise DataError(f"episodes must be >= 1, got {episodes}")
+    ss = np.random.SeedSequence(seed)
+    env_seeds = ss.generate_state(episodes, dtype=np.uint32).astype(np.int64)
+    action_seqs = ss.spawn(episodes)
+    H, W = w.shape
+    out_img = np.zeros((episodes, 3, H, W), dtype=np.uint8)
+    out_mask = np.zeros((episodes, H, W), dtype=np.uint8)
+    out_var = np.zeros(episodes, dtype=np.int64)
+    out_len = np.zeros(episodes, dtype=np.int64)
+    out_outc = np.zeros(episodes, dtype=np.int8)
+    for lo in range(0, episodes, batch_size):
+        hi = min(episodes, lo + batch_size)
+        B = hi - lo
+        env = BatchedGridEnv(w, B)
+        obs, _ = env.reset(seed=env_seeds[lo:hi].tolist())
+        # One uniform per episode and step, drawn per episode so the data do not depend on batching.
+        u = np.stack([np.random.default_rng(action_seqs[i]).random(env.max_steps) for i in range(lo, hi)])
+        step = 0
+        while not env.done.all():
+            valid = env.valid_actions()
+            n_valid = valid.sum(1)
+            k = np.minimum((u[:, step] * n_valid).astype(np.int64), np.maximum(n_valid - 1, 0))
+            # index of the k-th valid action
+            a = np.argmax(np.cumsum(valid, axis=1) > k[:, None], axis=1)
+            obs, *_ = env.step(a)
+            step += 1
+        out_img[lo:hi] = np.round(obs["image"] * 255).astype(np.uint8)
+        out_mask[lo:hi] = obs["mask"]
+        out_var[lo:hi] = env.variant
+        out_len[lo:hi] = env.t
+        out_outc[lo:hi] = np.sign(env.final_reward).astype(np.int8)
+        if progress is not None:
+            progress(B)
+    meta = {
+        "format_version": FORMAT_VERSION, "world": w.name, "shape": [H, W],
+        "n_variants": w.n_variants, "variant_names": list(w.variant_names),
+        "config": asdict(CollectConfig(world=w.name, episodes=episodes, seed=seed, batch_size=batch_size)),
+        "collector": "random (epsilon=1, grid- and wall-leaving actions excluded)",
+        "provenance": provenance(),
+    }
+    return Dataset(out_img, out_mask, out_var, out_len, out_outc, meta)
+
+
+def dataset_path(runs: Path, world: str, seed: int) -> Path:
+    return Path(runs) / world / f"dataset_seed{seed}.npz"
+
+
+def save_dataset(ds: Dataset, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(
+                f, images=ds.images, masks=ds.masks, variants=ds.variants, lengths=ds.lengths,
+                outcomes=ds.outcomes, meta=np.array(json.dumps(ds.meta)),
+            )
+
+
+def load_dataset(path: Path, world: World | None = None) -> Dataset:
+    """Load and check a dataset file; any fault is a one-line DataError naming the file."""
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"{path}: dataset not found (make it with `mtrlx collect`)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in ("images", "masks", "variants", "lengths", "outcomes", "meta")}
+    except KeyError as e:
+        raise DataError(f"{path}: not an mtrlx dataset (missing {e})") from None
+    except Exception as e:
+        raise DataError(f"{path}: unreadable or truncated dataset ({type(e).__name__})") from None
+    try:
+        meta = json.loads(str(arrays["meta"]))
+    except ValueError:
+        raise DataError(f"{path}: corrupt metadata") from None
+    n = arrays["variants"].shape[0]
+    img, msk = arrays["images"], arrays["masks"]
+    if img.ndim != 4 or img.shape[1] != 3 or msk.shape != (n, img.shape[2], img.shape[3]) or img.shape[0] != n:
+        raise DataError(f"{path}: inconsistent array shapes {img.shape} / {msk.shape} / {n}")
+    if world is not None:
+        if tuple(img.shape[2:]) != world.shape:
+            raise DataError(f"{path}: maps are {img.shape[2]}x{img.shape[3]} but world {world.name} is "
+                            f"{world.shape[0]}x{world.shape[1]}")
+        if n and int(arrays["variants"].max()) >= world.n_variants:
+            raise DataError(f"{path}: variant index out of range for world {world.name}")
+    return Dataset(img, msk, arrays["variants"], arrays["lengths"], arrays["outcomes"], meta)
+
+
+def coverage(ds: Dataset, world: World) -> dict[str, dict[str, float]]:
+    """Per variant: fraction of its samples that saw any cell of each distinguishing block.
+
+    Blocks are the connected groups of cells whose content differs between variants, labelled by
+    the cell colour they hold in that variant (e.g. ``marker``, ``goal@25,0``).
+    """
+    from .world import MARKERS
+
+    diff = world.distinguishing_mask()
+    out: dict[str, dict[str, float]] = {}
+    labels = _label_blocks(diff)
+    for v, name in enumerate(world.variant_names):
+        sel = ds.variants == v
+        res: dict[str, float] = {"samples": float(sel.sum())}
+        for lab in range(1, labels.max() + 1):
+            cells = labels == lab
+            r, c = np.argwhere(cells)[0]
+            kind = "marker" if world.variants[v][r, c] in MARKERS else "goal"
+            key = f"{kind}@{r},{c}"
+            seen_any = (ds.masks[sel][:, cells] > 0).any(axis=1)
+            res[key] = float(seen_any.mean()) if sel.any() else 0.0
+        out[name] = res
+    return out
+
+
+def _label_blocks(mask: np.ndarray) -> np.ndarray:
+    """4-connected component labels of a bool mask (0 = background)."""
+    lab = np.zeros(mask.shape, dtype=np.int64)
+    n = 0
+    for r, c in np.argwhere(mask):
+        if lab[r, c]:
+            continue
+        n += 1
+        stack = [(r, c)]
+        lab[r, c] = n
+        while stack:
+            y, x = stack.pop()
+            for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                yy, xx = y + dy, x + dx
+                if 0 <= yy < mask.shape[0] and 0 <= xx < mask.shape[1] and mask[yy, xx] and not lab[yy, xx]:
+                    lab[yy, xx] = n
+                    stack.append((yy, xx))
+    return lab

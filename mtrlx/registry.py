@@ -1,0 +1,190 @@
+"""One registry per kind (worlds, agents, models), with entry-point plugins looked up lazily.
+
+A plugin package declares, in its ``pyproject.toml``::
+
+    [project.entry-points."mtrlx.worlds"]
+    my-maze = "my_pkg:maze_folder"        # a function returning a folder path (or a World)
+
+    [project.entry-points."mtrlx.agents"]
+    my-agent = "my_pkg.agents:MyAgent"   # a class or factory: MyAgent(world, **options)
+
+    [project.entry-points."mtrlx.models"]
+    my-model = "my_pkg.models:train"     # a trainer callable
+
+or a single ``mtrlx.plugins`` entry point whose target is a function ``register(registries)`` that
+calls ``registries.worlds.add(...)`` and friends. Entry points are only loaded when a name is not
+found among the built-ins, or when a listing is asked for.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Generic, TypeVar
+
+from .errors import RegistryError, WorldError
+
+T = TypeVar("T")
+
+
+class Registry(Generic[T]):
+    """Name -> object (usually a factory). Unknown names are answered with the known ones."""
+
+    def __init__(self, kind: str, group: str) -> None:
+        self.kind = kind
+        self.group = group
+        self._items: dict[str, T] = {}
+        self._lazy: dict[str, str] = {}  # name -> "module:attr", imported on first use
+        self._plugins_loaded = False
+
+    def add(self, name: str, obj: T | None = None) -> Any:
+        """Register ``obj`` under ``name``; usable as a decorator when ``obj`` is omitted."""
+        if obj is None:
+
+            def deco(o: T) -> T:
+                self._items[name] = o
+                return o
+
+            return deco
+        self._items[name] = obj
+        return obj
+
+    def add_lazy(self, name: str, target: str) -> None:
+        """Register ``"package.module:attr"`` to be imported only when ``name`` is used."""
+        self._lazy[name] = target
+
+    def _load_plugins(self) -> None:
+        if self._plugins_loaded:
+            return
+        self._plugins_loaded = True
+        for ep in _entry_points(self.group):
+            if ep.name not in self._items and ep.name not in self._lazy:
+                self._lazy[ep.name] = ep.value
+        for ep in _entry_points("mtrlx.plugins"):
+            try:
+                ep.load()(REGISTRIES)
+            except Exception as e:  # a broken plugin must not break the tool
+                import warnings
+
+                warnings.warn(f"mtrlx plugin {ep.name!r} failed to load: {e}", stacklevel=2)
+
+    def _resolve(self, name: str) -> T | None:
+        if name in self._items:
+            return self._items[name]
+        if name in self._lazy:
+            import importlib
+
+            mod, _, attr = self._lazy[name].partition(":")
+            obj: Any = importlib.import_module(mod)
+            for part in attr.split(".") if attr else []:
+                obj = getattr(obj, part)
+            self._items[name] = obj
+            return obj
+        return None
+
+    def get(self, name: str) -> T:
+        obj = self._resolve(name)
+        if obj is None:
+            self._load_plugins()
+            obj = self._resolve(name)
+        if obj is None:
+            known = ", ".join(self.names()) or "none"
+            raise RegistryError(f"unknown {self.kind} {name!r} (known: {known})")
+        return obj
+
+    def names(self) -> list[str]:
+        self._load_plugins()
+        return sorted(set(self._items) | set(self._lazy))
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.names()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.names())
+
+
+def _entry_points(group: str) -> list[metadata.EntryPoint]:
+    try:
+        return list(metadata.entry_points(group=group))
+    except Exception:  # pragma: no cover - broken metadata
+        return []
+
+
+class _Registries:
+    def __init__(self) -> None:
+        self.worlds: Registry[Callable[[], Any]] = Registry("world", "mtrlx.worlds")
+        self.agents: Registry[Callable[..., Any]] = Registry("agent", "mtrlx.agents")
+        self.models: Registry[Callable[..., Any]] = Registry("model", "mtrlx.models")
+
+
+REGISTRIES = _Registries()
+worlds = REGISTRIES.worlds
+agents = REGISTRIES.agents
+models = REGISTRIES.models
+
+
+# ----------------------------------------------------------------------------- worlds
+
+
+def world_dirs() -> list[Path]:
+    """Folders searched for built-in worlds: $MTRLX_WORLDS (os.pathsep-separated), ./worlds, the repo's."""
+    dirs = [Path(p) for p in os.environ.get("MTRLX_WORLDS", "").split(os.pathsep) if p]
+    dirs.append(Path.cwd() / "worlds")
+    dirs.append(Path(__file__).resolve().parent.parent / "worlds")
+    out: list[Path] = []
+    for d in dirs:
+        if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:
+            out.append(d)
+    return out
+
+
+def _register_folder_worlds() -> None:
+    for d in world_dirs():
+        for sub in sorted(d.iterdir()):
+            if sub.is_dir() and sub.name not in worlds._items and any(
+                p.suffix.lower() in (".txt", ".png") for p in sub.iterdir()
+            ):
+                worlds.add(sub.name, (lambda p=sub: p))
+
+
+_register_folder_worlds()
+
+
+def get_world(name_or_path: str | os.PathLike[str]) -> Any:
+    """A World by registered name or by folder path."""
+    from .world import World, load_world
+
+    p = Path(name_or_path)
+    s = str(name_or_path)
+    if (os.sep in s or s.startswith(".") or p.is_dir()) and p.is_dir():
+        return load_world(p)
+    if os.sep in s and not p.exists():
+        raise WorldError(f"{p}: no such world folder")
+    target = worlds.get(s)()
+    if isinstance(target, World):
+        return target
+    return load_world(Path(target), name=s)
+
+
+# ----------------------------------------------------------------------------- agents / models
+# Built-ins are registered lazily so that listing them does not import torch.
+_BUILTIN_AGENTS = {
+    "random": "mtrlx.agents.simple:RandomAgent",
+    "oracle": "mtrlx.agents.simple:OracleAgent",
+    "strl": "mtrlx.agents.strl:STRLAgent",
+    "mtrl0": "mtrlx.agents.mtrl:MTRL0Agent",
+    "mtrl-alpha": "mtrlx.agents.mtrl:MTRLAlphaAgent",
+    "mtrl-info": "mtrlx.agents.info:MTRLInfoAgent",
+    "bayes": "mtrlx.agents.bayes:BayesAgent",
+}
+for _n, _t in _BUILTIN_AGENTS.items():
+    agents.add_lazy(_n, _t)
+
+_BUILTIN_MODELS = {
+    "vae": "mtrlx.models.vae:train_vae",
+    "rbm": "mtrlx.models.rbm:train_rbm",
+}
+for _n, _t in _BUILTIN_MODELS.items():
+    models.add_lazy(_n, _t)
