@@ -9,10 +9,11 @@ import functools
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Optional, TypeVar
+from typing import Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from .errors import MtrlxError
 
@@ -38,7 +39,8 @@ def friendly(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except MtrlxError as e:
-            err_console.print(f"[bold red]error:[/] {e}", highlight=False, soft_wrap=True)
+            # escape: messages quote file contents and paths, which may hold "[...]" rich markup
+            err_console.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
             err_console.print("[bold red]interrupted[/] (finished outputs are kept; rerun to resume)")
@@ -81,8 +83,8 @@ def worlds_list() -> None:
 @friendly
 def worlds_show(
     name: str = typer.Argument(..., help="World name or folder."),
-    variant: Optional[str] = typer.Option(None, "--variant", "-v", help="Variant index or name (default: all)."),
-    png: Optional[Path] = typer.Option(None, "--png", help="Also write an upscaled PNG like the paper's figure."),
+    variant: str | None = typer.Option(None, "--variant", "-v", help="Variant index or name (default: all)."),
+    png: Path | None = typer.Option(None, "--png", help="Also write an upscaled PNG like the paper's figure."),
     scale: int = typer.Option(16, "--scale", help="Pixels per cell in the PNG."),
 ) -> None:
     """Draw a world's variants in the terminal in colour."""
@@ -114,7 +116,7 @@ def _variant_indices(w: Any, variant: str | None) -> list[int]:
 def worlds_export(
     name: str = typer.Argument(..., help="World name or folder."),
     fmt: str = typer.Option("png", "--format", "-f", help="png or txt."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Destination folder (default: <name>-<format>)."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Destination folder (default: <name>-<format>)."),
 ) -> None:
     """Write a world's variants in another file format (into a folder of its own)."""
     from .registry import get_world
@@ -160,7 +162,7 @@ def collect_cmd(
     episodes: int = typer.Option(400, "--episodes", "-n", help="Random episodes to collect."),
     seed: int = SEED_OPT,
     runs: Path = RUNS_OPT,
-    out: Optional[Path] = typer.Option(None, "--out", help="Dataset file (default: RUNS/<world>/dataset_seed<k>.npz)."),
+    out: Path | None = typer.Option(None, "--out", help="Dataset file (default: RUNS/<world>/dataset_seed<k>.npz)."),
 ) -> None:
     """Collect end-of-episode seen maps with the random collector (epsilon = 1)."""
     from .collect import collect, dataset_path, save_dataset
@@ -174,20 +176,161 @@ def collect_cmd(
     save_dataset(ds, path)
     console.print(
         f"wrote {path}: {len(ds)} episodes, mean length {ds.lengths.mean():.1f}, "
-        f"variants {dict(zip(w.variant_names, map(int, (ds.variants[:, None] == range(w.n_variants)).sum(0))))}"
+        f"variants {dict(zip(w.variant_names, map(int, (ds.variants[:, None] == range(w.n_variants)).sum(0)), strict=True))}"
     )
 
 
 # ============================================================================ models (train-vae, train-rbm)
 # ============================================================================ evaluate / render
+
+
+def _parse_option_value(text: str) -> Any:
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+@app.command("evaluate")
+@friendly
+def evaluate_cmd(
+    agent: str = typer.Option(..., "--agent", "-a", help="Agent name (see `mtrlx agents list`)."),
+    world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
+    episodes: int = typer.Option(500, "--episodes", "-n", help="Episodes to run."),
+    seed: int = SEED_OPT,
+    epsilon: float | None = typer.Option(None, "--epsilon", help="Exploration noise (agent default: 0.1)."),
+    persist: int | None = typer.Option(None, "--persist", help="Replan every this many steps (tau)."),
+    samples: int | None = typer.Option(None, "--samples", help="Posterior samples K (model agents)."),
+    alpha: float | None = typer.Option(None, "--alpha", help="Exploration bonus scale (bonus agents)."),
+    option: list[str] | None = typer.Option(None, "--option", "-o", help="Any other agent option, KEY=VALUE."),
+    batch_size: int = typer.Option(100, "--batch-size", help="Episodes stepped together (part of the seed)."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Episode CSV (default: results/episodes/<world>__<agent>__seed<k>.csv)."
+    ),
+    runs: Path = RUNS_OPT,
+) -> None:
+    """Run an agent for many episodes; write the per-episode CSV and print a summary."""
+    from .evaluate import episodes_path, evaluate, summarize, summary_table, write_csv
+    from .registry import get_world
+
+    opts: dict[str, Any] = {}
+    for k, v in (("epsilon", epsilon), ("persist", persist), ("samples", samples), ("alpha", alpha)):
+        if v is not None:  # only what was given: an agent's defaults stay its own
+            opts[k] = v
+    for item in option or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise MtrlxError(f"--option expects KEY=VALUE, got {item!r}")
+        opts[key.strip()] = _parse_option_value(value.strip())
+    w = get_world(world)
+    path = out or episodes_path(Path("results"), w.name, agent, seed)
+    with progress_bar() as prog:
+        task = prog.add_task(f"evaluate {agent} on {w.name}", total=episodes, status="")
+        df = evaluate(
+            w, agent, episodes=episodes, seed=seed, runs=runs, batch_size=batch_size, options=opts,
+            progress=lambda n: prog.advance(task, n),
+        )
+    write_csv(df, path)
+    console.print(summary_table(summarize(df)))
+    console.print(f"wrote {path}")
+
+
+@app.command("render")
+@friendly
+def render_cmd(
+    agent: str = typer.Option(..., "--agent", "-a", help="Agent name (see `mtrlx agents list`)."),
+    world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
+    out: Path = typer.Option(..., "--out", help="A .gif (seen map | samples' mean | bonus, animated) or .png (path)."),
+    seed: int = SEED_OPT,
+    episode: int = typer.Option(0, "--episode", "-e", help="Episode index (as in `evaluate --batch-size 1`)."),
+    option: list[str] | None = typer.Option(None, "--option", "-o", help="Agent option, KEY=VALUE."),
+    scale: int = typer.Option(8, "--scale", help="Pixels per cell in the GIF."),
+    runs: Path = RUNS_OPT,
+) -> None:
+    """Play one episode and draw it: an animated GIF or the path on the map."""
+    from .render import render_episode
+
+    opts: dict[str, Any] = {}
+    for item in option or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise MtrlxError(f"--option expects KEY=VALUE, got {item!r}")
+        opts[key.strip()] = _parse_option_value(value.strip())
+    s = render_episode(world, agent, out, seed=seed, episode=episode, runs=runs, options=opts, scale=scale)
+    console.print(f"wrote {out}: {s['world']} {s['agent']} variant {s['variant']}, {s['steps']} steps, {s['outcome']}")
+
 # ============================================================================ report / reproduce
+
+
+def _names(values: list[str] | None) -> tuple[str, ...] | None:
+    """``--worlds a,b`` or ``--worlds a --worlds b`` -> ("a", "b")."""
+    if not values:
+        return None
+    return tuple(n.strip() for v in values for n in v.split(",") if n.strip())
+
+
+@app.command("report")
+@friendly
+def report_cmd(
+    episodes_dir: Path = typer.Option(Path("results/episodes"), "--episodes-dir", help="Folder of per-episode CSVs."),
+    out: Path = typer.Option(Path("results"), "--out", help="Folder for the tables, summary.csv and REPORT.md."),
+    seed: int = typer.Option(0, "--seed", help="Bootstrap seed (fixed, so the output is byte-reproducible)."),
+) -> None:
+    """Tables, summary with 95% bootstrap intervals over seeds, and REPORT.md from the episode CSVs."""
+    from .report import report
+
+    r = report(episodes_dir, out, bootstrap_seed=seed)
+    console.print(r.table_reward.round(3).to_string())
+    for p in r.written:
+        console.print(f"wrote {p}")
+
+
+@app.command("reproduce")
+@friendly
+def reproduce_cmd(
+    seeds: int | None = typer.Option(None, "--seeds", help="Independent seeds (collect + train + evaluate each); default 5."),
+    episodes: int | None = typer.Option(None, "--episodes", "-n", help="Evaluation episodes per seed and agent; default 500."),
+    worlds: list[str] | None = typer.Option(None, "--worlds", help="Worlds, comma-separated; default bw-e,bw-h."),
+    agents: list[str] | None = typer.Option(None, "--agents", help="Agents, comma-separated; default all seven."),
+    quick: bool = typer.Option(False, "--quick", help="Smoke run (1 seed, 20 episodes, 3 VAE epochs) into runs/quick and results/quick."),
+    workers: int = typer.Option(1, "--workers", "-j", help="Parallel processes (joblib), one (world, seed) at a time each."),
+    runs: Path | None = typer.Option(None, "--runs", help="Datasets and models (default ./runs; --quick: ./runs/quick)."),
+    results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default ./results; --quick: ./results/quick)."),
+    seed: int = typer.Option(0, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1."),
+    collect_episodes: int | None = typer.Option(None, "--collect-episodes", help="Random episodes collected per seed (default: 1200 bw-e, 400 otherwise)."),
+    vae_epochs: int | None = typer.Option(None, "--vae-epochs", help="VAE training epochs (default: the VAE config's)."),
+    threads: int | None = typer.Option(None, "--threads", help="Torch threads per process (default: cores / workers)."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures."),
+    force: list[str] | None = typer.Option(None, "--force", help="Redo these kinds of step even if fresh (e.g. evaluate; all)."),
+) -> None:
+    """Run the whole experiment (collect, train VAE and RBM, evaluate every agent, figures, report); resumable."""
+    from .reproduce import ReproduceConfig, reproduce
+
+    given: dict[str, Any] = {k: v for k, v in dict(
+        seeds=seeds, episodes=episodes, worlds=_names(worlds), agents=_names(agents),
+        collect_episodes=collect_episodes, vae_epochs=vae_epochs, threads=threads, force=_names(force),
+    ).items() if v is not None}
+    given.update(workers=workers, seed=seed, figures=figures)
+    # A smoke run goes to folders of its own so it never overwrites a full run's results.
+    given["runs"] = runs or (Path("runs/quick") if quick else Path("runs"))
+    given["results"] = results or (Path("results/quick") if quick else Path("results"))
+    cfg = ReproduceConfig.quick_preset(**given) if quick else ReproduceConfig(**given)
+    recs = reproduce(cfg, progress="rich")
+    done = sum(r["status"] == "done" for r in recs)
+    console.print(f"{done} steps done, {len(recs) - done} skipped; report: {cfg.results / 'REPORT.md'}, "
+                  f"timings: {cfg.results / 'timings.csv'}")
 
 
 def main() -> None:
     try:
         app()
     except MtrlxError as e:  # errors raised outside a command body (e.g. option callbacks)
-        err_console.print(f"[bold red]error:[/] {e}", highlight=False, soft_wrap=True)
+        err_console.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False, soft_wrap=True)
         sys.exit(2)
 
 

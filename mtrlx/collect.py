@@ -75,7 +75,7 @@ def collect(
     for lo in range(0, episodes, batch_size):
         hi = min(episodes, lo + batch_size)
         B = hi - lo
-        env = BatchedGridEnv(w, B)
+        env = BatchedGridEnv(w, B, copy_obs=False)  # only the last observation is read, right away
         obs, _ = env.reset(seed=env_seeds[lo:hi].tolist())
         # One uniform per episode and step, drawn per episode so the data do not depend on batching.
         u = np.stack([np.random.default_rng(action_seqs[i]).random(env.max_steps) for i in range(lo, hi)])
@@ -133,12 +133,25 @@ def load_dataset(path: Path, world: World | None = None) -> Dataset:
     try:
         meta = json.loads(str(arrays["meta"]))
     except ValueError:
-        raise DataError(f"{path}: corrupt metadata") from None
+        meta = None
+    if not isinstance(meta, dict):
+        raise DataError(f"{path}: corrupt metadata (not a JSON object)")
+    # Check dtypes and ranks before any shape arithmetic, so that a damaged file is a DataError.
+    for key, dtype, ndim in (("images", np.uint8, 4), ("masks", np.uint8, 3), ("variants", np.int64, 1),
+                             ("lengths", np.int64, 1), ("outcomes", np.int8, 1)):
+        a = arrays[key]
+        if a.dtype != dtype or a.ndim != ndim:
+            raise DataError(f"{path}: {key} is {a.dtype} with {a.ndim} dimensions, expected {np.dtype(dtype)} "
+                            f"with {ndim}")
     n = arrays["variants"].shape[0]
     img, msk = arrays["images"], arrays["masks"]
-    if img.ndim != 4 or img.shape[1] != 3 or msk.shape != (n, img.shape[2], img.shape[3]) or img.shape[0] != n:
+    if (img.shape[1] != 3 or msk.shape != (n, img.shape[2], img.shape[3]) or img.shape[0] != n
+            or arrays["lengths"].shape != (n,) or arrays["outcomes"].shape != (n,)):
         raise DataError(f"{path}: inconsistent array shapes {img.shape} / {msk.shape} / {n}")
     if world is not None:
+        # Same-sized worlds (bw-e, bw-h, quad) would pass the shape check below.
+        if meta.get("world") != world.name:
+            raise DataError(f"{path}: collected on world {meta.get('world')!r}, not on world {world.name}")
         if tuple(img.shape[2:]) != world.shape:
             raise DataError(f"{path}: maps are {img.shape[2]}x{img.shape[3]} but world {world.name} is "
                             f"{world.shape[0]}x{world.shape[1]}")

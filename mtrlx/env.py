@@ -6,7 +6,7 @@ a blue cell +1 and ends it; episodes are truncated at ``max_steps``. The agent s
 itself (corners clipped); seen cells stay revealed for the episode. The observation is presented
 before every action, so the start window is already revealed after ``reset``.
 
-The single env is the batched core with B = 1, so the two cannot drift apart.
+The single env steps one episode with Python scalars (fast); tests hold it to the batched core's trajectories.
 """
 
 from __future__ import annotations
@@ -28,6 +28,35 @@ ACTION_NAMES = ("north", "south", "east", "west")
 BUMP_REWARD = -0.2
 
 
+def window_tables(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """Flat cell indices of the view window, precomputed for every position.
+
+    ``full (H*W, N)``: the whole window at each position; ``new (4, H*W, M)``: only the cells that
+    come into view when action ``a`` has just moved the agent onto that position (the rest of the
+    window was already seen from the previous cell). Cells off the grid are replaced by the position
+    itself, which is always in view, so that the tables are rectangular and writes stay idempotent.
+    """
+    H, W = world.shape
+    offs = world.offsets
+    inset = {(int(a), int(b)) for a, b in offs}
+    rr, cc = np.divmod(np.arange(H * W), W)
+
+    def table(o: np.ndarray) -> np.ndarray:
+        r = rr[:, None] + o[None, :, 0]
+        c = cc[:, None] + o[None, :, 1]
+        ok = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+        return np.where(ok, r * W + c, np.arange(H * W)[:, None])
+
+    new = []
+    for d in MOVES:
+        o = np.array([x for x in offs if (int(x[0] + d[0]), int(x[1] + d[1])) not in inset], dtype=np.int64)
+        new.append(o.reshape(-1, 2))
+    m = max(len(o) for o in new)
+    # Pad with (0, 0) (the agent's own cell) so all four directions have the same width.
+    new_t = np.stack([table(np.concatenate([o, np.zeros((m - len(o), 2), dtype=np.int64)])) for o in new])
+    return table(offs), new_t
+
+
 def resolve_world(world: World | str) -> World:
     if isinstance(world, World):
         return world
@@ -43,9 +72,15 @@ class BatchedGridEnv:
     (or of ``seed[i]`` when a sequence is given). Finished episodes are frozen: later steps leave
     them unchanged, give reward 0 and report neither terminated nor truncated again; ``done`` says
     which episodes have ended.
+
+    With ``copy_obs=False`` the observation arrays are read-only views of the env's own buffers,
+    valid until the next ``step``/``reset`` (copying a (B, 3, H, W) image is most of a step's cost);
+    the default returns fresh arrays that callers may keep.
     """
 
-    def __init__(self, world: World | str, batch_size: int, *, max_steps: int | None = None) -> None:
+    def __init__(
+        self, world: World | str, batch_size: int, *, max_steps: int | None = None, copy_obs: bool = True
+    ) -> None:
         self.world = resolve_world(world)
         if batch_size < 1:
             raise MtrlxError(f"batch_size must be >= 1, got {batch_size}")
@@ -58,9 +93,18 @@ class BatchedGridEnv:
         self._rgb = cells_to_rgb(cells).astype(np.float32)  # (V, 3, H, W)
         self._blocked = cells == WALL
         self._offsets = self.world.offsets
+        HW = self.height * self.width
+        self._win_full, self._win_new = window_tables(self.world)
+        self._rgb_flat = self._rgb.reshape(-1)  # (V * 3 * HW,) for flat gathers
+        self._names = np.array(self.world.variant_names)
+        self._hw = HW
+        self.copy_obs = copy_obs
         self.variant = np.zeros(batch_size, dtype=np.int64)
         self.pos = np.zeros((batch_size, 2), dtype=np.int64)
         self.seen = np.zeros((batch_size, self.height, self.width), dtype=bool)
+        # The seen image is kept up to date cell by cell as cells are revealed, rather than recomputed
+        # as rgb * seen for the whole batch at every step (that dominated the step time).
+        self._image = np.zeros((batch_size, 3, self.height, self.width), dtype=np.float32)
         self.t = np.zeros(batch_size, dtype=np.int64)
         self.done = np.ones(batch_size, dtype=bool)
         self.terminated = np.zeros(batch_size, dtype=bool)
@@ -96,13 +140,14 @@ class BatchedGridEnv:
             self.variant = v.copy()
         self.pos[:] = self.world.start
         self.seen[:] = False
+        self._image[:] = 0.0
         self.t[:] = 0
         self.done[:] = False
         self.terminated[:] = False
         self.truncated[:] = False
         self.final_reward[:] = 0.0
         self.episode_return[:] = 0.0
-        self._reveal(np.ones(B, dtype=bool))
+        self._reveal(np.arange(B), self._win_full[self._flat_pos(slice(None))])
         return self.observation(), self.info()
 
     def step(
@@ -132,7 +177,9 @@ class BatchedGridEnv:
         terminated = moved & ((cell == RED) | (cell == BLUE))
         self.t[active] += 1
         truncated = active & ~terminated & (self.t >= self.max_steps)
-        self._reveal(moved)
+        idx = np.flatnonzero(moved)
+        if idx.size:
+            self._reveal(idx, self._win_new[a[idx], self._flat_pos(idx)])
         self.final_reward[terminated] = reward[terminated]
         self.episode_return += reward
         self.terminated |= terminated
@@ -141,25 +188,33 @@ class BatchedGridEnv:
         return self.observation(), reward, terminated, truncated, self.info()
 
     # -------------------------------------------------------------- views
-    def _reveal(self, which: np.ndarray) -> None:
-        idx = np.flatnonzero(which)
-        if idx.size == 0:
-            return
-        r = self.pos[idx, 0, None] + self._offsets[None, :, 0]
-        c = self.pos[idx, 1, None] + self._offsets[None, :, 1]
-        ok = (r >= 0) & (r < self.height) & (c >= 0) & (c < self.width)
-        b = np.broadcast_to(idx[:, None], r.shape)
-        self.seen[b[ok], r[ok], c[ok]] = True
+    def _flat_pos(self, idx: np.ndarray | slice) -> np.ndarray:
+        return self.pos[idx, 0] * self.width + self.pos[idx, 1]
+
+    def _reveal(self, idx: np.ndarray, cells: np.ndarray) -> None:
+        """Mark flat cells ``cells (n, M)`` of episodes ``idx (n,)`` seen and copy in their colours."""
+        HW = self._hw
+        b = idx[:, None]
+        self.seen.reshape(-1, HW)[b, cells] = True
+        img = self._image.reshape(-1)
+        dst = b * (3 * HW) + cells
+        src = self.variant[idx][:, None] * (3 * HW) + cells
+        for ch in range(3):  # three flat gathers beat one (n, M, 3) fancy index with a slice
+            img[dst + ch * HW] = self._rgb_flat[src + ch * HW]
 
     def observation(self) -> dict[str, np.ndarray]:
         """Seen map ``(B, 3, H, W)`` float32 (unseen 0), mask ``(B, H, W)`` int8, position ``(B, 2)``."""
-        image = self._rgb[self.variant] * self.seen[:, None, :, :]
-        return {"image": image, "mask": self.seen.astype(np.int8), "position": self.pos.copy()}
+        if self.copy_obs:  # a caller may keep an observation while the env moves on
+            return {"image": self._image.copy(), "mask": self.seen.astype(np.int8), "position": self.pos.copy()}
+        views = {"image": self._image.view(), "mask": self.seen.view(np.int8), "position": self.pos.view()}
+        for v in views.values():
+            v.flags.writeable = False  # a caller's write must not corrupt the episodes
+        return views
 
     def info(self) -> dict[str, Any]:
         return {
             "variant": self.variant.copy(),
-            "variant_name": np.array([self.world.variant_names[v] for v in self.variant]),
+            "variant_name": self._names[self.variant],
             "steps": self.t.copy(),
         }
 
@@ -179,14 +234,8 @@ class BatchedGridEnv:
 
     def render_rgb(self, index: int = 0, scale: int = 8) -> np.ndarray:
         """``(H*scale, W*scale, 3)`` uint8 picture: unseen cells dimmed, the agent as an orange square."""
-        from .world import PALETTE
-
-        cells = self._cells[self.variant[index]]
-        img = PALETTE[cells].astype(np.float32)
-        img[~self.seen[index]] *= 0.3
-        img[tuple(self.pos[index])] = (255, 140, 0)
-        img = img.astype(np.uint8)
-        return np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
+        return render_cells(self._cells[self.variant[index]], self.seen[index],
+                            (int(self.pos[index, 0]), int(self.pos[index, 1])), scale)
 
 
 class GridWorldEnv(gym.Env):
@@ -194,6 +243,10 @@ class GridWorldEnv(gym.Env):
 
     ``GridWorldEnv("bw-h")`` or ``gymnasium.make("mtrlx/BW-H-v0")``; ``options={"variant": i}`` in
     ``reset`` forces a variant instead of drawing one by the world's weights.
+
+    The rules are those of ``BatchedGridEnv`` (tests check that the two give identical trajectories),
+    but one episode is stepped with Python scalars and an incrementally revealed image: the numpy
+    call overhead of the batched core at B = 1 made a single env slower than MiniGrid's.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
@@ -206,8 +259,28 @@ class GridWorldEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise MtrlxError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
-        self._core = BatchedGridEnv(self.world, 1, max_steps=max_steps)
+        self.max_steps = int(max_steps if max_steps is not None else self.world.max_steps)
         H, W = self.world.shape
+        self.height, self.width = H, W
+        cells = self.world.variants.astype(np.int8).copy()
+        cells[cells == START] = EMPTY
+        self._cells = cells  # (V, H, W), start as empty
+        # Flat per-variant tables: Python lists for the scalar step, (3, H*W) colours for revealing.
+        self._cells_flat = [row.reshape(-1).tolist() for row in cells]
+        self._rgb_flat = cells_to_rgb(cells).reshape(cells.shape[0], 3, H * W)
+        # Flat indices of the in-grid cells of the view window at every position (computed once).
+        offs = self.world.offsets
+        rr, cc = np.divmod(np.arange(H * W), W)
+        r = rr[:, None] + offs[None, :, 0]
+        c = cc[:, None] + offs[None, :, 1]
+        ok = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+        self._window = [(r[i] * W + c[i])[ok[i]] for i in range(H * W)]
+        self._img = np.zeros((3, H * W), dtype=np.float32)
+        self._mask = np.zeros(H * W, dtype=np.int8)
+        self._variant = 0
+        self._r, self._c = self.world.start
+        self._t = 0
+        self._done = True
         self.observation_space = spaces.Dict(
             {
                 "image": spaces.Box(0.0, 1.0, shape=(3, H, W), dtype=np.float32),
@@ -219,10 +292,6 @@ class GridWorldEnv(gym.Env):
         )
         self.action_space = spaces.Discrete(4)
 
-    @property
-    def max_steps(self) -> int:
-        return self._core.max_steps
-
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -230,30 +299,83 @@ class GridWorldEnv(gym.Env):
         options = options or {}
         if "variant" in options:
             variant = int(options["variant"])
+            if not 0 <= variant < self.world.n_variants:
+                raise MtrlxError(f"variant must be in [0, {self.world.n_variants}), got {variant}")
         else:
+            # The same draw as BatchedGridEnv.reset makes from the same seed.
             w = self.world.weights
             variant = int(self.np_random.choice(len(w), p=w))
-        self._core.reset(variants=[variant])
+        self._variant = variant
+        self._r, self._c = self.world.start
+        self._t = 0
+        self._done = False
+        self._img.fill(0.0)
+        self._mask.fill(0)
+        self._reveal()
         return self._obs(), self._info()
 
     def step(self, action: int) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        if self._core.done[0]:
+        if self._done:
             raise MtrlxError("step() called on a finished episode; call reset() first")
-        _, r, term, trunc, _ = self._core.step(np.array([int(action)]))
-        return self._obs(), float(r[0]), bool(term[0]), bool(trunc[0]), self._info()
+        a = int(action)
+        if not 0 <= a <= 3:
+            raise MtrlxError("actions must be 0 (north), 1 (south), 2 (east) or 3 (west)")
+        dr, dc = _MOVES_PY[a]
+        r, c = self._r + dr, self._c + dc
+        W = self.width
+        reward = 0.0
+        terminated = False
+        if 0 <= r < self.height and 0 <= c < W and (cell := self._cells_flat[self._variant][r * W + c]) != WALL:
+            self._r, self._c = r, c
+            self._reveal()
+            if cell == RED:
+                reward, terminated = -1.0, True
+            elif cell == BLUE:
+                reward, terminated = 1.0, True
+        else:
+            reward = BUMP_REWARD
+        self._t += 1
+        truncated = not terminated and self._t >= self.max_steps
+        self._done = terminated or truncated
+        return self._obs(), reward, terminated, truncated, self._info()
+
+    def _reveal(self) -> None:
+        idx = self._window[self._r * self.width + self._c]
+        self._mask[idx] = 1
+        self._img[:, idx] = self._rgb_flat[self._variant][:, idx]
 
     def _obs(self) -> dict[str, np.ndarray]:
-        o = self._core.observation()
-        return {"image": o["image"][0], "mask": o["mask"][0], "position": o["position"][0]}
+        # Copies: a caller may keep an observation while the env moves on.
+        H, W = self.height, self.width
+        return {
+            "image": self._img.reshape(3, H, W).copy(),
+            "mask": self._mask.reshape(H, W).copy(),
+            "position": np.array((self._r, self._c), dtype=np.int64),
+        }
 
     def _info(self) -> dict[str, Any]:
-        v = int(self._core.variant[0])
-        return {"variant": v, "variant_name": self.world.variant_names[v], "steps": int(self._core.t[0])}
+        v = self._variant
+        return {"variant": v, "variant_name": self.world.variant_names[v], "steps": self._t}
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         if self.render_mode == "rgb_array":
-            return self._core.render_rgb(0)
+            return render_cells(self._cells[self._variant], self._mask.reshape(self.height, self.width) > 0,
+                                (self._r, self._c))
         return None
+
+
+_MOVES_PY: tuple[tuple[int, int], ...] = tuple((int(r), int(c)) for r, c in MOVES)
+
+
+def render_cells(cells: np.ndarray, seen: np.ndarray, pos: tuple[int, int], scale: int = 8) -> np.ndarray:
+    """``(H*scale, W*scale, 3)`` uint8 picture: unseen cells dimmed, the agent as an orange square."""
+    from .world import PALETTE
+
+    img = PALETTE[cells].astype(np.float32)
+    img[~seen] *= 0.3
+    img[pos] = (255, 140, 0)
+    img = img.astype(np.uint8)
+    return np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
 
 
 def register_envs() -> None:

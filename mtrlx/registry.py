@@ -62,13 +62,7 @@ class Registry(Generic[T]):
         for ep in _entry_points(self.group):
             if ep.name not in self._items and ep.name not in self._lazy:
                 self._lazy[ep.name] = ep.value
-        for ep in _entry_points("mtrlx.plugins"):
-            try:
-                ep.load()(REGISTRIES)
-            except Exception as e:  # a broken plugin must not break the tool
-                import warnings
-
-                warnings.warn(f"mtrlx plugin {ep.name!r} failed to load: {e}", stacklevel=2)
+        _load_plugin_hooks()
 
     def _resolve(self, name: str) -> T | None:
         if name in self._items:
@@ -76,10 +70,15 @@ class Registry(Generic[T]):
         if name in self._lazy:
             import importlib
 
-            mod, _, attr = self._lazy[name].partition(":")
-            obj: Any = importlib.import_module(mod)
-            for part in attr.split(".") if attr else []:
-                obj = getattr(obj, part)
+            target = self._lazy[name]
+            mod, _, attr = target.partition(":")
+            try:
+                obj: Any = importlib.import_module(mod.strip())
+                for part in attr.strip().split(".") if attr.strip() else []:
+                    obj = getattr(obj, part)
+            except (ImportError, AttributeError) as e:
+                # A broken plugin (or a missing optional dependency) is the user's to fix: one line.
+                raise RegistryError(f"{self.kind} {name!r}: cannot load {target} ({type(e).__name__}: {e})") from None
             self._items[name] = obj
             return obj
         return None
@@ -103,6 +102,25 @@ class Registry(Generic[T]):
 
     def __iter__(self) -> Iterator[str]:
         return iter(self.names())
+
+
+_hooks_loaded = False
+
+
+def _load_plugin_hooks() -> None:
+    """Call every ``mtrlx.plugins`` ``register(registries)`` once, whichever registry asks first
+    (each of the three registries used to call them again)."""
+    global _hooks_loaded
+    if _hooks_loaded:
+        return
+    _hooks_loaded = True
+    for ep in _entry_points("mtrlx.plugins"):
+        try:
+            ep.load()(REGISTRIES)
+        except Exception as e:  # a broken plugin must not break the tool
+            import warnings
+
+            warnings.warn(f"mtrlx plugin {ep.name!r} failed to load: {e}", stacklevel=3)
 
 
 def _entry_points(group: str) -> list[metadata.EntryPoint]:
@@ -158,10 +176,13 @@ def get_world(name_or_path: str | os.PathLike[str]) -> Any:
 
     p = Path(name_or_path)
     s = str(name_or_path)
-    if (os.sep in s or s.startswith(".") or p.is_dir()) and p.is_dir():
+    if p.is_dir():
         return load_world(p)
-    if os.sep in s and not p.exists():
-        raise WorldError(f"{p}: no such world folder")
+    # Anything spelled like a path is a path: say what is wrong with it rather than "unknown world".
+    if os.sep in s or "/" in s or s.startswith("."):
+        if not p.exists():
+            raise WorldError(f"{p}: no such world folder")
+        raise WorldError(f"{p}: not a world folder (a world is a folder of variant files)")
     target = worlds.get(s)()
     if isinstance(target, World):
         return target

@@ -143,8 +143,14 @@ def parse_ascii(text: str | bytes, source: str) -> np.ndarray:
         try:
             text = text.decode("utf-8")
         except UnicodeDecodeError as e:
-            raise WorldError(f"{source}: not UTF-8 text (byte {e.start})") from None
-    lines = text.splitlines()
+            # Say where, as line:column like the other text faults (column in bytes of that line).
+            line = text.count(b"\n", 0, e.start) + 1
+            col = e.start - (text.rfind(b"\n", 0, e.start) + 1) + 1
+            raise WorldError(f"{source}:{line}:{col}: not UTF-8 text (byte 0x{text[e.start]:02x})") from None
+    # Split on "\n" only: str.splitlines() also breaks at \f, \x1c, \u2028 ..., which would shift
+    # the reported line numbers away from what an editor shows; such characters are reported as
+    # unknown cells at their line and column instead.
+    lines = text.split("\n")
     while lines and lines[-1].strip() == "":
         lines.pop()
     if not lines:
@@ -176,7 +182,7 @@ def parse_png(path: Path) -> np.ndarray:
         with Image.open(path) as im:
             im.load()
             if im.mode not in ("RGB", "RGBA", "P"):
-                raise WorldError(f"{path}: PNG mode {im.mode} is not RGB")
+                raise WorldError(f"{path}: PNG mode {im.mode} is not RGB (save it as 8-bit RGB, one pixel per cell)")
             if im.mode == "RGBA":
                 alpha = np.asarray(im.getchannel("A"))
                 if (alpha != 255).any():
@@ -186,7 +192,9 @@ def parse_png(path: Path) -> np.ndarray:
     except WorldError:
         raise
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
-        raise WorldError(f"{path}: unreadable PNG ({type(e).__name__}: {e})") from None
+        # PIL's messages repeat the file name; keep only what they add.
+        detail = str(e).replace(f"'{path}'", "").replace(str(path), "").strip(" :")
+        raise WorldError(f"{path}: not a readable PNG image ({type(e).__name__}{': ' + detail if detail else ''})") from None
     if arr.ndim != 3 or arr.shape[0] == 0 or arr.shape[1] == 0:
         raise WorldError(f"{path}: empty image")
     key = (arr[..., 0].astype(np.int64) << 16) | (arr[..., 1].astype(np.int64) << 8) | arr[..., 2]
@@ -207,8 +215,10 @@ def _read_toml(path: Path) -> dict:
             data = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise WorldError(f"{path}: invalid TOML ({e})") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise WorldError(f"{path}: unreadable ({e})") from None
+    except UnicodeDecodeError as e:
+        raise WorldError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise WorldError(f"{path}: unreadable ({e.strerror})") from None
     unknown = sorted(set(data) - WORLD_TOML_KEYS)
     if unknown:
         raise WorldError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(sorted(WORLD_TOML_KEYS))})")
@@ -240,29 +250,29 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
             grids.append(parse_ascii(raw, str(p)))
     shape0 = grids[0].shape
     start: tuple[int, int] | None = None
-    for p, g in zip(files, grids):
+    for p, g in zip(files, grids, strict=True):
         if g.shape != shape0:
             raise WorldError(
                 f"{p}: size {g.shape[0]}x{g.shape[1]} differs from {files[0].name} ({shape0[0]}x{shape0[1]})"
             )
         starts = np.argwhere(g == START)
         if len(starts) == 0:
-            raise WorldError(f"{p}: no start cell 'S'")
+            raise WorldError(f"{p}: no start cell ('S', white {_rgb_str(START)})")
         if len(starts) > 1:
             (r1, c1), (r2, c2) = starts[:2]
             raise WorldError(
-                f"{p}: {len(starts)} start cells, expected one (line {r1 + 1} col {c1 + 1}, line {r2 + 1} col {c2 + 1})"
+                f"{p}: {len(starts)} start cells, expected one ({_where(p, r1, c1)} and {_where(p, r2, c2)})"
             )
         s = (int(starts[0][0]), int(starts[0][1]))
         if start is None:
             start = s
         elif s != start:
             raise WorldError(
-                f"{p}:{s[0] + 1}:{s[1] + 1}: start cell differs from {files[0].name} "
-                f"(line {start[0] + 1} col {start[1] + 1})"
+                f"{p}: start cell at {_where(p, *s)} differs from {files[0].name} "
+                f"(start at {_where(files[0], *start)})"
             )
         if not (g == BLUE).any():
-            raise WorldError(f"{p}: no success cell 'B'")
+            raise WorldError(f"{p}: no success cell ('B', blue {_rgb_str(BLUE)})")
     assert start is not None
     meta: dict = {}
     toml_path = folder / "world.toml"
@@ -289,6 +299,17 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
         description=desc,
         path=folder.resolve(),
     )
+
+
+def _rgb_str(code: int) -> str:
+    return ",".join(str(int(v)) for v in PALETTE[code])
+
+
+def _where(p: Path, r: int, c: int) -> str:
+    """A cell's place as its file format counts it: PNG pixels from 0, text lines and columns from 1."""
+    if p.suffix.lower() == ".png":
+        return f"pixel (row {int(r)}, col {int(c)})"
+    return f"line {int(r) + 1} col {int(c) + 1}"
 
 
 def _weights(raw: object, stems: list[str], toml_path: Path) -> np.ndarray:

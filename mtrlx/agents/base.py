@@ -1,0 +1,178 @@
+"""Agent base classes: the contract every agent follows, option handling, and the planning loop.
+
+Contract (ARCHITECTURE.md "agents/"):
+
+* ``AgentClass(world, *, runs=Path("runs"), seed=0, **options)``. ``seed`` names the trained models
+  to load (``runs/<world>/vae_seed<k>.pt``), it is not the source of randomness; ``options`` are
+  checked against the class's ``defaults`` (an unknown name or a bad value is an ``MtrlxError``).
+* ``reset(batch_size, rng)`` before each batch of episodes; ``rng`` is the *only* randomness the agent
+  may use for that batch (epsilon, ties, posterior samples), so a seeded evaluation reproduces.
+* ``act(obs, info, active) -> (B,) int64`` once per step with the batched env's observation and info
+  and the bool mask of episodes still running (actions for finished episodes are ignored).
+* ``options() -> dict`` the options it runs with, written as CSV columns.
+
+``PlanningAgent`` adds the paper's action loop: every ``persist`` (tau) steps the agent replans
+(``plan`` returns a Q table ``(n, 4, H, W)`` for the episodes being replanned), and at *every* step it
+acts epsilon-greedily on the current table at its current position (the original code's reading of
+"persistence": the value function persists, not the action). Subclasses implement ``plan``; they may
+override ``replan_mask`` (e.g. to replan early when the belief changes).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..env import resolve_world
+from ..errors import MtrlxError
+from ..planning import epsilon_greedy, q_at
+from ..world import World
+
+Obs = dict[str, np.ndarray]
+Info = dict[str, Any]
+
+
+# ----------------------------------------------------------------------------- option checks
+
+
+def positive_int(name: str, v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or int(v) != v or int(v) < 1:
+        raise MtrlxError(f"option {name} must be a positive integer, got {v!r}")
+    return int(v)
+
+
+def probability(name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not 0.0 <= float(v) <= 1.0:
+        raise MtrlxError(f"option {name} must be a number in [0, 1], got {v!r}")
+    return float(v)
+
+
+def non_negative(name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not math.isfinite(v) or v < 0:
+        raise MtrlxError(f"option {name} must be a finite number >= 0, got {v!r}")
+    return float(v)
+
+
+def choice(*allowed: str) -> Callable[[str, Any], str]:
+    def check(name: str, v: Any) -> str:
+        if v not in allowed:
+            raise MtrlxError(f"option {name} must be one of {', '.join(allowed)}, got {v!r}")
+        return str(v)
+
+    return check
+
+
+def _default_check(name: str, default: Any) -> Callable[[str, Any], Any]:
+    if isinstance(default, bool):
+
+        def check_bool(n: str, v: Any) -> bool:
+            if isinstance(v, str) and v.lower() in ("true", "1", "yes", "false", "0", "no"):
+                return v.lower() in ("true", "1", "yes")
+            if not isinstance(v, (bool, np.bool_)):
+                raise MtrlxError(f"option {n} must be true or false, got {v!r}")
+            return bool(v)
+
+        return check_bool
+    if isinstance(default, int):
+        return positive_int
+    if isinstance(default, float):
+        return non_negative
+    return lambda n, v: v
+
+
+class Agent:
+    """Base class of every agent (see the module docstring for the contract)."""
+
+    #: Registry name, set by each subclass.
+    name: ClassVar[str] = "agent"
+    #: Option name -> default value (the paper's). Only these names are accepted.
+    defaults: ClassVar[dict[str, Any]] = {}
+    #: Option name -> checker ``(name, value) -> value``; options without one are checked by type.
+    checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {}
+
+    def __init__(self, world: World | str, *, runs: Path = Path("runs"), seed: int = 0, **options: Any) -> None:
+        self.world: World = resolve_world(world)
+        self.runs = Path(runs)
+        self.seed = int(seed)
+        self._options = self._check_options(options)
+        self.batch_size = 0
+        self.rng: np.random.Generator = np.random.default_rng(0)
+
+    # -------------------------------------------------------------- options
+    @classmethod
+    def _check_options(cls, given: dict[str, Any]) -> dict[str, Any]:
+        unknown = sorted(set(given) - set(cls.defaults))
+        if unknown:
+            known = ", ".join(sorted(cls.defaults)) or "none"
+            raise MtrlxError(f"agent {cls.name} has no option {unknown[0]!r} (its options: {known})")
+        out = dict(cls.defaults)
+        for k, v in given.items():
+            check = cls.checks.get(k) or _default_check(k, cls.defaults[k])
+            out[k] = check(k, v)
+        return out
+
+    def options(self) -> dict[str, Any]:
+        """The options this agent runs with (defaults filled in), in a stable order."""
+        return dict(self._options)
+
+    def option(self, name: str) -> Any:
+        return self._options[name]
+
+    # -------------------------------------------------------------- episode loop
+    def reset(self, batch_size: int, rng: np.random.Generator) -> None:
+        """Start a batch of ``batch_size`` episodes; ``rng`` is the batch's only source of randomness."""
+        if batch_size < 1:
+            raise MtrlxError(f"batch_size must be >= 1, got {batch_size}")
+        self.batch_size = int(batch_size)
+        self.rng = rng
+
+    def act(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
+        """``(B,)`` int64 actions for the current observations."""
+        raise NotImplementedError
+
+
+def take(batch: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
+    """The rows ``idx`` of every per-episode array in an obs or info dict (other entries as they are)."""
+    out: dict[str, Any] = {}
+    for k, v in batch.items():
+        out[k] = v[idx] if isinstance(v, np.ndarray) and v.ndim >= 1 else v
+    return out
+
+
+class PlanningAgent(Agent):
+    """Replans every ``persist`` steps and acts epsilon-greedily on the current Q table every step.
+
+    Subclasses implement ``plan(obs, info, idx) -> (len(idx), 4, H, W)`` float Q table ("higher is
+    better") for the episodes ``idx`` (``obs`` and ``info`` are already restricted to them).
+    ``self.t`` holds each episode's step count (0 before its first action).
+    """
+
+    defaults: ClassVar[dict[str, Any]] = {"epsilon": 0.1, "persist": 3}
+    checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {"epsilon": probability, "persist": positive_int}
+
+    def reset(self, batch_size: int, rng: np.random.Generator) -> None:
+        super().reset(batch_size, rng)
+        H, W = self.world.shape
+        self.t = np.zeros(batch_size, dtype=np.int64)
+        self.table = np.zeros((batch_size, 4, H, W), dtype=np.float32)
+
+    def replan_mask(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
+        """Which episodes replan before this step: every ``persist`` steps, starting at step 0."""
+        return active & (self.t % self._options["persist"] == 0)
+
+    def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def act(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
+        active = np.asarray(active, dtype=bool)
+        idx = np.flatnonzero(self.replan_mask(obs, info, active))
+        if idx.size:
+            self.table[idx] = self.plan(take(obs, idx), take(info, idx), idx)
+        q = q_at(self.table, obs["position"])
+        actions = epsilon_greedy(q, self._options["epsilon"], self.rng)
+        self.t[active] += 1
+        return actions

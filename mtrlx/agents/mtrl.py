@@ -1,0 +1,160 @@
+"""The paper's model-based agents: ``mtrl0`` (no bonus) and ``mtrl-alpha`` (Jacobian bonus).
+
+Every ``persist`` (tau) steps each running episode draws K maps from the trained VAE + RBM posterior
+given its seen map (Algorithm 1), keeps its seen cells at their observed colour in every sample
+(SPEC 4), deduces an MDP per sample by nearest palette colour, runs value iteration on all K x n maps
+at once (gamma 0.95, 40 sweeps) and keeps the K-averaged Q table; at every step it acts
+epsilon-greedily on that table at its current position (:class:`~mtrlx.agents.base.PlanningAgent`).
+
+``mtrl-alpha`` adds ``B(s) = alpha * tanh(eps + ||dz/dx_s||)`` from one batched autograd pass
+through the encoder (the sampler's ``jacobian_norm``), recomputed at every replan and folded into
+every sample's reward as ``max(R, B)`` (default) or ``R + B`` on the unseen cells (default) or on all.
+
+The posterior comes from ``runs/<world>/{vae,rbm}_seed<k>.pt`` (``seed`` names the models). Option
+``posterior="exact"`` swaps in :class:`~mtrlx.agents.bonus.ExactPosteriorSampler`, the exact
+posterior over the world's own variant files: a diagnostic of "the same agent with a perfect model"
+(it reads the variant files, as ``bayes`` does), never the default.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, ClassVar, Protocol
+
+import numpy as np
+
+from ..planning import GAMMA, ITERS, MDP, aggregate_q, mdp_from_cells
+from ..world import World
+from .base import Info, Obs, PlanningAgent, choice, non_negative, positive_int
+from .bonus import (
+    BONUS_CELLS,
+    BONUS_MODES,
+    JACOBIAN_EPS,
+    ExactPosteriorSampler,
+    bonus_mdp,
+    jacobian_bonus,
+    maps_to_cells,
+    overlay_seen,
+)
+
+
+class Sampler(Protocol):
+    """What the agents need of ``mtrlx.models.sampler.PosteriorSampler`` (numpy in, numpy out)."""
+
+    def encode(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray: ...
+
+    def hidden_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray: ...
+
+    def sample(self, images: np.ndarray, masks: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray: ...
+
+    def jacobian_norm(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray: ...
+
+
+def load_sampler(world: World, runs: Path, seed: int, posterior: str) -> Sampler:
+    """The trained posterior of ``runs/<world>/*_seed<k>.pt`` or, for ``"exact"``, the test double."""
+    if posterior == "exact":
+        return ExactPosteriorSampler(world)
+    from ..models.sampler import PosteriorSampler  # torch is imported only by agents that need it
+
+    return PosteriorSampler.load(runs, world.name, seed)  # type: ignore[no-any-return]
+
+
+class MTRL0Agent(PlanningAgent):
+    """Paper's MTRL-0: value iteration over K maps sampled from the VAE + RBM posterior, no bonus."""
+
+    name: ClassVar[str] = "mtrl0"
+    defaults: ClassVar[dict[str, Any]] = {**PlanningAgent.defaults, "samples": 10, "posterior": "model"}
+    checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
+        **PlanningAgent.checks,
+        "samples": positive_int,
+        "posterior": choice("model", "exact"),
+    }
+
+    def __init__(
+        self,
+        world: World | str,
+        *,
+        runs: Path = Path("runs"),
+        seed: int = 0,
+        sampler: Sampler | None = None,
+        **options: Any,
+    ) -> None:
+        super().__init__(world, runs=runs, seed=seed, **options)
+        # An injected sampler (tests, figures) wins over loading one; loading here makes a missing
+        # model a one-line DataError before any episode runs.
+        self.sampler: Sampler = sampler or load_sampler(self.world, self.runs, self.seed, self._options["posterior"])
+        #: Set by render_episode: keep the last plan's sample mean and bonus per episode.
+        self.record_trace = False
+        self.trace: dict[str, np.ndarray] = {}
+
+    def reset(self, batch_size: int, rng: np.random.Generator) -> None:
+        super().reset(batch_size, rng)
+        H, W = self.world.shape
+        if self.record_trace:
+            self.trace = {
+                "mean": np.zeros((batch_size, 3, H, W), dtype=np.float32),
+                "bonus": np.zeros((batch_size, H, W), dtype=np.float32),
+                "replanned": np.zeros(batch_size, dtype=bool),
+            }
+
+    # -------------------------------------------------------------- planning
+    def sample_maps(self, obs: Obs) -> np.ndarray:
+        """``(n, K, 3, H, W)`` posterior samples with every seen cell at its observed colour."""
+        s = self.sampler.sample(obs["image"], obs["mask"], self._options["samples"], self.rng)
+        return overlay_seen(s, obs["image"], obs["mask"])
+
+    def bonus(self, obs: Obs, maps: np.ndarray, mdp: MDP) -> tuple[MDP, np.ndarray | None]:
+        """Hook: the maps with the agent's bonus folded in, and the ``(n, H, W)`` bonus (None: none)."""
+        return mdp, None
+
+    def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
+        maps = self.sample_maps(obs)
+        mdp = mdp_from_cells(maps_to_cells(maps))  # (n, K, H, W) each; start/markers are reward 0
+        mdp, b = self.bonus(obs, maps, mdp)
+        if self.record_trace:
+            self._record(idx, maps.mean(axis=1), b)
+        return aggregate_q(*mdp, gamma=GAMMA, iters=ITERS)
+
+    def _record(self, idx: np.ndarray, mean: np.ndarray, bonus: np.ndarray | None) -> None:
+        self.trace["replanned"][:] = False
+        self.trace["replanned"][idx] = True
+        self.trace["mean"][idx] = mean
+        self.trace["bonus"][idx] = 0.0 if bonus is None else bonus
+
+
+class MTRLAlphaAgent(MTRL0Agent):
+    """Paper's MTRL-alpha: MTRL-0 plus the Jacobian bonus alpha * tanh(eps + ||dz/dx_s||)."""
+
+    name: ClassVar[str] = "mtrl-alpha"
+    #: alpha's default is the best of the sweep in results/sweep_alpha.md (benchmarks/alpha_sweep.py).
+    defaults: ClassVar[dict[str, Any]] = {
+        **MTRL0Agent.defaults,
+        "alpha": 0.1,
+        "bonus_mode": "max",
+        "bonus_cells": "unseen",
+    }
+    checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
+        **MTRL0Agent.checks,
+        "alpha": non_negative,
+        "bonus_mode": choice(*BONUS_MODES),
+        "bonus_cells": choice(*BONUS_CELLS),
+    }
+
+    def jacobian_bonus(self, obs: Obs) -> np.ndarray:
+        """``(n, H, W)`` bonus of the current observations (one batched autograd pass)."""
+        j = self.sampler.jacobian_norm(obs["image"], obs["mask"])
+        return jacobian_bonus(j, self._options["alpha"], JACOBIAN_EPS)
+
+    def bonus(self, obs: Obs, maps: np.ndarray, mdp: MDP) -> tuple[MDP, np.ndarray | None]:
+        b = self.jacobian_bonus(obs)
+        shaped = bonus_mdp(
+            mdp,
+            b[:, None],
+            obs["mask"][:, None].astype(bool),
+            mode=self._options["bonus_mode"],
+            cells=self._options["bonus_cells"],
+        )
+        return shaped, b
+
+
+__all__ = ["MTRL0Agent", "MTRLAlphaAgent", "Sampler", "load_sampler"]

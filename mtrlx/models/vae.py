@@ -1,0 +1,283 @@
+"""The masked convolutional VAE over seen maps (SPEC sections 3, 4 and 8).
+
+Input: the seen map (RGB, unseen cells 0) plus the seen mask as a fourth channel, so that "unseen"
+and "seen empty" differ. Output: a full ``(3, H, W)`` map in [0, 1]. The loss weighs only seen
+cells, so the decoder fills unseen cells from what the other samples taught it.
+
+Any ``H x W`` works: the encoder records the grid size after every stride-2 layer and the decoder
+upsamples back to exactly those sizes (no 28 hard-coded).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..errors import MtrlxError
+
+
+@dataclass
+class VAEConfig:
+    """Architecture and training hyperparameters of the masked VAE.
+
+    Defaults follow SPEC section 3 (latent 2, dense 64 tanh, reconstruction sigma 0.1, minibatches
+    of 128, Adam) except where SPEC section 8 and our own measurements (``benchmarks/model_training.py``,
+    ``results/models/README.md``) show the original fails or is too slow for a 5-seed reproduction:
+
+    - ``lr`` 3e-3, not 1e-4: at 1e-4 the original shape had not converged after 120 epochs. A
+      higher rate collapses the output to constant grey unless the decoder's output bias starts
+      strongly negative (``out_bias`` -4: the data is mostly black), which we do.
+    - ``enc_channels`` (8, 16) with 3x3 stride-2 convolutions instead of 5x5 convs of 64/128
+      channels plus max-pooling: same quality targets, a fraction of the time.
+    - the decoder keeps 5x5 kernels (``dec_kernel``): goal cells that no sample ever shows must be
+      extrapolated, and SPEC 8 found 3x3 or transposed-conv decoders got the goal blocks wrong.
+    - ``epochs`` 60 with the higher rate instead of 120 (the quality report measures this default).
+    - ``downsample`` "pool" with ``enc_kernel`` 5 and channels (64, 128) gives the original shape
+      (``VAEConfig.original()``), kept for the benchmark.
+    """
+
+    latent_dim: int = 2
+    enc_channels: tuple[int, ...] = (8, 16)
+    enc_kernel: int = 3
+    downsample: str = "stride"  # "stride" (conv stride 2) or "pool" (conv stride 1 + 2x2 max-pool)
+    hidden: int = 64
+    dec_kernel: int = 5
+    decoder: str = "conv"  # "conv" (upsample + conv per level), "dense" (one linear map to every cell) or "hybrid" (sum of both)
+    recon_sigma: float = 0.1
+    out_bias: float = -4.0
+    lr: float = 3e-3
+    batch_size: int = 128
+    epochs: int = 60
+    channels_last: bool = False
+
+    @classmethod
+    def original(cls, **overrides: Any) -> VAEConfig:
+        """The original code's shape (SPEC 3): 5x5 convs of 64 and 128 channels with max-pooling."""
+        kw: dict[str, Any] = dict(enc_channels=(64, 128), enc_kernel=5, downsample="pool", epochs=120)
+        kw.update(overrides)
+        return cls(**kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["enc_channels"] = list(self.enc_channels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> VAEConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise MtrlxError(f"unknown VAE config key {unknown[0]!r}")
+        d = dict(d)
+        if "enc_channels" in d:
+            d["enc_channels"] = tuple(int(c) for c in d["enc_channels"])
+        return cls(**d)
+
+    def validate(self) -> None:
+        if self.latent_dim < 1 or self.hidden < 1 or not self.enc_channels or min(self.enc_channels) < 1:
+            raise MtrlxError("VAE latent_dim, hidden and enc_channels must be positive")
+        if self.enc_kernel % 2 == 0 or self.dec_kernel % 2 == 0:
+            raise MtrlxError("VAE kernel sizes must be odd")
+        if self.decoder not in ("conv", "dense", "hybrid"):
+            raise MtrlxError(f"VAE decoder must be 'conv', 'dense' or 'hybrid', got {self.decoder!r}")
+        if self.downsample not in ("stride", "pool"):
+            raise MtrlxError(f"VAE downsample must be 'stride' or 'pool', got {self.downsample!r}")
+        if self.recon_sigma <= 0 or self.lr <= 0 or self.batch_size < 1 or self.epochs < 0:
+            raise MtrlxError("VAE recon_sigma, lr, batch_size must be positive and epochs >= 0")
+
+
+def _down(n: int) -> int:
+    # Both stride-2 conv (padding k//2) and ceil-mode 2x2 max-pool give ceil(n / 2).
+    return (n + 1) // 2
+
+
+class MaskedConvVAE(nn.Module):
+    """Encoder: conv layers (4 input channels) -> dense tanh -> mean and log-sigma heads.
+    Decoder: dense -> dense grid -> (upsample to the encoder's grid + conv) per level -> sigmoid RGB."""
+
+    def __init__(self, height: int, width: int, config: VAEConfig | None = None) -> None:
+        super().__init__()
+        cfg = config or VAEConfig()
+        cfg.validate()
+        self.config = cfg
+        self.height, self.width = int(height), int(width)
+        sizes = [(self.height, self.width)]
+        for _ in cfg.enc_channels:
+            h, w = sizes[-1]
+            sizes.append((_down(h), _down(w)))
+        self.sizes = sizes
+        ke, kd = cfg.enc_kernel, cfg.dec_kernel
+        enc: list[nn.Module] = []
+        cin = 4
+        for c in cfg.enc_channels:
+            if cfg.downsample == "stride":
+                enc += [nn.Conv2d(cin, c, ke, stride=2, padding=ke // 2), nn.ReLU()]
+            else:
+                enc += [nn.Conv2d(cin, c, ke, padding=ke // 2), nn.ReLU(), nn.MaxPool2d(2, ceil_mode=True)]
+            cin = c
+        self.enc_conv = nn.Sequential(*enc)
+        hc, wc = sizes[-1]
+        flat = cfg.enc_channels[-1] * hc * wc
+        self.enc_fc = nn.Linear(flat, cfg.hidden)
+        self.enc_mu = nn.Linear(cfg.hidden, cfg.latent_dim)
+        self.enc_logsig = nn.Linear(cfg.hidden, cfg.latent_dim)
+        self.dec_fc1 = nn.Linear(cfg.latent_dim, cfg.hidden)
+        self.use_conv = cfg.decoder in ("conv", "hybrid")
+        self.use_dense = cfg.decoder in ("dense", "hybrid")
+        if self.use_conv:
+            self.dec_fc2 = nn.Linear(cfg.hidden, flat)
+            dec_out = list(reversed(cfg.enc_channels[:-1])) + [3]
+            dec_in = list(reversed(cfg.enc_channels))
+            self.dec_convs = nn.ModuleList(nn.Conv2d(i, o, kd, padding=kd // 2) for i, o in zip(dec_in, dec_out))
+        if self.use_dense:
+            self.dec_dense = nn.Linear(cfg.hidden, 3 * self.height * self.width)
+        with torch.no_grad():
+            # The data is mostly black: a strongly negative output bias stops the sigmoid outputs
+            # starting at grey, where ReLUs die and the decoder collapses to a constant (SPEC 8).
+            if self.use_conv:
+                self.dec_convs[-1].bias.fill_(cfg.out_bias)
+            if self.use_dense:
+                self.dec_dense.bias.fill_(0.0 if self.use_conv else cfg.out_bias)
+                self.dec_dense.weight.mul_(0.1)
+        if cfg.channels_last:
+            self.to(memory_format=torch.channels_last)
+
+    def _input(self, image: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([image, mask.to(image.dtype).unsqueeze(1)], dim=1)
+        if self.config.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return x
+
+    def encode(self, image: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``image (B, 3, H, W)``, ``mask (B, H, W)`` -> ``(mu, log_sigma)``, each ``(B, D)``."""
+        h = self.enc_conv(self._input(image, mask))
+        h = torch.tanh(self.enc_fc(h.flatten(1)))
+        return self.enc_mu(h), self.enc_logsig(h)
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """``z (B, D)`` -> maps ``(B, 3, H, W)`` in (0, 1)."""
+        hc, wc = self.sizes[-1]
+        h0 = torch.relu(self.dec_fc1(z))
+        logits = torch.zeros((), dtype=z.dtype)
+        if self.use_conv:
+            h = torch.relu(self.dec_fc2(h0)).view(z.shape[0], self.config.enc_channels[-1], hc, wc)
+            n = len(self.dec_convs)
+            for i, conv in enumerate(self.dec_convs):
+                h = F.interpolate(h, size=self.sizes[n - 1 - i], mode="nearest")
+                h = conv(h)
+                if i < n - 1:
+                    h = torch.relu(h)
+            logits = h
+        if self.use_dense:
+            logits = logits + self.dec_dense(h0).view(z.shape[0], 3, self.height, self.width)
+        return torch.sigmoid(logits)
+
+    def forward(
+        self, image: torch.Tensor, mask: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mu, logsig = self.encode(image, mask)
+        eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype)
+        return self.decode(mu + eps * logsig.exp()), mu, logsig
+
+
+def vae_loss(
+    model: MaskedConvVAE, image: torch.Tensor, mask: torch.Tensor, generator: torch.Generator | None = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-batch mean of KL(q(z|x) || N(0, I)) + sum_i m_i ||(y_i - x_i) / sigma||^2; returns (loss, kl, rec)."""
+    y, mu, logsig = model(image, mask, generator)
+    m = mask.to(image.dtype).unsqueeze(1)
+    rec = (((y - image) * m / model.config.recon_sigma) ** 2).flatten(1).sum(1).mean()
+    kl = 0.5 * (mu.pow(2) + (2 * logsig).exp() - 1 - 2 * logsig).sum(1).mean()
+    return kl + rec, kl, rec
+
+
+ProgressFn = Callable[[int, int, dict[str, float]], None]
+
+
+@dataclass
+class TrainHistory:
+    epochs: list[int] = field(default_factory=list)
+    loss: list[float] = field(default_factory=list)
+    kl: list[float] = field(default_factory=list)
+    rec: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def seed_everything(seed: int) -> torch.Generator:
+    """Seed torch's global RNG (weight init) and return a generator for shuffling and noise."""
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    g = torch.Generator()
+    g.manual_seed(seed + 0x5EED)
+    return g
+
+
+def train_vae(
+    dataset: Any,
+    config: VAEConfig | None = None,
+    seed: int = 0,
+    progress: ProgressFn | None = None,
+    *,
+    on_epoch: Callable[[int, MaskedConvVAE], None] | None = None,
+) -> tuple[MaskedConvVAE, dict[str, Any]]:
+    """Fit the VAE on a collected ``Dataset`` (or any object with ``images`` uint8 (N,3,H,W) and
+    ``masks`` (N,H,W)). ``progress(epoch, epochs, {"loss": ...})`` is called after every epoch and
+    ``on_epoch(epoch, model)`` too (used for the reconstruction figure). Same seed, same weights."""
+    cfg = config or VAEConfig()
+    cfg.validate()
+    images = np.asarray(dataset.images)
+    masks = np.asarray(dataset.masks)
+    if images.ndim != 4 or images.shape[1] != 3 or masks.shape != (images.shape[0], *images.shape[2:]):
+        raise MtrlxError(f"VAE data must be images (N,3,H,W) and masks (N,H,W), got {images.shape} / {masks.shape}")
+    n = images.shape[0]
+    if n == 0:
+        raise MtrlxError("VAE data set is empty")
+    x_all = torch.from_numpy(images.astype(np.float32) / (255.0 if images.dtype == np.uint8 else 1.0))
+    m_all = torch.from_numpy(masks.astype(np.float32))
+    g = seed_everything(seed)
+    model = MaskedConvVAE(images.shape[2], images.shape[3], cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    hist = TrainHistory()
+    t0 = time.perf_counter()
+    bs = min(cfg.batch_size, n)
+    model.train()
+    for epoch in range(1, cfg.epochs + 1):
+        perm = torch.randperm(n, generator=g)
+        tot = [0.0, 0.0, 0.0]
+        for lo in range(0, n, bs):
+            idx = perm[lo:lo + bs]
+            loss, kl, rec = vae_loss(model, x_all[idx], m_all[idx], g)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            k = idx.numel()
+            tot[0] += float(loss.detach()) * k
+            tot[1] += float(kl.detach()) * k
+            tot[2] += float(rec.detach()) * k
+        vals = [t / n for t in tot]
+        if not all(math.isfinite(v) for v in vals):
+            raise MtrlxError(f"VAE training diverged at epoch {epoch} (loss {vals[0]}); lower --lr")
+        hist.epochs.append(epoch)
+        hist.loss.append(vals[0])
+        hist.kl.append(vals[1])
+        hist.rec.append(vals[2])
+        if progress is not None:
+            progress(epoch, cfg.epochs, {"loss": vals[0], "kl": vals[1], "rec": vals[2]})
+        if on_epoch is not None:
+            model.eval()
+            on_epoch(epoch, model)
+            model.train()
+    model.eval()
+    hist.seconds = time.perf_counter() - t0
+    return model, hist.to_dict()

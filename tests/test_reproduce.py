@@ -1,0 +1,339 @@
+"""reproduce: resume logic with injected fast fake steps, plus one real ``--quick`` run end to end."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import mtrlx.reproduce as rp
+from mtrlx.errors import MtrlxError
+from mtrlx.io_utils import atomic_path, atomic_write_text
+from mtrlx.reproduce import ReproduceConfig, Task, reproduce
+
+CALLS: Counter[str] = Counter()
+
+
+class Boom(Exception):
+    pass
+
+
+def _key(task: Task) -> str:
+    return task.label()
+
+
+def fake_collect(task: Task, cfg: ReproduceConfig) -> dict[str, Any]:
+    CALLS[_key(task)] += 1
+    atomic_write_text(task.output, f"dataset {task.world} {task.seed} {task.config['episodes']}\n")
+    return {}
+
+
+def fake_train(task: Task, cfg: ReproduceConfig) -> dict[str, Any]:
+    CALLS[_key(task)] += 1
+    # The output depends on the inputs' content, like a real trainer's.
+    digest = hashlib.sha256(b"".join(Path(p).read_bytes() for p in task.inputs)).hexdigest()
+    atomic_write_text(task.output, f"{task.step} {json.dumps(dict(task.config), sort_keys=True)} {digest}\n")
+    return {}
+
+
+FAIL_ON: dict[str, Any] = {}
+
+
+def fake_evaluate(task: Task, cfg: ReproduceConfig) -> dict[str, Any]:
+    CALLS[_key(task)] += 1
+    n = int(task.config["episodes"])
+    rng = np.random.default_rng([int(task.seed or 0), len(str(task.agent))])
+    outcome = rng.choice(["success", "failure", "timeout"], n)
+    fr = np.where(outcome == "success", 1.0, np.where(outcome == "failure", -1.0, 0.0))
+    df = pd.DataFrame({
+        "world": task.world, "agent": task.agent, "seed": task.seed, "episode": np.arange(n),
+        "variant": rng.integers(0, 2, n), "variant_name": "A", "steps": rng.integers(10, 200, n),
+        "outcome": outcome, "final_reward": fr, "return": fr - 0.2,
+    })
+    with atomic_path(task.output) as tmp:
+        # Half a file, then (maybe) an interruption: the atomic write must leave nothing behind.
+        tmp.write_text(df.iloc[: n // 2].to_csv(index=False))
+        if FAIL_ON.get("label") == _key(task) and FAIL_ON.get("left", 0) > 0:
+            FAIL_ON["left"] -= 1
+            raise FAIL_ON["exc"]
+        tmp.write_text(df.to_csv(index=False))
+    return {}
+
+
+def fake_figures(task: Task, cfg: ReproduceConfig) -> dict[str, Any]:
+    CALLS[_key(task)] += 1
+    with atomic_path(task.output) as tmp:
+        tmp.write_bytes(b"\x89PNG fake")
+    return {}
+
+
+FAKES = {"collect": fake_collect, "train-vae": fake_train, "train-rbm": fake_train, "evaluate": fake_evaluate,
+         "figures": fake_figures}
+AGENTS = ("random", "strl", "mtrl0", "bayes")
+
+
+@pytest.fixture(autouse=True)
+def _reset() -> None:
+    CALLS.clear()
+    FAIL_ON.clear()
+
+
+def cfg(tmp_path: Path, **kw: Any) -> ReproduceConfig:
+    base: dict[str, Any] = dict(worlds=("bw-e", "bw-h"), agents=AGENTS, seeds=2, episodes=12,
+                                runs=tmp_path / "runs", results=tmp_path / "results")
+    base.update(kw)
+    return ReproduceConfig(**base)
+
+
+def n_tasks(c: ReproduceConfig) -> int:
+    chains, finals = rp.plan(c)
+    return sum(map(len, chains)) + len(finals)
+
+
+def statuses(records: list[dict[str, Any]]) -> Counter[str]:
+    return Counter(r["status"] for r in records)
+
+
+def done_labels(records: list[dict[str, Any]]) -> set[str]:
+    out = set()
+    for r in records:
+        if r["status"] == "done":
+            parts = [r["step"], r["world"]] + ([f"seed {r['seed']}"] if r["seed"] is not None else []) + \
+                ([r["agent"]] if r["agent"] else [])
+            out.add(" ".join(parts))
+    return out
+
+
+def test_plan_shape(tmp_path: Path) -> None:
+    c = cfg(tmp_path)
+    chains, finals = rp.plan(c)
+    assert len(chains) == 2 * 2  # worlds x seeds
+    assert [t.step for t in chains[0]] == ["collect", "train-vae", "train-rbm"] + ["evaluate"] * len(AGENTS)
+    assert [t.step for t in finals] == ["figures", "figures", "report"]
+    ev = {t.agent: t for t in chains[0] if t.step == "evaluate"}
+    assert ev["mtrl0"].inputs and not ev["random"].inputs  # only model agents depend on training
+    # Seeds are seed .. seed + seeds - 1, and every agent of a chain shares its seed.
+    c2 = cfg(tmp_path, seed=10, seeds=3)
+    assert sorted({t.seed for ch in rp.plan(c2)[0] for t in ch}) == [10, 11, 12]
+
+
+def test_run_then_rerun_skips_everything(tmp_path: Path) -> None:
+    c = cfg(tmp_path)
+    recs = reproduce(c, progress=None, steps=FAKES)
+    total = n_tasks(c)
+    assert statuses(recs) == {"done": total}
+    assert all(v == 1 for v in CALLS.values())
+    res = tmp_path / "results"
+    for name in ("REPORT.md", "summary.csv", "table_reward.csv", "table_length.csv", "timings.csv",
+                 "provenance.json"):
+        assert (res / name).exists(), name
+    report_bytes = (res / "REPORT.md").read_bytes()
+    CALLS.clear()
+    recs = reproduce(c, progress=None, steps=FAKES)
+    assert statuses(recs) == {"skipped": total}
+    assert not CALLS
+    assert (res / "REPORT.md").read_bytes() == report_bytes
+    rows = list(csv.DictReader((res / "timings.csv").open()))
+    assert len(rows) == total + 1 and rows[-1]["step"] == "total"
+    assert {r["status"] for r in rows[:-1]} == {"skipped"}
+    # a skipped step still shows what it cost when it was done
+    assert all(float(r["original_seconds"]) >= 0 for r in rows[:-1])
+    prov = json.loads((res / "provenance.json").read_text())
+    assert prov["seeds"] == [0, 1] and prov["config"]["agents"] == list(AGENTS)
+    assert "git_commit" in prov["software"] and set(prov["world_digests"]) == {"bw-e", "bw-h"}
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt(), Boom("disk on fire")])
+def test_interrupt_loses_nothing_and_redoes_nothing(tmp_path: Path, exc: BaseException) -> None:
+    c = cfg(tmp_path)
+    victim = "evaluate bw-h seed 0 mtrl0"
+    FAIL_ON.update(label=victim, left=1, exc=exc)
+    with pytest.raises(type(exc)):
+        reproduce(c, progress=None, steps=FAKES)
+    out = rp.episodes_csv_path(c.results, "bw-h", "mtrl0", 0)
+    assert not out.exists() and not rp.stamp_path(out).exists()  # nothing half-written
+    assert not list(tmp_path.rglob("*.tmp"))
+    finished_before = {k for k, v in CALLS.items() if k != victim}
+    # timings.csv of the interrupted run lists what finished
+    rows = list(csv.DictReader((c.results / "timings.csv").open()))
+    assert rows[-1]["status"].startswith("interrupted") and len(rows) - 1 == len(finished_before)
+    CALLS.clear()
+    recs = reproduce(c, progress=None, steps=FAKES)
+    # The rerun does exactly what was left: the victim and everything after it; nothing twice.
+    assert CALLS[victim] == 1
+    assert not (set(CALLS) & finished_before)
+    assert all(v == 1 for v in CALLS.values())
+    assert len(CALLS) + len(finished_before) == n_tasks(c) - 1  # the report step is not a fake
+    assert statuses(recs)["done"] == len(CALLS) + 1
+    assert len(pd.read_csv(out)) == c.episodes
+
+
+def _changed(tmp_path: Path, **kw: Any) -> set[str]:
+    reproduce(cfg(tmp_path), progress=None, steps=FAKES)
+    CALLS.clear()
+    recs = reproduce(cfg(tmp_path, **kw), progress=None, steps=FAKES)
+    assert done_labels(recs) - {"report all"} == set(CALLS)
+    return set(CALLS)
+
+
+def test_changed_vae_config_redoes_training_and_model_agents_only(tmp_path: Path) -> None:
+    redone = _changed(tmp_path, vae_epochs=7)
+    expect = {f"{s} {w} seed {k}" for s in ("train-vae", "train-rbm") for w in ("bw-e", "bw-h") for k in (0, 1)}
+    expect |= {f"evaluate {w} seed {k} mtrl0" for w in ("bw-e", "bw-h") for k in (0, 1)}
+    assert redone == expect
+
+
+def test_changed_episodes_redoes_evaluation_only(tmp_path: Path) -> None:
+    redone = _changed(tmp_path, episodes=13)
+    assert redone == {f"evaluate {w} seed {k} {a}" for w in ("bw-e", "bw-h") for k in (0, 1) for a in AGENTS}
+
+
+def test_changed_agent_options_redo_that_agent_only(tmp_path: Path) -> None:
+    redone = _changed(tmp_path, agent_options={"strl": {"epsilon": 0.2}})
+    assert redone == {f"evaluate {w} seed {k} strl" for w in ("bw-e", "bw-h") for k in (0, 1)}
+
+
+def test_more_seeds_and_fewer_agents(tmp_path: Path) -> None:
+    redone = _changed(tmp_path, seeds=3)
+    assert {lab.split(" seed ")[1][0] for lab in redone} == {"2"}
+    CALLS.clear()
+    recs = reproduce(cfg(tmp_path, seeds=3, agents=("random", "bayes")), progress=None, steps=FAKES)
+    assert not CALLS  # a subset of what exists: nothing to do, and no training when no agent needs it
+    assert {r["step"] for r in recs} == {"evaluate", "figures", "report"}
+    # the report covers exactly this config's files, not the older ones in the same folder
+    summary = pd.read_csv(tmp_path / "results" / "summary.csv")
+    assert set(summary["agent"]) == {"random", "bayes"} and set(summary["seeds"]) == {3}
+
+
+def test_force_and_exact_posterior(tmp_path: Path) -> None:
+    reproduce(cfg(tmp_path), progress=None, steps=FAKES)
+    CALLS.clear()
+    reproduce(cfg(tmp_path, force=("train-vae",)), progress=None, steps=FAKES)
+    # forced training reproduces the same bytes (the fakes are deterministic): downstream stays
+    assert {k.split(" ")[0] for k in CALLS} == {"train-vae"} and len(CALLS) == 4
+    with pytest.raises(MtrlxError, match="unknown step"):
+        reproduce(cfg(tmp_path, force=("trian",)), progress=None, steps=FAKES)
+    # a model agent on the exact posterior needs no training
+    c = cfg(tmp_path, agents=("mtrl0",), agent_options={"mtrl0": {"posterior": "exact"}})
+    assert {t.step for ch in rp.plan(c)[0] for t in ch} == {"evaluate"}
+
+
+def test_tampered_output_is_redone_and_downstream_follows_content(tmp_path: Path) -> None:
+    c = cfg(tmp_path, worlds=("bw-e",), seeds=1)
+    reproduce(c, progress=None, steps=FAKES)
+    ds = c.runs / "bw-e" / "dataset_seed0.npz"
+    original = ds.read_text()
+    # Same content rewritten by the step: only that step reruns (downstream identity unchanged).
+    ds.write_text("garbage\n")
+    CALLS.clear()
+    reproduce(c, progress=None, steps=FAKES)
+    assert set(CALLS) == {"collect bw-e seed 0"} and ds.read_text() == original
+    # A removed stamp (e.g. killed between output and stamp) reruns that step alone, too.
+    rp.stamp_path(c.runs / "bw-e" / "vae_seed0.pt").unlink()
+    CALLS.clear()
+    reproduce(c, progress=None, steps=FAKES)
+    assert set(CALLS) == {"train-vae bw-e seed 0"}
+
+
+def test_world_change_redoes_its_world(tmp_path: Path) -> None:
+    import shutil
+
+    wdir = tmp_path / "mine"
+    shutil.copytree(Path(__file__).resolve().parent.parent / "worlds" / "bw-e", wdir)
+    c = cfg(tmp_path, worlds=(str(wdir),), seeds=1, agents=("random",), figures=False)
+    reproduce(c, progress=None, steps=FAKES)
+    assert set(CALLS) == {"evaluate mine seed 0 random"}
+    CALLS.clear()
+    reproduce(c, progress=None, steps=FAKES)
+    assert not CALLS
+    f = sorted(wdir.glob("*.txt"))[0]
+    lines = f.read_text().splitlines()
+    lines[10] = "#" + lines[10][1:]  # a wall: the episodes change
+    f.write_text("\n".join(lines) + "\n")
+    reproduce(c, progress=None, steps=FAKES)
+    assert set(CALLS) == {"evaluate mine seed 0 random"}
+
+
+def test_rich_progress_and_validation(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    c = cfg(tmp_path, worlds=("bw-h",), seeds=1, agents=("random",))
+    events: list[dict[str, Any]] = []
+    reproduce(c, progress=events.append, steps=FAKES)
+    assert [e["status"] for e in events[:2]] == ["start", "done"] and events[1]["seconds"] >= 0
+    reproduce(c, progress="rich", steps=FAKES)
+    err = capsys.readouterr().err
+    assert "evaluate" in err and "skipped" in err and "bw-h" in err
+    for bad in (dict(seeds=0), dict(episodes=0), dict(workers=0), dict(agents=("random", "random"))):
+        with pytest.raises(MtrlxError):
+            reproduce(cfg(tmp_path, **bad), progress=None, steps=FAKES)
+
+
+def test_parallel_workers_through_joblib(tmp_path: Path) -> None:
+    import sys
+
+    try:
+        import cloudpickle  # what joblib's loky backend uses (joblib >= 1.5)
+    except ImportError:  # pragma: no cover - older joblib vendors it
+        from joblib.externals import cloudpickle  # type: ignore[no-redef]
+
+    # Workers cannot import this test module by name; ship its fakes by value.
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        c = cfg(tmp_path, seeds=2, workers=2, agents=("random", "mtrl0"))
+        events: list[dict[str, Any]] = []
+        recs = reproduce(c, progress=events.append, steps=FAKES)
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    assert statuses(recs) == {"done": n_tasks(c)}
+    assert len({r["pid"] for r in recs if r["step"] == "evaluate"}) >= 1
+    assert sum(e["status"] == "done" for e in events) == n_tasks(c)  # worker events reached the parent
+    recs = reproduce(c, progress=None, steps=FAKES)
+    assert statuses(recs) == {"skipped": n_tasks(c)}
+
+
+def test_cli_reproduce_with_fake_steps(tmp_path: Path, runner: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    from mtrlx.cli import app
+
+    for k, fn in FAKES.items():
+        monkeypatch.setitem(rp.STEPS, k, fn)
+    args = ["reproduce", "--worlds", "bw-e", "--agents", "random,mtrl0", "--seeds", "1", "--episodes", "5",
+            "--runs", str(tmp_path / "r"), "--results", str(tmp_path / "res"), "--seed", "3"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "res" / "episodes" / "bw-e__mtrl0__seed3.csv").exists()
+    res = runner.invoke(app, args[:-2] + ["--seed", "x"])
+    assert res.exit_code != 0
+    res = runner.invoke(app, ["reproduce", "--worlds", "nope", "--results", str(tmp_path / "res")])
+    assert res.exit_code == 2 and "nope" in res.output
+
+
+def _real_modules_available() -> bool:
+    import importlib
+
+    try:
+        for m in ("mtrlx.evaluate", "mtrlx.models.vae", "mtrlx.models.rbm", "mtrlx.models.checkpoint",
+                  "mtrlx.agents.mtrl"):
+            importlib.import_module(m)
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(not _real_modules_available(), reason="models / agents / evaluate not built yet")
+def test_quick_end_to_end(tmp_path: Path) -> None:
+    c = ReproduceConfig.quick_preset(runs=tmp_path / "runs", results=tmp_path / "results", episodes=8)
+    recs = reproduce(c, progress=None)
+    assert statuses(recs) == {"done": n_tasks(c)}
+    res = tmp_path / "results"
+    summary = pd.read_csv(res / "summary.csv")
+    assert set(summary["world"]) == {"bw-e", "bw-h"} and set(summary["agent"]) == set(rp.DEFAULT_AGENTS)
+    assert (res / "figures" / "bw-e_variants.png").exists()
+    assert "bw-e_variants.png" in (res / "REPORT.md").read_text()
+    recs = reproduce(c, progress=None)
+    assert statuses(recs) == {"skipped": n_tasks(c)}
