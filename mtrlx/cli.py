@@ -181,6 +181,81 @@ def collect_cmd(
 
 
 # ============================================================================ models (train-vae, train-rbm)
+
+
+def _epoch_progress(prog: Any, task: Any, key: str) -> Callable[[int, int, dict[str, float]], None]:
+    def cb(done: int, total: int, vals: dict[str, float]) -> None:
+        prog.update(task, completed=done, total=total, status=f"{key} {vals.get(key, float('nan')):.3f}")
+
+    return cb
+
+
+@app.command("train-vae")
+@friendly
+def train_vae_cmd(
+    world: str = typer.Option("bw-h", "--world", "-w", help="World name or folder."),
+    seed: int = SEED_OPT,
+    runs: Path = RUNS_OPT,
+    epochs: int | None = typer.Option(None, "--epochs", help="Training epochs (default: VAEConfig.epochs)."),
+    lr: float | None = typer.Option(None, "--lr", help="Adam learning rate."),
+    batch_size: int | None = typer.Option(None, "--batch-size", help="Minibatch size."),
+    latent_dim: int | None = typer.Option(None, "--latent-dim", help="Latent dimension."),
+    recon_sigma: float | None = typer.Option(None, "--recon-sigma", help="Reconstruction sigma."),
+) -> None:
+    """Train the masked VAE on RUNS/<world>/dataset_seed<k>.npz; writes vae_seed<k>.pt/.json."""
+    from dataclasses import replace
+
+    from .models.train import train_vae_for
+    from .models.vae import VAEConfig
+    from .registry import get_world
+
+    w = get_world(world)
+    over = {k: v for k, v in dict(epochs=epochs, lr=lr, batch_size=batch_size, latent_dim=latent_dim,
+                                  recon_sigma=recon_sigma).items() if v is not None}
+    cfg = replace(VAEConfig(), **over)
+    cfg.validate()
+    with progress_bar() as prog:
+        task = prog.add_task(f"train-vae {w.name} seed {seed}", total=cfg.epochs, status="")
+        _, hist, path = train_vae_for(runs, w, seed, cfg, _epoch_progress(prog, task, "loss"))
+    console.print(f"wrote {path}: final loss {hist['loss'][-1]:.2f} in {hist['seconds']:.1f}s")
+
+
+@app.command("train-rbm")
+@friendly
+def train_rbm_cmd(
+    world: str = typer.Option("bw-h", "--world", "-w", help="World name or folder."),
+    seed: int = SEED_OPT,
+    runs: Path = RUNS_OPT,
+    epochs: int | None = typer.Option(None, "--epochs", help="CD epochs per restart (default: RBMConfig.epochs)."),
+    lr: float | None = typer.Option(None, "--lr", help="CD learning rate."),
+    sigma: float | None = typer.Option(None, "--sigma", help="Fixed visible sigma."),
+    n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units (default: ceil(log2(variants)))."),
+    k: int | None = typer.Option(None, "--cd-k", help="Gibbs steps of CD-k."),
+    restarts: int | None = typer.Option(None, "--restarts", help="Independent fits; the best likelihood is kept."),
+) -> None:
+    """Fit the RBM to the VAE's codes of the dataset; writes rbm_seed<k>.pt/.json."""
+    from dataclasses import replace
+
+    from .models.rbm import RBMConfig
+    from .models.train import train_rbm_for
+    from .registry import get_world
+
+    w = get_world(world)
+    over = {kk: v for kk, v in dict(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k,
+                                    restarts=restarts).items() if v is not None}
+    cfg = replace(RBMConfig(), **over)
+    cfg.validate()
+    with progress_bar() as prog:
+        task = prog.add_task(f"train-rbm {w.name} seed {seed}", total=cfg.epochs * cfg.restarts, status="")
+        _, hist, path = train_rbm_for(runs, w, seed, cfg, _epoch_progress(prog, task, "loglik"))
+    cal = hist["calibration"]
+    console.print(
+        f"wrote {path}: log-likelihood {hist['log_likelihood'][-1]:.3f} (restart {hist['best_restart']}), "
+        f"{cal['informative']} informative / {cal['uninformative']} uninformative codes, "
+        f"state frequencies {[round(f, 3) for f in cal['state_frequencies']]}, {hist['seconds']:.1f}s"
+    )
+
+
 # ============================================================================ evaluate / render
 
 

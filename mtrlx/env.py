@@ -206,7 +206,9 @@ class BatchedGridEnv:
         """Seen map ``(B, 3, H, W)`` float32 (unseen 0), mask ``(B, H, W)`` int8, position ``(B, 2)``."""
         if self.copy_obs:  # a caller may keep an observation while the env moves on
             return {"image": self._image.copy(), "mask": self.seen.astype(np.int8), "position": self.pos.copy()}
-        views = {"image": self._image.view(), "mask": self.seen.view(np.int8), "position": self.pos.view()}
+        views: dict[str, np.ndarray] = {
+            "image": self._image.view(), "mask": self.seen.view(np.int8), "position": self.pos.view()
+        }
         for v in views.values():
             v.flags.writeable = False  # a caller's write must not corrupt the episodes
         return views

@@ -23,28 +23,30 @@ def draw_world_terminal(cells: np.ndarray) -> str:
 
 
 def world_figure(world: World, variants: Sequence[int], path: Path, *, scale: int = 16) -> None:
-    """Upscaled PNG of the given variants side by side with a grid, like the paper's world figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Upscaled PNG of the given variants side by side: ``scale`` pixels per cell, thin grid lines,
+    a 2-cell gap between variants (white marks the start, as in the paper's world figure)."""
+    from PIL import Image
 
     from .io_utils import atomic_path
 
-    n = len(variants)
+    if scale < 1:
+        raise ValueError("scale must be >= 1")
     H, W = world.shape
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), squeeze=False)
-    for ax, v in zip(axes[0], variants):
-        ax.imshow(PALETTE[world.variants[v]], interpolation="nearest")
-        ax.set_xticks(np.arange(-0.5, W, 1), minor=True)
-        ax.set_yticks(np.arange(-0.5, H, 1), minor=True)
-        ax.grid(which="minor", color=(0.25, 0.25, 0.25), linewidth=0.3)
-        ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
-        ax.set_title(f"{world.name}: {world.variant_names[v]}", fontsize=9)
-    fig.tight_layout()
+    panels = []
+    for v in variants:
+        img = np.repeat(np.repeat(PALETTE[world.variants[v]], scale, axis=0), scale, axis=1)
+        if scale >= 4:  # grid lines only where a cell is big enough to keep its colour readable
+            img[::scale, :, :] = 64
+            img[:, ::scale, :] = 64
+        panels.append(img)
+    gap = np.full((H * scale, 2 * scale, 3), 255, dtype=np.uint8)
+    parts: list[np.ndarray] = []
+    for i, pnl in enumerate(panels):
+        if i:
+            parts.append(gap)
+        parts.append(pnl)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=max(72, scale * 6))
-    plt.close(fig)
+        Image.fromarray(np.concatenate(parts, axis=1), mode="RGB").save(tmp, format="PNG")
 
 
 __all__ = ["CHARS", "draw_world_terminal", "world_figure"]

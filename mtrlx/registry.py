@@ -164,7 +164,14 @@ def _register_folder_worlds() -> None:
             if sub.is_dir() and sub.name not in worlds._items and any(
                 p.suffix.lower() in (".txt", ".png") for p in sub.iterdir()
             ):
-                worlds.add(sub.name, (lambda p=sub: p))
+                worlds.add(sub.name, _folder_factory(sub))
+
+
+def _folder_factory(folder: Path) -> Callable[[], Path]:
+    def factory() -> Path:
+        return folder
+
+    return factory
 
 
 _register_folder_worlds()

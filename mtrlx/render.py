@@ -242,7 +242,7 @@ def episode_frames(trace: EpisodeTrace, *, scale: int = 8) -> list[np.ndarray]:
             panels.append(_upscale(np.clip(mean, 0, 255).astype(np.uint8), scale))
         if trace.bonus is not None and T > 0:
             panels.append(_upscale(_viridis(trace.bonus[k], bmax), scale))
-        body = np.concatenate([p for pair in zip(panels, [gap] * len(panels)) for p in pair][:-1], axis=1)
+        body = np.concatenate([p for pair in zip(panels, [gap] * len(panels), strict=True) for p in pair][:-1], axis=1)
         head = np.full((14, body.shape[1], 3), 255, dtype=np.uint8)
         frame = Image.fromarray(np.concatenate([head, body], axis=0))
         labels = ["seen", "samples' mean", "bonus"][: len(panels)]
@@ -291,12 +291,49 @@ def render_episode(
     return {**trace.summary(), "out": str(out)}
 
 
+def make_figures(
+    out_dir: Path = Path("results/figures"),
+    *,
+    runs: Path = Path("runs"),
+    seed: int = 0,
+    episode: int = 0,
+    alpha: float | None = None,
+    worlds: Sequence[str] = ("bw-e", "bw-h"),
+    path_world: str = "bw-h",
+    gif_agents: Sequence[str] = ("mtrl-alpha", "mtrl-info"),
+) -> list[Path]:
+    """The paper's figures from the trained models of ``runs`` (seed ``seed``).
+
+    ``bonus_<world>.png`` (the Jacobian bonus at the start observation, mtrl-alpha's alpha),
+    ``path_<world>_mtrl0.png`` / ``path_<world>_mtrl-alpha.png`` (the same episode for both agents),
+    ``episode_<world>_<agent>.gif``. Returns the paths written.
+    """
+    from .agents.mtrl import MTRLAlphaAgent, load_sampler
+    from .registry import get_world
+
+    a = float(MTRLAlphaAgent.defaults["alpha"] if alpha is None else alpha)
+    out_dir = Path(out_dir)
+    written: list[Path] = []
+    for name in worlds:
+        w = get_world(name)
+        b = bonus_map(w, load_sampler(w, runs, seed, "model"), a)
+        written.append(bonus_figure([(w, b)], out_dir / f"bonus_{w.name}.png", alpha=a))
+    for agent in ("mtrl0", "mtrl-alpha"):
+        t = run_episode(path_world, agent, seed=seed, episode=episode, runs=runs)
+        written.append(path_figure(t, out_dir / f"path_{t.world.name}_{agent}.png"))
+    for agent in gif_agents:
+        t = run_episode(path_world, agent, seed=seed, episode=episode, runs=runs)
+        written.append(episode_gif(t, out_dir / f"episode_{t.world.name}_{agent}.gif"))
+    return written
+
+
 __all__ = [
     "EpisodeTrace",
     "bonus_figure",
     "bonus_map",
     "episode_frames",
     "episode_gif",
+    "make_figures",
     "map_picture",
     "path_figure",
     "render_episode",

@@ -413,6 +413,43 @@ def _model_configs(config: ReproduceConfig) -> tuple[dict[str, Any], dict[str, A
     return vae, rbm
 
 
+#: Model figures: the Jacobian bonus at the start of every world; on ``PATH_WORLD`` the path of one
+#: episode for each of ``PATH_AGENTS`` and an animation for each of ``GIF_AGENTS`` (the paper's figures).
+PATH_WORLD = "bw-h"
+PATH_AGENTS = ("mtrl0", "mtrl-alpha")
+GIF_AGENTS = ("mtrl-alpha", "mtrl-info")
+
+
+def _figure_tasks(
+    config: ReproduceConfig, wname: str, w: str, digest: str, models: Mapping[str, bool], runs: Path, results: Path,
+) -> list[Task]:
+    """The figure steps of one world; model figures use the models of the first seed."""
+    figs = results / "figures"
+    k = config.seed
+    mods = (runs / w / f"rbm_seed{k}.pt", runs / w / f"vae_seed{k}.pt")
+    base = {"v": STEP_VERSIONS["figures"], "world": w, "world_digest": digest}
+    out = [Task("figures", w, None, None, figs / f"{w}_variants.png", {**base, "kind": "variants"}, source=wname)]
+    if any(models.values()):
+        out.append(Task("figures", w, k, None, figs / f"bonus_{w}.png",
+                        {**base, "kind": "bonus", "seed": k, "alpha": _alpha(config)}, mods, wname))
+    path_world = PATH_WORLD if PATH_WORLD in config.worlds else config.worlds[-1]
+    if wname == path_world:
+        for kind, agents in (("path", PATH_AGENTS), ("gif", GIF_AGENTS)):
+            for a in agents:
+                if a not in config.agents:
+                    continue
+                name = f"path_{w}_{a}.png" if kind == "path" else f"episode_{w}_{a}.gif"
+                out.append(Task("figures", w, k, a, figs / name, {
+                    **base, "kind": kind, "agent": a, "seed": k, "episode": 0,
+                    "options": dict(config.agent_options.get(a, {}))}, mods if models.get(a) else (), wname))
+    return out
+
+
+def _alpha(config: ReproduceConfig) -> float | None:
+    a = config.agent_options.get("mtrl-alpha", {}).get("alpha")
+    return None if a is None else float(a)
+
+
 def episodes_csv_path(results: Path, world: str, agent: str, seed: int) -> Path:
     return Path(results) / "episodes" / f"{world}__{agent}__seed{seed}.csv"
 
@@ -456,8 +493,7 @@ def plan(config: ReproduceConfig) -> tuple[list[list[Task]], list[Task]]:
                     (rbm, vae) if models[a] else (), wname))
             chains.append(chain)
         if config.figures:
-            finals.append(Task("figures", w, None, None, results / "figures" / f"{w}_variants.png", {
-                "v": STEP_VERSIONS["figures"], "world": w, "world_digest": digest, "kind": "variants"}, source=wname))
+            finals.extend(_figure_tasks(config, wname, w, digest, models, runs, results))
     fig_outputs = tuple(t.output for t in finals)
     finals.append(Task("report", "all", None, None, results / "REPORT.md", {
         "v": STEP_VERSIONS["report"], "files": [str(p) for p in eval_outputs]},
@@ -483,36 +519,29 @@ def step_collect(task: Task, config: ReproduceConfig) -> dict[str, Any]:
 
 
 def step_train_vae(task: Task, config: ReproduceConfig) -> dict[str, Any]:
-    from .collect import load_dataset
-    from .models import checkpoint
-    from .models.vae import VAEConfig, train_vae
+    from .models.train import train_vae_for
+    from .models.vae import VAEConfig
 
-    world = _world(task)
-    ds = load_dataset(task.inputs[0], world)
-    model, history = train_vae(ds, VAEConfig.from_dict(dict(task.config["vae"])), int(task.seed or 0))
-    checkpoint.save_vae(model, task.output)
-    h = history.to_dict() if hasattr(history, "to_dict") else dict(history)
-    return {"final": {k: v[-1] for k, v in h.items() if isinstance(v, list) and v}}
+    _, hist, out = train_vae_for(Path(config.runs), _world(task), int(task.seed or 0),
+                                 VAEConfig.from_dict(dict(task.config["vae"])))
+    _same_path(out, task)
+    return {"train_seconds": hist.get("seconds"), "final_loss": (hist.get("loss") or [None])[-1]}
 
 
 def step_train_rbm(task: Task, config: ReproduceConfig) -> dict[str, Any]:
-    from .collect import load_dataset
-    from .models import checkpoint
-    from .models.rbm import RBMConfig, train_rbm
+    from .models.rbm import RBMConfig
+    from .models.train import train_rbm_for
 
-    world = _world(task)
-    vae = checkpoint.load_vae(task.inputs[0])
-    ds = load_dataset(task.inputs[1], world)
-    import numpy as np
-    import torch
+    _, hist, out = train_rbm_for(Path(config.runs), _world(task), int(task.seed or 0),
+                                 RBMConfig.from_dict(dict(task.config["rbm"])))
+    _same_path(out, task)
+    return {"train_seconds": hist.get("seconds"), "calibration": hist.get("calibration")}
 
-    with torch.no_grad():
-        mu, _ = vae.encode(torch.from_numpy(ds.float_images()), torch.from_numpy(ds.masks.astype(np.float32)))
-    rcfg = RBMConfig.from_dict(dict(task.config["rbm"])) if hasattr(RBMConfig, "from_dict") \
-        else RBMConfig(**task.config["rbm"])
-    rbm, _ = train_rbm(mu.numpy(), rcfg, int(task.seed or 0))
-    checkpoint.save_rbm(rbm, task.output)
-    return {}
+
+def _same_path(out: Path, task: Task) -> None:
+    # The trainers name their own files; the plan must agree or the stamps would watch the wrong file.
+    if Path(out).resolve() != task.output.resolve():
+        raise MtrlxError(f"{out}: trainer wrote a different file than planned ({task.output})")
 
 
 def step_evaluate(task: Task, config: ReproduceConfig) -> dict[str, Any]:
@@ -527,11 +556,32 @@ def step_evaluate(task: Task, config: ReproduceConfig) -> dict[str, Any]:
 
 
 def step_figures(task: Task, config: ReproduceConfig) -> dict[str, Any]:
-    from .figures import world_figure
-
+    c = task.config
     w = _world(task)
-    world_figure(w, list(range(w.n_variants)), task.output)
-    return {}
+    kind = c.get("kind", "variants")
+    if kind == "variants":
+        from .figures import world_figure
+
+        world_figure(w, list(range(w.n_variants)), task.output)
+        return {}
+    from . import render
+
+    if kind == "bonus":
+        from .agents.mtrl import MTRLAlphaAgent, load_sampler
+
+        alpha = float(MTRLAlphaAgent.defaults["alpha"] if c.get("alpha") is None else c["alpha"])
+        b = render.bonus_map(w, load_sampler(w, Path(config.runs), int(c["seed"]), "model"), alpha)
+        render.bonus_figure([(w, b)], task.output, alpha=alpha)
+        return {"max_bonus": float(b.max())}
+    trace = render.run_episode(w, str(c["agent"]), seed=int(c["seed"]), episode=int(c["episode"]),
+                               runs=Path(config.runs), options=dict(c.get("options") or {}))
+    if kind == "path":
+        render.path_figure(trace, task.output)
+    elif kind == "gif":
+        render.episode_gif(trace, task.output)
+    else:
+        raise MtrlxError(f"unknown figure kind {kind!r}")
+    return dict(trace.summary())
 
 
 def step_report(task: Task, config: ReproduceConfig) -> dict[str, Any]:

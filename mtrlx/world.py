@@ -140,13 +140,14 @@ def rgb_to_cells(rgb: np.ndarray) -> np.ndarray:
 def parse_ascii(text: str | bytes, source: str) -> np.ndarray:
     """Parse one ASCII variant into an ``(H, W)`` int8 code array, or raise WorldError."""
     if isinstance(text, bytes):
+        raw_bytes = text
         try:
-            text = text.decode("utf-8")
+            text = raw_bytes.decode("utf-8")
         except UnicodeDecodeError as e:
             # Say where, as line:column like the other text faults (column in bytes of that line).
-            line = text.count(b"\n", 0, e.start) + 1
-            col = e.start - (text.rfind(b"\n", 0, e.start) + 1) + 1
-            raise WorldError(f"{source}:{line}:{col}: not UTF-8 text (byte 0x{text[e.start]:02x})") from None
+            lno = raw_bytes.count(b"\n", 0, e.start) + 1
+            col = e.start - (raw_bytes.rfind(b"\n", 0, e.start) + 1) + 1
+            raise WorldError(f"{source}:{lno}:{col}: not UTF-8 text (byte 0x{raw_bytes[e.start]:02x})") from None
     # Split on "\n" only: str.splitlines() also breaks at \f, \x1c, \u2028 ..., which would shift
     # the reported line numbers away from what an editor shows; such characters are reported as
     # unknown cells at their line and column instead.
@@ -176,7 +177,7 @@ def parse_ascii(text: str | bytes, source: str) -> np.ndarray:
 
 def parse_png(path: Path) -> np.ndarray:
     """Parse a PNG variant (one RGB pixel per cell, exact palette colours)."""
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image
 
     try:
         with Image.open(path) as im:
@@ -191,7 +192,7 @@ def parse_png(path: Path) -> np.ndarray:
             arr = np.asarray(im.convert("RGB"), dtype=np.uint8)
     except WorldError:
         raise
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
+    except Exception as e:  # PIL raises many types (OSError, SyntaxError, EOFError, DecompressionBombError...)
         # PIL's messages repeat the file name; keep only what they add.
         detail = str(e).replace(f"'{path}'", "").replace(str(path), "").strip(" :")
         raise WorldError(f"{path}: not a readable PNG image ({type(e).__name__}{': ' + detail if detail else ''})") from None
@@ -352,21 +353,33 @@ def write_png(cells: np.ndarray, path: Path, *, scale: int = 1) -> None:
 
 
 def export_world(world: World, dest: Path, fmt: str = "png") -> list[Path]:
-    """Write every variant of ``world`` into ``dest`` as ``png`` or ``txt``; copies world.toml."""
+    """Write every variant of ``world`` into ``dest`` as ``png`` or ``txt``, plus its world.toml."""
+    import json
+
     from .io_utils import atomic_write_text
 
+    if fmt not in ("png", "txt", "ascii"):  # before creating anything
+        raise WorldError(f"unknown export format {fmt!r} (known: png, txt)")
     dest.mkdir(parents=True, exist_ok=True)
     out = []
     for v, stem in enumerate(world.variant_names):
         if fmt == "png":
             p = dest / f"{stem}.png"
             write_png(world.variants[v], p)
-        elif fmt in ("txt", "ascii"):
+        else:
             p = dest / f"{stem}.txt"
             atomic_write_text(p, world.to_ascii(v))
-        else:
-            raise WorldError(f"unknown export format {fmt!r} (known: png, txt)")
         out.append(p)
     if world.path is not None and (world.path / "world.toml").exists():
         atomic_write_text(dest / "world.toml", (world.path / "world.toml").read_text())
+    else:
+        # A world made in code (e.g. by a plugin) has no file to copy: write its settings, so that the
+        # export loads to the same world. json string/number syntax is valid TOML for these values.
+        lines = [
+            f"description = {json.dumps(world.description)}",
+            f"weights = [{', '.join(repr(float(w)) for w in world.weights)}]",
+            f"max_steps = {int(world.max_steps)}",
+            f"view_size = {int(world.view_size)}",
+        ]
+        atomic_write_text(dest / "world.toml", "\n".join(lines) + "\n")
     return out

@@ -25,25 +25,41 @@ def make_world(folder: Path, variants: dict[str, list[str]], view_size: int = 3)
 
 @pytest.fixture()
 def marker_world(tmp_path: Path):
-    """5 x 7, plus-shaped view: the marker below the start comes into view after one step south.
+    """5 x 9, plus-shaped view: the marker below the start comes into view after one step south.
 
-    Oracle: 2 + 3 = 5 steps to either goal. Bayes: 1 step south to read the marker, then 3 + 3 = 6
-    to the blue corner: 7. (Peeking at a goal first costs 4 + 1 or 4 + 7, mean 8 > 7.)
+    Oracle: 2 + 4 = 6 steps to either goal. Bayes: 1 step south to read the marker, then 3 + 4 = 7
+    to the blue corner: 8. Peeking at a goal instead (from (0, 7), 5 steps) costs 5 + 1 or 5 + 7,
+    mean 9 > 8.
     """
-    a = ["R.....B", ".......", "...S...", ".......", "...G..."]
-    b = ["B.....R", ".......", "...S...", ".......", "...Y..."]
+    a = ["R.......B", ".........", "....S....", ".........", "....G...."]
+    b = ["B.......R", ".........", "....S....", ".........", "....Y...."]
     return load_world(make_world(tmp_path / "marker", {"a": a, "b": b}))
 
 
 def test_bayes_and_oracle_exact_lengths_without_noise(marker_world) -> None:
     bayes = BayesAgent(marker_world, epsilon=0.0)
-    assert bayes.expected_steps() == pytest.approx(7.0)
+    assert bayes.expected_steps() == pytest.approx(8.0)
     df = evaluate(marker_world, "bayes", episodes=40, seed=3, batch_size=16, options={"epsilon": 0.0})
     assert set(df["outcome"]) == {"success"}
-    assert set(df["steps"]) == {7}
+    assert set(df["steps"]) == {8}
     assert set(df["variant"]) == {0, 1}
     df = evaluate(marker_world, "oracle", episodes=40, seed=3, batch_size=16, options={"epsilon": 0.0})
-    assert set(df["outcome"]) == {"success"} and set(df["steps"]) == {5}
+    assert set(df["outcome"]) == {"success"} and set(df["steps"]) == {6}
+
+
+def test_bayes_uses_the_world_weights(marker_world, tmp_path: Path) -> None:
+    """With p(a) = 0.9 it is cheaper to walk to a's blue corner and look: it is in view from (0, 7)
+    after 5 steps; 6 if right, else 5 + 7 back to the other corner: 0.9 * 6 + 0.1 * 12 = 6.6 < 8."""
+    folder = tmp_path / "skewed"
+    folder.mkdir()
+    for v in ("a", "b"):
+        (folder / f"{v}.txt").write_text((marker_world.path / f"{v}.txt").read_text())
+    (folder / "world.toml").write_text("view_size = 3\nweights = [0.9, 0.1]\n")
+    w = load_world(folder)
+    assert BayesAgent(w, epsilon=0.0).expected_steps() == pytest.approx(6.6)
+    df = evaluate(w, "bayes", episodes=60, seed=0, batch_size=60, options={"epsilon": 0.0})
+    assert (df["outcome"] == "success").all()
+    assert set(df.loc[df["variant"] == 0, "steps"]) == {6} and set(df.loc[df["variant"] == 1, "steps"]) == {12}
 
 
 def corridor_expected_steps(n: int, eps: float) -> float:
@@ -82,18 +98,31 @@ def test_bayes_floor_on_bw_h() -> None:
 
 
 def test_bayes_handles_walls_and_four_variants(tmp_path: Path) -> None:
-    # walls block the direct way; the plan must go round and still read the marker first
-    a = ["R.#.B", "..#..", ".....", "..S..", "..G.."]
-    b = ["B.#.R", "..#..", ".....", "..S..", "..Y.."]
+    # a wall row with a gap at each end: the way to either goal runs round it
+    a = ["R...B", ".###.", "..S..", ".....", "..G.."]
+    b = ["B...R", ".###.", "..S..", ".....", "..Y.."]
     w = load_world(make_world(tmp_path / "walls", {"a": a, "b": b}))
     df = evaluate(w, "bayes", episodes=20, seed=0, batch_size=20, options={"epsilon": 0.0})
-    # 1 south to read the marker, 1 back north, then (2, 2) -> row 0 via column 1 or 3: 1 + 2 + 3 = 6... exactly:
-    # from (4, 2) to the blue corner (0, 4) or (0, 0) avoiding the wall column: 4 rows + 2 cols = 6; total 7
-    assert set(df["outcome"]) == {"success"} and set(df["steps"]) == {7}
+    # 1 south to read the marker at (4, 2), then (3, 2) -> (0, 4) round the wall: 2 east + 3 north
+    assert set(df["outcome"]) == {"success"} and set(df["steps"]) == {6}
+    df = evaluate(w, "oracle", episodes=20, seed=0, batch_size=20, options={"epsilon": 0.0})
+    assert set(df["steps"]) == {4}  # (2, 2) -> (2, 4) -> (0, 4)
     quad = BayesAgent("quad", epsilon=0.0)
     assert len(quad.subsets) > 4
     df = evaluate("quad", "bayes", episodes=20, seed=0, batch_size=20)
     assert (df["outcome"] == "success").all()
+
+
+def test_bayes_learns_from_bumps_when_the_view_is_one_cell(tmp_path: Path) -> None:
+    # view 1: only the agent's own cell is seen, so a bump is the only news about the wall
+    w = load_world(make_world(tmp_path / "blind", {"a": ["R#S.B"], "b": ["B.S#R"]}, view_size=1))
+    bayes = BayesAgent(w, epsilon=0.0)
+    assert bayes.expected_steps() == pytest.approx(2.5)  # e.g. a: east, east (2); b: bump, west, west (3)
+    df = evaluate(w, "bayes", episodes=30, seed=0, batch_size=30, options={"epsilon": 0.0})
+    assert (df["outcome"] == "success").all()
+    # either side first (a tie): 2 steps if the wall is not that way, else a bump and 2 back. An
+    # agent ignoring the bump would keep bumping (same belief, same position) until the timeout.
+    assert set(df["steps"]) == {2, 3}
 
 
 @pytest.mark.parametrize("world", ["bw-h", "bw-e"])

@@ -30,12 +30,13 @@ def test_worlds_show_png(variants: list[str], scale: int, runner: CliRunner, tmp
     assert "a_green" in res.stdout and ("b_yellow" in res.stdout) == (not variants)
     assert out.exists() and not list(out.parent.glob("*.tmp"))
     n = 1 if variants else 2
-    dpi = max(72, scale * 6)  # figures.world_figure: 3.2 x 3.4 inches per variant at 6 dpi per --scale
     with Image.open(out) as im:
         assert im.format == "PNG"
-        w, h = im.size
-        assert abs(w - 3.2 * n * dpi) <= 1 and abs(h - 3.4 * dpi) <= 1
+        # scale pixels per cell, variants side by side with a 2-cell gap
+        assert im.size == ((28 * n + 2 * (n - 1)) * scale, 28 * scale)
         px = np.asarray(im.convert("RGB"))
+    # cell (7, 14) of bw-h is the start: white in the figure (interior pixel, off the grid lines)
+    assert (px[7 * scale + scale // 2, 14 * scale + scale // 2] == 255).all()
     # The figure shows the map's colours: some pure green (marker), red and blue (goals).
     for colour in ((0, 255, 0), (255, 0, 0), (0, 0, 255)):
         assert (px == colour).all(-1).any(), colour

@@ -350,3 +350,15 @@ def test_unequal_weights_frequencies(make_world: Callable[..., Path]) -> None:
     assert abs(frac - 0.75) < 4.5 * np.sqrt(0.75 * 0.25 / n)
     _, info = BatchedGridEnv(w, n).reset(seed=0)
     assert abs(info["variant"].mean() - 0.75) < 4.5 * np.sqrt(0.75 * 0.25 / n)
+
+
+# A one-row or one-column map has a position Box with low == high on that axis; gymnasium warns.
+@pytest.mark.filterwarnings("ignore:.*maximum and minimum values are equal")
+@pytest.mark.parametrize("text,toml", [(SMALL, ""), ("SB\n", "view_size = 1\n"), ("S\nB\n", "view_size = 7\n")])
+def test_check_env_any_size(text: str, toml: str, make_world: Callable[..., Path]) -> None:
+    # Non-square, tiny, a view wider than the map: the loader and the env accept any size.
+    files = {"v.txt": text, "world.toml": toml} if toml else {"v.txt": text}
+    w = load_world(make_world(files))
+    env = gym.make("mtrlx/World-v0", world=str(w.path), render_mode="rgb_array").unwrapped
+    check_env(env, skip_render_check=False)
+    _compare_batched(w, B=3, seed=0, T=30, rng=np.random.default_rng(2))

@@ -116,7 +116,11 @@ def test_plan_shape(tmp_path: Path) -> None:
     chains, finals = rp.plan(c)
     assert len(chains) == 2 * 2  # worlds x seeds
     assert [t.step for t in chains[0]] == ["collect", "train-vae", "train-rbm"] + ["evaluate"] * len(AGENTS)
-    assert [t.step for t in finals] == ["figures", "figures", "report"]
+    assert [t.output.name for t in finals] == [
+        "bw-e_variants.png", "bonus_bw-e.png", "bw-h_variants.png", "bonus_bw-h.png", "path_bw-h_mtrl0.png",
+        "REPORT.md"]
+    mtrl0 = next(t for t in chains[0] if t.agent == "mtrl0")
+    assert finals[1].inputs == mtrl0.inputs  # model figures use the first seed's models
     ev = {t.agent: t for t in chains[0] if t.step == "evaluate"}
     assert ev["mtrl0"].inputs and not ev["random"].inputs  # only model agents depend on training
     # Seeds are seed .. seed + seeds - 1, and every agent of a chain shares its seed.
@@ -187,6 +191,8 @@ def test_changed_vae_config_redoes_training_and_model_agents_only(tmp_path: Path
     redone = _changed(tmp_path, vae_epochs=7)
     expect = {f"{s} {w} seed {k}" for s in ("train-vae", "train-rbm") for w in ("bw-e", "bw-h") for k in (0, 1)}
     expect |= {f"evaluate {w} seed {k} mtrl0" for w in ("bw-e", "bw-h") for k in (0, 1)}
+    # and the model figures (drawn from the first seed's models)
+    expect |= {"figures bw-e seed 0", "figures bw-h seed 0", "figures bw-h seed 0 mtrl0"}
     assert redone == expect
 
 

@@ -196,6 +196,18 @@ def _png_of(text: str) -> bytes:
     return _png_bytes(PALETTE[codes])
 
 
+def _huge_png() -> bytes:
+    """Just a PNG header claiming 100000 x 100000 pixels: PIL refuses it as a decompression bomb."""
+    import struct
+    import zlib
+
+    def chunk(t: bytes, d: bytes) -> bytes:
+        return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xFFFFFFFF)
+
+    ihdr = struct.pack(">IIBBBBB", 100000, 100000, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IEND", b"")
+
+
 _ODD = PALETTE[np.array([[START, 0, BLUE]])].copy()
 _ODD[0, 1] = (1, 2, 3)
 _RGBA = np.concatenate([PALETTE[np.array([[START, 0, BLUE]])], np.full((1, 3, 1), 255, np.uint8)], axis=2)
@@ -222,6 +234,7 @@ BROKEN: dict[str, tuple[dict[str, str | bytes], str, tuple[str, ...]]] = {
     "only a toml": ({"world.toml": "max_steps = 3\n"}, "", ("no variant files",)),
     "greyscale png": ({"a.png": _png_bytes(np.zeros((2, 2)), "L")}, "a.png", ("mode L", "not RGB")),
     "random bytes png": ({"a.png": bytes(range(256)) * 3}, "a.png", ("not a readable PNG image",)),
+    "huge png header": ({"a.png": _huge_png()}, "a.png", ("not a readable PNG image", "DecompressionBomb")),
     "truncated png": ({"a.png": _png_of("S.B")[:40]}, "a.png", ("not a readable PNG image",)),
     "stem twice": ({"a.txt": OK, "a.png": _png_of("S.B")}, "a.txt", ("'a'", "both a.png and a.txt")),
     "toml unknown key": ({"a.txt": OK, "world.toml": "max_step = 3\n"}, "world.toml", ("unknown key 'max_step'",)),
@@ -320,13 +333,13 @@ def _load_or_world_error(files: dict[str, bytes]) -> None:
         assert (w.variants == BLUE).any(axis=(1, 2)).all()
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.binary(max_size=300), st.sampled_from(["a.txt", "a.png"]))
 def test_random_bytes_load_or_world_error(data: bytes, fname: str) -> None:
     _load_or_world_error({fname: data})
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.lists(st.text(alphabet=JUNK, min_size=0, max_size=8), min_size=0, max_size=6),
        st.lists(st.text(alphabet=CHARS, min_size=3, max_size=3), min_size=0, max_size=3))
 def test_random_grids_load_or_world_error(rows: list[str], rows2: list[str]) -> None:
@@ -352,7 +365,7 @@ def valid_worlds(draw: st.DrawFn) -> list[np.ndarray]:
     return out
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(valid_worlds())
 def test_valid_grids_round_trip_ascii_png(gs: list[np.ndarray]) -> None:
     with tempfile.TemporaryDirectory() as d:
@@ -374,3 +387,41 @@ def test_valid_grids_round_trip_ascii_png(gs: list[np.ndarray]) -> None:
 def test_junk_alphabet_is_printable_in_messages() -> None:
     # Guard for the property test above: every junk char has a one-line repr.
     assert all("\n" not in repr(ch) for ch in JUNK + string.printable)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(1, 5), st.integers(1, 5), st.data())
+def test_random_png_images_load_or_world_error(h: int, w: int, data: st.DataObject) -> None:
+    # Mostly palette colours (so that some images load), with the odd foreign colour.
+    colours = [tuple(int(v) for v in c) for c in PALETTE] + [(1, 2, 3), (128, 128, 127)]
+    px = data.draw(st.lists(st.sampled_from(colours), min_size=h * w, max_size=h * w))
+    img = np.array(px, dtype=np.uint8).reshape(h, w, 3)
+    mode = data.draw(st.sampled_from(["RGB", "RGBA", "P", "L"]))
+    im = Image.fromarray(img, mode="RGB")
+    im = im.convert(mode) if mode != "RGB" else im
+    buf = io.BytesIO()
+    im.save(buf, format="PNG")
+    _load_or_world_error({"a.png": buf.getvalue()})
+
+
+def test_mixed_txt_and_png_variants(make_world: Callable[..., Path]) -> None:
+    w = load_world(make_world({"a.txt": "S.B\n", "b.png": _png_of("SBR")}))
+    assert w.variant_names == ("a", "b")
+    np.testing.assert_array_equal(w.variants[1], [[START, BLUE, RED]])
+
+
+def test_export_of_world_made_in_code_keeps_settings(tmp_path: Path) -> None:
+    from mtrlx.world import World
+
+    base = load_world(WORLDS / "bw-h")
+    w = World(name="made", variants=base.variants.copy(), variant_names=base.variant_names,
+              weights=np.array([0.25, 0.75]), start=base.start, max_steps=50, view_size=3,
+              description='a "quoted" \\ world')
+    export_world(w, tmp_path / "out", "txt")
+    w2 = load_world(tmp_path / "out")
+    np.testing.assert_array_equal(w2.variants, w.variants)
+    np.testing.assert_allclose(w2.weights, w.weights)
+    assert (w2.max_steps, w2.view_size, w2.description) == (50, 3, 'a "quoted" \\ world')
+    with pytest.raises(WorldError, match="unknown export format"):
+        export_world(w, tmp_path / "never", "gif")
+    assert not (tmp_path / "never").exists()

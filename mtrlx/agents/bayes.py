@@ -145,8 +145,8 @@ class BayesAgent(PlanningAgent):
         if (nxt_idx < 0).any():  # pragma: no cover - enumeration is closed by construction
             raise AssertionError("belief enumeration is not closed")
         flat_idx = (nxt_idx * (H * W) + self.next_pos[None]).reshape(S, V, 4, H * W)
-        term = np.broadcast_to(self.is_term[None], (S, V, 4, H, W)).reshape(S, V, 4, H * W)
-        tcost = np.broadcast_to(self.term_cost[None], (S, V, 4, H, W)).reshape(S, V, 4, H * W)
+        term = self.is_term.reshape(1, V, 4, H * W)  # the same for every subset: broadcast, not copied
+        tcost = self.term_cost.reshape(1, V, 4, H * W)
         wn = wnorm[:, :, None, None]
         # Cells no member lets the agent stand on (goals, walls) are never a continuation of a
         # reachable state; pinning them at the cap keeps them from creeping up one per sweep.

@@ -23,7 +23,8 @@ Between those events the agent replans every ``persist`` steps as MTRL-0 does.
 
 from __future__ import annotations
 
-from typing import Any, Callable, ClassVar
+from collections.abc import Callable
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -75,6 +76,10 @@ class MTRLInfoAgent(MTRL0Agent):
         est = getattr(self.sampler, "map_estimate", None)
         if est is not None:
             m = est(obs["image"], obs["mask"])[:, None]
+        elif hasattr(self.sampler, "state_probs") and hasattr(self.sampler, "state_maps"):
+            # PosteriorSampler: the decoded map of the most probable hidden state.
+            best = self.sampler.state_probs(obs["image"], obs["mask"]).argmax(axis=1)
+            m = self.sampler.state_maps()[best][:, None]
         else:
             # A settled posterior draws the same hidden state whatever the uniforms are, so a fixed
             # generator gives its map without touching the episode's own random stream.

@@ -18,8 +18,9 @@ posterior over the world's own variant files: a diagnostic of "the same agent wi
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, ClassVar, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 

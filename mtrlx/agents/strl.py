@@ -15,7 +15,11 @@ How an unseen cell pays (option ``pseudo``), a choice the paper leaves open:
   can collect eps_n on every step inside unseen territory (V about eps_n / (1 - gamma), 6 at step 0),
   so the agent ignores a seen blue goal until eps_n has decayed below about (1 - gamma), ~17 steps.
 
-The two were measured side by side (benchmarks/README.md, "Agent throughput" / evaluation notes).
+Measured side by side (500 episodes, seed 0, epsilon 0.1, tau 3; `mtrlx evaluate --agent strl --world W
+[--option pseudo=reward]`): "terminal" gives mean final reward 0.214 / 0.218 and length 160 / 156 on
+BW-E / BW-H, against the paper's 0.21 / 0.23 and 184; "reward" gives 0.282 / 0.270 and 150 / 149
+(close to the throw-away prototype's 0.36 / 145 of SPEC 8). "terminal" is the default for matching
+the paper's rewards and for being the faithful model of a one-off payment.
 """
 
 from __future__ import annotations

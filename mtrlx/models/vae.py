@@ -50,7 +50,7 @@ class VAEConfig:
     downsample: str = "stride"  # "stride" (conv stride 2) or "pool" (conv stride 1 + 2x2 max-pool)
     hidden: int = 64
     dec_kernel: int = 5
-    decoder: str = "conv"  # "conv" (upsample + conv per level), "dense" (one linear map to every cell) or "hybrid" (sum of both)
+    decoder: str = "dense"  # "conv" (upsample + conv per level), "dense" (one linear map to every cell) or "hybrid" (sum of both)
     recon_sigma: float = 0.1
     out_bias: float = -4.0
     lr: float = 3e-3
@@ -136,7 +136,7 @@ class MaskedConvVAE(nn.Module):
             self.dec_fc2 = nn.Linear(cfg.hidden, flat)
             dec_out = list(reversed(cfg.enc_channels[:-1])) + [3]
             dec_in = list(reversed(cfg.enc_channels))
-            self.dec_convs = nn.ModuleList(nn.Conv2d(i, o, kd, padding=kd // 2) for i, o in zip(dec_in, dec_out))
+            self.dec_convs = nn.ModuleList(nn.Conv2d(i, o, kd, padding=kd // 2) for i, o in zip(dec_in, dec_out, strict=True))
         if self.use_dense:
             self.dec_dense = nn.Linear(cfg.hidden, 3 * self.height * self.width)
         with torch.no_grad():

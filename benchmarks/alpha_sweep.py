@@ -1,0 +1,89 @@
+"""Sweep mtrl-alpha's bonus scale alpha on the paper's worlds; pick the default.
+
+    python benchmarks/alpha_sweep.py --episodes 300 --seed 0          # writes results/sweep_alpha.{csv,md}
+
+Every row is one ``mtrlx.evaluate.evaluate`` run (all episodes in one batch) with the trained
+models of ``--runs`` (seed ``--seed``); ``alpha = 0`` is MTRL-0 as the reference. The choice rule,
+stated before looking: the alpha with the highest mean success over the worlds, ties (within 0.005)
+broken by the shortest mean length over the worlds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import torch
+
+from mtrlx.evaluate import evaluate, summarize
+from mtrlx.io_utils import atomic_write_text, provenance
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--worlds", default="bw-h,bw-e")
+    ap.add_argument("--alphas", default="0.03,0.1,0.3,1.0")
+    ap.add_argument("--episodes", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--runs", type=Path, default=Path("runs"))
+    ap.add_argument("--option", "-o", action="append", default=[], help="extra agent option KEY=VALUE")
+    ap.add_argument("--out", type=Path, default=Path("results/sweep_alpha"))
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    extra: dict[str, object] = {}
+    for item in args.option:
+        k, _, v = item.partition("=")
+        extra[k] = float(v) if v.replace(".", "", 1).isdigit() else v
+    worlds = [w for w in args.worlds.split(",") if w]
+    alphas = [float(a) for a in args.alphas.split(",") if a]
+    rows = []
+    for w in worlds:
+        for a in [0.0, *alphas]:
+            agent, opts = ("mtrl0", {}) if a == 0 else ("mtrl-alpha", {"alpha": a, **extra})
+            t0 = time.perf_counter()
+            df = evaluate(w, agent, episodes=args.episodes, seed=args.seed, runs=args.runs,
+                          batch_size=args.episodes, options=opts)
+            s = summarize(df).iloc[0].to_dict()
+            s.update(alpha=a, seconds=round(time.perf_counter() - t0, 1))
+            rows.append(s)
+            print(f"{w} {agent} alpha={a:g}: success {s['success']:.3f} length {s['length']:.2f} "
+                  f"± {s['length_ci95']:.2f} ({s['seconds']} s)", flush=True)
+    table = pd.DataFrame(rows)[["world", "agent", "alpha", "episodes", "success", "failure", "timeout", "reward",
+                                "length", "length_ci95", "return", "seconds"]]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(args.out.with_suffix(".csv"), table.to_csv(index=False, float_format="%.4g", lineterminator="\n"))
+    sweep = table[table.alpha > 0].groupby("alpha").agg(success=("success", "mean"), length=("length", "mean"))
+    best_success = sweep["success"].max()
+    best = float(sweep[sweep["success"] >= best_success - 0.005]["length"].idxmin())
+    cmd = "python benchmarks/alpha_sweep.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    md = [
+        "# mtrl-alpha: alpha sweep",
+        "",
+        f"Command: `{cmd.strip()}` (models: `{args.runs}/<world>/*_seed{args.seed}.pt`; "
+        f"{args.episodes} episodes per row, seed {args.seed}; alpha 0 = mtrl0).",
+        "",
+        "| world | alpha | success | failure | timeout | mean length (95% CI) | return |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in table.to_dict("records"):
+        md.append(f"| {r['world']} | {r['alpha']:g} | {r['success']:.3f} | {r['failure']:.3f} | {r['timeout']:.3f} | "
+                  f"{r['length']:.2f} ± {r['length_ci95']:.2f} | {r['return']:.3f} |")
+    md += [
+        "",
+        "Rule (fixed before the sweep): highest mean success over the worlds, ties within 0.005 broken by",
+        f"the shortest mean length over the worlds. **Chosen: alpha = {best:g}.**",
+        "",
+        f"Provenance: {provenance()}",
+        "",
+    ]
+    atomic_write_text(args.out.with_suffix(".md"), "\n".join(md))
+    print(f"chosen alpha = {best:g}; wrote {args.out.with_suffix('.csv')} and {args.out.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

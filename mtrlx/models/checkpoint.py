@@ -1,0 +1,121 @@
+"""Checkpoints: a ``state_dict`` (``.pt``, loaded with ``weights_only=True``) plus a JSON beside it
+holding the config, the training curve, the SHA-256 of the ``.pt`` and ``io_utils.provenance()``.
+
+Paths: ``runs/<world>/vae_seed<k>.pt`` (+ ``.json``) and ``runs/<world>/rbm_seed<k>.pt`` (+ ``.json``).
+Every fault (missing, truncated, edited, or made for another world or VAE) is a one-line DataError.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ..errors import DataError
+from ..io_utils import atomic_path, atomic_write_json, provenance
+from .rbm import GaussianBernoulliRBM, RBMConfig
+from .vae import MaskedConvVAE, VAEConfig
+
+FORMAT_VERSION = 1
+
+
+def vae_path(runs: Path, world: str, seed: int) -> Path:
+    return Path(runs) / world / f"vae_seed{seed}.pt"
+
+
+def rbm_path(runs: Path, world: str, seed: int) -> Path:
+    return Path(runs) / world / f"rbm_seed{seed}.pt"
+
+
+def json_path(pt: Path) -> Path:
+    return Path(pt).with_suffix(".json")
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _save(module: torch.nn.Module, path: Path, meta: dict[str, Any]) -> None:
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        torch.save(module.state_dict(), tmp)
+    meta = dict(meta, format_version=FORMAT_VERSION, sha256=sha256(path), provenance=provenance())
+    atomic_write_json(json_path(path), meta)
+
+
+def _read(path: Path, kind: str, make_cmd: str) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    path = Path(path)
+    jp = json_path(path)
+    if not path.exists() or not jp.exists():
+        missing = path if not path.exists() else jp
+        raise DataError(f"{missing}: {kind} checkpoint not found (make it with `{make_cmd}`)")
+    try:
+        meta = json.loads(jp.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        raise DataError(f"{jp}: unreadable or truncated {kind} metadata (remake it with `{make_cmd}`)") from None
+    if not isinstance(meta, dict) or meta.get("kind") != kind or meta.get("format_version") != FORMAT_VERSION:
+        raise DataError(f"{jp}: not an mtrlx {kind} checkpoint of format {FORMAT_VERSION} (remake it with `{make_cmd}`)")
+    if meta.get("sha256") != sha256(path):
+        raise DataError(f"{path}: checksum differs from {jp.name}: truncated or replaced (remake it with `{make_cmd}`)")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise DataError(f"{path}: unreadable {kind} checkpoint ({type(e).__name__})") from None
+    if not isinstance(state, dict):
+        raise DataError(f"{path}: not a state_dict")
+    return meta, state
+
+
+def save_vae(model: MaskedConvVAE, path: Path, *, history: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
+    meta = {
+        "kind": "vae", "config": model.config.to_dict(), "height": model.height, "width": model.width,
+        "history": history, **(extra or {}),
+    }
+    _save(model, path, meta)
+
+
+def load_vae(
+    path: Path, *, shape: tuple[int, int] | None = None, make_cmd: str = "mtrlx train-vae"
+) -> tuple[MaskedConvVAE, dict[str, Any]]:
+    meta, state = _read(path, "vae", make_cmd)
+    try:
+        cfg = VAEConfig.from_dict(meta["config"])
+        model = MaskedConvVAE(int(meta["height"]), int(meta["width"]), cfg)
+        model.load_state_dict(state, strict=True)
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise DataError(f"{path}: weights do not match the config in {json_path(path).name} ({type(e).__name__})") from None
+    if shape is not None and (model.height, model.width) != tuple(shape):
+        raise DataError(
+            f"{path}: VAE is for {model.height}x{model.width} maps but the world is {shape[0]}x{shape[1]} "
+            f"(remake it with `{make_cmd}`)"
+        )
+    model.eval()
+    return model, meta
+
+
+def save_rbm(
+    rbm: GaussianBernoulliRBM, path: Path, *, config: RBMConfig, history: dict[str, Any],
+    extra: dict[str, Any] | None = None,
+) -> None:
+    meta = {
+        "kind": "rbm", "config": config.to_dict(), "n_visible": rbm.n_visible, "n_hidden": rbm.n_hidden,
+        "sigma": rbm.sigma, "history": history, **(extra or {}),
+    }
+    _save(rbm, path, meta)
+
+
+def load_rbm(path: Path, *, make_cmd: str = "mtrlx train-rbm") -> tuple[GaussianBernoulliRBM, dict[str, Any]]:
+    meta, state = _read(path, "rbm", make_cmd)
+    try:
+        rbm = GaussianBernoulliRBM(int(meta["n_visible"]), int(meta["n_hidden"]), float(meta["sigma"]))
+        rbm.load_state_dict(state, strict=True)
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise DataError(f"{path}: weights do not match the config in {json_path(path).name} ({type(e).__name__})") from None
+    return rbm, meta

@@ -1,0 +1,280 @@
+"""Gaussian-Bernoulli RBM on the VAE's latent means (SPEC section 3), trained by contrastive divergence.
+
+Energy ``E(v, h) = ||v - b||^2 / (2 sigma^2) - c.h - v.W h / sigma^2`` with a fixed visible sigma.
+Completing the square shows the model is exactly a mixture of ``2^n_hidden`` Gaussians
+``N(b + W h, sigma^2 I)`` with weights ``pi_h ~ exp(c.h + (||b + W h||^2 - ||b||^2) / (2 sigma^2))``,
+so for the few hidden units used here the likelihood, the prior over hidden states and the
+conditionals are all exact and cheap: ``p(h_j = 1 | v) = sigmoid(c_j + W_j.v / sigma^2)`` and the
+mean of ``p(v | h)`` is ``b + W h`` (the "MAP z" of Algorithm 1).
+
+Training is CD-k with minibatches (64 by default), as in the paper; because a CD fit can land in a
+poor local optimum (SPEC 8: "its means land off the true codes"), ``restarts`` independent fits
+are run from different initialisations and the one with the best exact log-likelihood is kept.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..errors import MtrlxError
+
+
+def default_hidden(n_variants: int) -> int:
+    """Enough binary hidden units for one mixture component per variant: ceil(log2(V)), at least 1."""
+    return max(1, math.ceil(math.log2(max(2, n_variants))))
+
+
+@dataclass
+class RBMConfig:
+    """RBM hyperparameters.
+
+    ``sigma`` 0.3: SPEC 8 found sigma >= 1 merges both hidden states onto one map and 0.1
+    collapsed for some seeds. ``n_hidden`` None means ``default_hidden(world.n_variants)``.
+    """
+
+    n_hidden: int | None = None
+    sigma: float = 0.3
+    lr: float = 0.05
+    momentum: float = 0.9
+    epochs: int = 60
+    batch_size: int = 64
+    k: int = 1
+    restarts: int = 4
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RBMConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise MtrlxError(f"unknown RBM config key {unknown[0]!r}")
+        return cls(**d)
+
+    def validate(self) -> None:
+        if self.n_hidden is not None and not 1 <= self.n_hidden <= 16:
+            raise MtrlxError(f"RBM n_hidden must be in 1..16, got {self.n_hidden}")
+        if self.sigma <= 0 or self.lr <= 0 or self.batch_size < 1 or self.k < 1 or self.restarts < 1:
+            raise MtrlxError("RBM sigma, lr, batch_size, k and restarts must be positive")
+        if self.epochs < 0 or not 0 <= self.momentum < 1:
+            raise MtrlxError("RBM epochs must be >= 0 and momentum in [0, 1)")
+
+
+def hidden_states(n_hidden: int) -> np.ndarray:
+    """All ``2^n`` binary hidden states ``(2^n, n)``; row ``i`` is the binary expansion of ``i``
+    (unit 0 = least significant bit)."""
+    return np.array(list(itertools.product((0, 1), repeat=n_hidden)), dtype=np.float64)[:, ::-1].copy()
+
+
+class GaussianBernoulliRBM(nn.Module):
+    """Parameters as buffers (trained by CD, not autograd), so ``state_dict`` round-trips them."""
+
+    W: torch.Tensor
+    b: torch.Tensor
+    c: torch.Tensor
+
+    def __init__(self, n_visible: int, n_hidden: int, sigma: float = 0.3) -> None:
+        super().__init__()
+        self.n_visible, self.n_hidden, self.sigma = int(n_visible), int(n_hidden), float(sigma)
+        self.register_buffer("W", torch.zeros(n_visible, n_hidden, dtype=torch.float64))
+        self.register_buffer("b", torch.zeros(n_visible, dtype=torch.float64))
+        self.register_buffer("c", torch.zeros(n_hidden, dtype=torch.float64))
+        # Prior over the 2^n hidden states used by the sampler's "decoder" posterior: the state
+        # frequencies of the informative training codes (set by ``set_state_prior``); uniform until then.
+        n_states = 2**n_hidden
+        self.register_buffer("log_prior", torch.full((n_states,), -math.log(n_states), dtype=torch.float64))
+
+    # numpy views of the parameters
+    def params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.W.numpy(), self.b.numpy(), self.c.numpy()
+
+    def set_params(self, W: np.ndarray, b: np.ndarray, c: np.ndarray) -> None:
+        self.W.copy_(torch.from_numpy(np.asarray(W, dtype=np.float64)))
+        self.b.copy_(torch.from_numpy(np.asarray(b, dtype=np.float64)))
+        self.c.copy_(torch.from_numpy(np.asarray(c, dtype=np.float64)))
+
+    def set_state_prior(self, codes: np.ndarray, smoothing: float = 1e-3) -> np.ndarray:
+        """Set ``log_prior`` to the frequencies with which ``codes`` fall in each hidden state
+        (most probable state under ``p(h | v)``), lightly smoothed; returns the frequencies."""
+        H = hidden_states(self.n_hidden)
+        p = self.hidden_probs(codes)  # (N, n)
+        logp = H @ np.log(p.T + 1e-300) + (1 - H) @ np.log(1 - p.T + 1e-300)  # (S, N)
+        counts = np.bincount(logp.argmax(0), minlength=H.shape[0]).astype(np.float64)
+        freq = (counts + smoothing) / (counts.sum() + smoothing * H.shape[0])
+        self.log_prior.copy_(torch.from_numpy(np.log(freq)))
+        return freq
+
+    def hidden_probs(self, v: np.ndarray) -> np.ndarray:
+        """``p(h_j = 1 | v)`` for ``v (B, D)`` -> ``(B, n_hidden)``."""
+        W, _, c = self.params()
+        return _sigmoid(c + np.asarray(v, dtype=np.float64) @ W / self.sigma**2)
+
+    def visible_mean(self, h: np.ndarray) -> np.ndarray:
+        """Mean of ``p(v | h)`` = ``b + W h`` for ``h (..., n_hidden)`` -> ``(..., D)``."""
+        W, b, _ = self.params()
+        return b + np.asarray(h, dtype=np.float64) @ W.T
+
+    def state_log_prior(self) -> np.ndarray:
+        """``log p(h)`` of every hidden state in ``hidden_states(n_hidden)`` order."""
+        W, b, c = self.params()
+        H = hidden_states(self.n_hidden)
+        m = b + H @ W.T
+        lp = H @ c + ((m**2).sum(1) - (b**2).sum()) / (2 * self.sigma**2)
+        return lp - _logsumexp(lp, axis=0)
+
+    def state_means(self) -> np.ndarray:
+        """``(2^n, D)`` mixture means ``b + W h`` in ``hidden_states`` order."""
+        return self.visible_mean(hidden_states(self.n_hidden))
+
+    def log_likelihood(self, v: np.ndarray) -> np.ndarray:
+        """Exact ``log p(v)`` per row (the model is a Gaussian mixture)."""
+        v = np.asarray(v, dtype=np.float64)
+        m = self.state_means()
+        d2 = ((v[:, None, :] - m[None]) ** 2).sum(-1)
+        D = v.shape[1]
+        comp = self.state_log_prior()[None] - d2 / (2 * self.sigma**2) - 0.5 * D * math.log(2 * math.pi * self.sigma**2)
+        return _logsumexp(comp, axis=1)
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def _logsumexp(x: np.ndarray, axis: int) -> np.ndarray:
+    m = np.max(x, axis=axis, keepdims=True)
+    return np.squeeze(m, axis=axis) + np.log(np.exp(x - m).sum(axis=axis))
+
+
+@dataclass
+class RBMHistory:
+    epochs: list[int] = field(default_factory=list)
+    log_likelihood: list[float] = field(default_factory=list)
+    restart_log_likelihood: list[float] = field(default_factory=list)
+    best_restart: int = 0
+    seconds: float = 0.0
+    snapshots: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+RBMProgressFn = Callable[[int, int, dict[str, float]], None]
+
+
+def _cd_fit(
+    codes: np.ndarray, n_hidden: int, cfg: RBMConfig, rng: np.random.Generator,
+    progress: Callable[[int, float], None] | None, snap: dict[int, Any] | None,
+) -> tuple[GaussianBernoulliRBM, list[float]]:
+    n, D = codes.shape
+    s2 = cfg.sigma**2
+    b = codes.mean(0)
+    std = codes.std(0).mean() + 1e-6
+    W = rng.normal(0.0, 0.5 * std, size=(D, n_hidden))
+    c = np.zeros(n_hidden)
+    vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
+    rbm = GaussianBernoulliRBM(D, n_hidden, cfg.sigma)
+    curve: list[float] = []
+    bs = min(cfg.batch_size, n)
+    for epoch in range(1, cfg.epochs + 1):
+        perm = rng.permutation(n)
+        for lo in range(0, n, bs):
+            v0 = codes[perm[lo:lo + bs]]
+            ph0 = _sigmoid(c + v0 @ W / s2)
+            h = (rng.random(ph0.shape) < ph0).astype(np.float64)
+            vk = v0
+            for _ in range(cfg.k):
+                vk = b + h @ W.T + cfg.sigma * rng.standard_normal(v0.shape)
+                phk = _sigmoid(c + vk @ W / s2)
+                h = (rng.random(phk.shape) < phk).astype(np.float64)
+            m = v0.shape[0]
+            # Gradients of the log-likelihood with the 1/sigma^2 factors folded into the step size
+            # (otherwise a small sigma makes the steps explode).
+            gW = (v0.T @ ph0 - vk.T @ phk) / m
+            gb = (v0 - vk).mean(0)
+            gc = (ph0 - phk).mean(0)
+            vW = cfg.momentum * vW + cfg.lr * gW
+            vb = cfg.momentum * vb + cfg.lr * gb
+            vc = cfg.momentum * vc + cfg.lr * gc
+            W, b, c = W + vW, b + vb, c + vc
+        rbm.set_params(W, b, c)
+        ll = float(rbm.log_likelihood(codes).mean())
+        curve.append(ll)
+        if progress is not None:
+            progress(epoch, ll)
+        if snap is not None:
+            snap[epoch] = {"W": W.tolist(), "b": b.tolist(), "c": c.tolist()}
+    rbm.set_params(W, b, c)
+    return rbm, curve
+
+
+def train_rbm(
+    codes: np.ndarray,
+    config: RBMConfig | None = None,
+    seed: int = 0,
+    progress: RBMProgressFn | None = None,
+    *,
+    n_variants: int = 2,
+    snapshot_epochs: tuple[int, ...] = (),
+) -> tuple[GaussianBernoulliRBM, dict[str, Any]]:
+    """Fit the RBM to latent codes ``(N, D)`` by CD-k with ``restarts`` initialisations; keep the fit
+    with the best exact mean log-likelihood. ``n_variants`` sets the default number of hidden units.
+    ``snapshot_epochs`` records the parameters of the kept restart at those epochs (for figures)."""
+    cfg = config or RBMConfig()
+    cfg.validate()
+    codes = np.asarray(codes, dtype=np.float64)
+    if codes.ndim != 2 or codes.shape[0] < 2 or not np.isfinite(codes).all():
+        raise MtrlxError(f"RBM needs at least 2 finite codes (N, D), got shape {codes.shape}")
+    n_hidden = cfg.n_hidden or default_hidden(n_variants)
+    t0 = time.perf_counter()
+    hist = RBMHistory()
+    best: tuple[float, GaussianBernoulliRBM, list[float], dict[int, Any]] | None = None
+    root = np.random.SeedSequence(seed)
+    total = cfg.epochs * cfg.restarts
+    for r, child in enumerate(root.spawn(cfg.restarts)):
+        rng = np.random.default_rng(child)
+        snaps: dict[int, Any] = {}
+
+        def prog(epoch: int, ll: float, r: int = r) -> None:
+            if progress is not None:
+                progress(r * cfg.epochs + epoch, total, {"loglik": ll, "restart": float(r)})
+
+        rbm, curve = _cd_fit(codes, n_hidden, cfg, rng, prog, snaps if snapshot_epochs else None)
+        ll = curve[-1] if curve else float(rbm.log_likelihood(codes).mean())
+        hist.restart_log_likelihood.append(ll)
+        if best is None or ll > best[0]:
+            best = (ll, rbm, curve, snaps)
+            hist.best_restart = r
+    assert best is not None
+    _, rbm, curve, snaps = best
+    hist.epochs = list(range(1, len(curve) + 1))
+    hist.log_likelihood = curve
+    hist.snapshots = {str(e): snaps[e] for e in snapshot_epochs if e in snaps}
+    hist.seconds = time.perf_counter() - t0
+    return rbm, hist.to_dict()
+
+
+def calibrate_hidden_bias(rbm: GaussianBernoulliRBM, z_uninformed: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Shift the hidden biases so that ``p(h_j = 1 | z_uninformed) = target_j`` exactly; returns the shift.
+
+    The code of a map that shows nothing decisive carries no evidence, so Bayes says its posterior
+    over variants must be the prior. An uncalibrated RBM gives it whatever side of the decision
+    boundary that code happens to fall on (SPEC 8: 24%-83% over seeds). Only ``c`` moves; the
+    means ``b + W h`` (and so the decoded maps) stay where the data put them.
+    """
+    W, b, c = rbm.params()
+    t = np.clip(np.asarray(target, dtype=np.float64), 1e-6, 1 - 1e-6)
+    want = np.log(t / (1 - t))
+    have = c + np.asarray(z_uninformed, dtype=np.float64) @ W / rbm.sigma**2
+    shift = want - have
+    rbm.set_params(W, b, c + shift)
+    return shift

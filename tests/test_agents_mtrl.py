@@ -1,0 +1,226 @@
+"""The model agents (mtrl0, mtrl-alpha, mtrl-info) and their exploration signals.
+
+Most tests use the exact test sampler (:class:`ExactPosteriorSampler`) on a tiny two-variant world, so
+they need no training; one trains a small VAE + RBM on BW-H data and checks where its Jacobian bonus
+is largest.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mtrlx import planning as P
+from mtrlx.agents.bonus import (
+    ExactPosteriorSampler,
+    bonus_mdp,
+    jacobian_bonus,
+    maps_to_cells,
+    overlay_seen,
+    sample_disagreement,
+    view_bonus,
+    view_dilate,
+)
+from mtrlx.agents.info import MTRLInfoAgent, is_settled
+from mtrlx.agents.mtrl import MTRL0Agent, MTRLAlphaAgent
+from mtrlx.env import BatchedGridEnv
+from mtrlx.errors import MtrlxError
+from mtrlx.evaluate import evaluate, write_csv
+from mtrlx.registry import agents
+from mtrlx.world import CHARS, World, load_world, rgb_to_cells
+
+# A BW-H in miniature: the marker (row 0) and the goals (row 8) are both out of the start window.
+TINY_A = "..GG...\n.......\n.......\n.......\n...S...\n.......\n.......\n.......\nR.....B\n"
+TINY_B = TINY_A.replace("G", "Y").replace("R.....B", "B.....R")
+MODEL_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info")
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> World:
+    d = tmp_path_factory.mktemp("tiny")
+    (d / "a_green.txt").write_text(TINY_A)
+    (d / "b_yellow.txt").write_text(TINY_B)
+    return load_world(d, name="tiny")
+
+
+def play(agent: object, world: World, episodes: int, seed: int = 0) -> BatchedGridEnv:
+    env = BatchedGridEnv(world, episodes)
+    obs, info = env.reset(seed=seed)
+    agent.reset(episodes, np.random.default_rng(seed))  # type: ignore[attr-defined]
+    while not env.done.all():
+        obs, *_, info = env.step(agent.act(obs, info, ~env.done))  # type: ignore[attr-defined]
+    return env
+
+
+def grid(*rows: str) -> np.ndarray:
+    return np.array([[CHARS.index(ch) for ch in row] for row in rows], dtype=np.int8)
+
+
+# ----------------------------------------------------------------------------- signals on hand-made inputs
+
+
+def test_bonus_modes_max_add_unseen_all() -> None:
+    mdp = P.mdp_from_cells(grid("R.B#"))  # reward -1, 0, 1, 0(wall)
+    bonus = np.full((1, 4), 0.5, dtype=np.float32)
+    seen = np.array([[False, True, False, False]])
+    r = bonus_mdp(mdp, bonus, seen, mode="max", cells="unseen").reward
+    np.testing.assert_allclose(r, [[0.5, 0.0, 1.0, 0.0]])  # seen cell and wall unchanged, blue kept at 1
+    r = bonus_mdp(mdp, bonus, seen, mode="add", cells="unseen").reward
+    np.testing.assert_allclose(r, [[-0.5, 0.0, 1.5, 0.0]])
+    r = bonus_mdp(mdp, bonus, seen, mode="max", cells="all").reward
+    np.testing.assert_allclose(r, [[0.5, 0.5, 1.0, 0.0]])
+    r = bonus_mdp(mdp, bonus, seen, mode="add", cells="all").reward
+    np.testing.assert_allclose(r, [[-0.5, 0.5, 1.5, 0.0]])
+    shaped = bonus_mdp(mdp, bonus, seen)
+    np.testing.assert_array_equal(shaped.terminal, mdp.terminal)  # the bonus never changes terminals
+    with pytest.raises(MtrlxError, match="bonus mode"):
+        bonus_mdp(mdp, bonus, seen, mode="min")
+    with pytest.raises(MtrlxError, match="bonus cells"):
+        bonus_mdp(mdp, bonus, seen, cells="seen")
+
+
+def test_jacobian_bonus_is_bounded_tanh() -> None:
+    j = np.array([0.0, 0.5, 100.0])
+    b = jacobian_bonus(j, 0.3, eps=0.01)
+    np.testing.assert_allclose(b, 0.3 * np.tanh(0.01 + j), rtol=1e-6)
+    assert b.max() <= 0.3 and b.min() > 0
+
+
+def test_disagreement_dilation_and_overlay() -> None:
+    # 3 samples of a 1 x 5 map: cell 0 splits 2:1, cell 4 splits 1:1:1, the rest agree
+    codes = np.array([[[[3, 0, 0, 0, 5]], [[3, 0, 0, 0, 6]], [[4, 0, 0, 0, 7]]]])
+    d = sample_disagreement(codes)
+    np.testing.assert_allclose(d, [[[1 / 3, 0, 0, 0, 2 / 3]]], rtol=1e-6)
+    offs = np.array([[0, -1], [0, 0], [0, 1]])  # a 1 x 3 view
+    np.testing.assert_allclose(view_dilate(d, offs), [[[1 / 3, 1 / 3, 0, 2 / 3, 2 / 3]]], rtol=1e-6)
+    seen = np.array([[[False, False, False, False, True]]])  # cell 4 already seen: it pays nothing
+    np.testing.assert_allclose(view_bonus(d, seen, offs, 0.3), [[[0.1, 0.1, 0, 0, 0]]], rtol=1e-6, atol=1e-7)
+    samples = np.ones((1, 2, 3, 1, 5), dtype=np.float32)
+    img = np.zeros((1, 3, 1, 5), dtype=np.float32)
+    out = overlay_seen(samples, img, seen.astype(np.int8))
+    assert (out[..., 4] == 0).all() and (out[..., :4] == 1).all()
+
+
+def test_maps_to_cells_matches_world_nearest_colour() -> None:
+    x = np.random.default_rng(1).random((2, 3, 3, 5, 6)).astype(np.float32)
+    np.testing.assert_array_equal(maps_to_cells(x, chunk=7), rgb_to_cells(x))
+
+
+def test_is_settled() -> None:
+    p = np.array([[0.999, 0.001], [0.5, 0.5], [0.0, 1.0]])
+    np.testing.assert_array_equal(is_settled(p, 0.01), [True, False, True])
+    np.testing.assert_array_equal(is_settled(np.array([[0.97], [0.995]]), 0.02), [False, True])
+
+
+def test_exact_sampler_posterior(tiny: World) -> None:
+    s = ExactPosteriorSampler(tiny)
+    env = BatchedGridEnv(tiny, 2)
+    obs, _ = env.reset(seed=0, variants=[0, 1])
+    np.testing.assert_allclose(s.posterior(obs["image"], obs["mask"]), [[0.5, 0.5], [0.5, 0.5]])
+    for _ in range(2):  # two steps north show the marker row
+        obs, *_ = env.step(np.array([0, 0]))
+    np.testing.assert_allclose(s.posterior(obs["image"], obs["mask"]), [[1, 0], [0, 1]])
+    maps = s.sample(obs["image"], obs["mask"], 4, np.random.default_rng(0))
+    assert maps.shape == (2, 4, 3, 9, 7)
+    np.testing.assert_array_equal(rgb_to_cells(maps[1, 3]), tiny.cells(1))
+    assert s.jacobian_norm(obs["image"], obs["mask"])[0].sum() == tiny.distinguishing_mask().sum()
+
+
+# ----------------------------------------------------------------------------- agents with the exact sampler
+
+
+@pytest.mark.parametrize("name", MODEL_AGENTS)
+def test_agents_reach_the_goal_with_the_exact_sampler(tiny: World, name: str) -> None:
+    cls = agents.get(name)
+    agent = cls(tiny, sampler=ExactPosteriorSampler(tiny), epsilon=0.0)
+    env = play(agent, tiny, 40)
+    assert (env.final_reward == 1).all(), f"{name}: {env.final_reward}"
+    noisy = play(cls(tiny, sampler=ExactPosteriorSampler(tiny)), tiny, 40, seed=1)
+    assert (noisy.final_reward == 1).mean() >= 0.9
+
+
+def test_mtrl_info_looks_at_the_marker_first(tiny: World) -> None:
+    # Seeing the marker costs 2 steps north, guessing a goal wrong ~6 more: the signal must pull north.
+    # Many samples so that no episode's draw happens to be lopsided (10 samples can split 9:1).
+    agent = MTRLInfoAgent(tiny, sampler=ExactPosteriorSampler(tiny), epsilon=0.0, samples=64)
+    env = BatchedGridEnv(tiny, 20)
+    obs, info = env.reset(seed=3)
+    agent.reset(20, np.random.default_rng(3))
+    first = agent.act(obs, info, ~env.done)
+    assert (first == 0).all()  # north, towards the cells that show the marker
+    while not env.done.all():
+        obs, *_, info = env.step(agent.act(obs, info, ~env.done))
+    assert (env.final_reward == 1).all()
+    # with the variant known at once the agent never walks into red, so every path is the shortest
+    assert env.t.max() <= 2 + 2 + 4 + 3 + 2  # up 2, back 2, down 4, across 3, +slack for ties
+
+
+def test_mtrl_alpha_bonus_pulls_towards_decisive_cells(tiny: World) -> None:
+    s = ExactPosteriorSampler(tiny)
+    env = BatchedGridEnv(tiny, 1)
+    obs, info = env.reset(seed=0)
+    a = MTRLAlphaAgent(tiny, sampler=s, epsilon=0.0, alpha=1.0)
+    a.reset(1, np.random.default_rng(0))
+    q_alpha = P.q_at(a.plan(obs, info, np.array([0])), obs["position"])[0]
+    assert q_alpha.argmax() in (0, 1)  # north (marker) or south (goals): both decisive, never sideways
+    b = a.jacobian_bonus(obs)
+    np.testing.assert_allclose(b[0][tiny.distinguishing_mask()], np.tanh(1 + 1e-3), rtol=1e-5)
+
+
+def test_options_are_checked(tiny: World) -> None:
+    s = ExactPosteriorSampler(tiny)
+    with pytest.raises(MtrlxError, match="bonus_mode"):
+        MTRLAlphaAgent(tiny, sampler=s, bonus_mode="min")
+    with pytest.raises(MtrlxError, match="bonus_cells"):
+        MTRLAlphaAgent(tiny, sampler=s, bonus_cells="seen")
+    with pytest.raises(MtrlxError, match="samples"):
+        MTRL0Agent(tiny, sampler=s, samples=0)
+    with pytest.raises(MtrlxError, match="no option"):
+        MTRL0Agent(tiny, sampler=s, alpha=0.3)
+    opts = MTRLAlphaAgent(tiny, sampler=s).options()
+    assert opts["samples"] == 10 and opts["persist"] == 3 and opts["epsilon"] == 0.1
+    assert opts["bonus_mode"] == "max" and opts["bonus_cells"] == "unseen"
+
+
+def test_missing_model_is_a_one_line_error(tiny: World, tmp_path: Path) -> None:
+    pytest.importorskip("mtrlx.models.sampler")
+    with pytest.raises(MtrlxError) as e:
+        MTRL0Agent(tiny, runs=tmp_path)
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("name", sorted(["random", "oracle", "strl", "bayes", *MODEL_AGENTS]))
+def test_every_agent_finishes_a_short_batched_run(tiny: World, name: str) -> None:
+    opts = {"posterior": "exact"} if name in MODEL_AGENTS else {}
+    df = evaluate(tiny, name, episodes=12, seed=0, batch_size=5, options=opts)
+    assert len(df) == 12 and df["steps"].between(1, tiny.max_steps).all()
+
+
+@pytest.mark.parametrize("name", MODEL_AGENTS)
+def test_same_seed_same_csv(tiny: World, name: str, tmp_path: Path) -> None:
+    paths = []
+    for i in range(2):
+        df = evaluate(tiny, name, episodes=16, seed=4, batch_size=8, options={"posterior": "exact"})
+        paths.append(tmp_path / f"{i}.csv")
+        write_csv(df, paths[-1])
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    other = evaluate(tiny, name, episodes=16, seed=5, batch_size=8, options={"posterior": "exact"})
+    assert not other["steps"].equals(df["steps"]) or not other["variant"].equals(df["variant"])
+
+
+# ----------------------------------------------------------------------------- a trained model
+
+
+def test_jacobian_bonus_is_largest_on_the_marker_of_a_trained_bw_h_model(bw_h_sampler: object) -> None:
+    from mtrlx.registry import get_world
+    from mtrlx.render import bonus_map
+
+    w = get_world("bw-h")
+    b = bonus_map(w, bw_h_sampler, alpha=1.0)
+    marker = np.isin(w.variants[0], (5, 6)) | np.isin(w.variants[1], (5, 6))
+    others = ~w.distinguishing_mask()
+    assert b[marker].mean() > 2 * b[others].mean(), (b[marker].mean(), b[others].mean())
+    top = np.argsort(b.ravel())[::-1][: int(marker.sum())]
+    assert marker.ravel()[top].mean() >= 0.5  # most of the top cells are marker cells
