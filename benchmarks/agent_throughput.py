@@ -57,7 +57,7 @@ def bench_agents(world_name: str, runs: Path, quick: bool, repeats: int) -> tupl
             continue
         for B, episodes in ((1, 4 if quick else 20), (256, 64 if quick else 256)):
             dt, df = best_time(
-                lambda B=B, n=episodes, a=name: evaluate(w, a, episodes=n, seed=0, runs=runs, batch_size=B),
+                lambda B=B, n=episodes, a=name: evaluate(w, a, episodes=n, seed=0, runs=runs, batch_size=B),  # type: ignore[misc]
                 repeats,
             )
             rows.append((name, B, episodes, int(df["steps"].sum()) / dt, episodes / dt, float(df["steps"].mean())))
@@ -70,14 +70,24 @@ def bench_vi(n_maps: int, n_loop: int, repeats: int) -> list[tuple[str, int, flo
     cells = np.stack([w.cells(v) for v in range(w.n_variants)])[rng.integers(0, w.n_variants, n_maps)]
     cells[rng.random(cells.shape) < 0.05] = 2  # some walls so that bumps are exercised
     mdp = planning.mdp_from_cells(cells)
+    def numpy_vi(m: planning.MDP) -> np.ndarray:
+        return planning.value_iteration(*m, backend="numpy")
+
+    def torch_vi(m: planning.MDP) -> np.ndarray:
+        return planning.value_iteration(*m, backend="torch")
+
+    def loop_vi(m: planning.MDP) -> np.ndarray:
+        return planning.value_iteration_loop(*m)
+
+    cases: list[tuple[str, Callable[[planning.MDP], np.ndarray], int]] = [
+        ("value_iteration (numpy, blocked)", numpy_vi, n_maps),
+        ("value_iteration (torch)", torch_vi, n_maps),
+        ("per-map loop (numpy)", loop_vi, n_loop),
+    ]
     out = []
-    for label, fn, n in (
-        ("value_iteration (numpy, blocked)", lambda m: planning.value_iteration(*m, backend="numpy"), n_maps),
-        ("value_iteration (torch)", lambda m: planning.value_iteration(*m, backend="torch"), n_maps),
-        ("per-map loop (numpy)", lambda m: planning.value_iteration_loop(*m), n_loop),
-    ):
+    for label, fn, n in cases:
         sub = planning.MDP(*(x[:n] for x in mdp))
-        dt, _ = best_time(lambda fn=fn, sub=sub: fn(sub), repeats)
+        dt, _ = best_time(lambda fn=fn, sub=sub: fn(sub), repeats)  # type: ignore[misc]
         out.append((label, n, n * planning.ITERS / dt, dt))
     return out
 

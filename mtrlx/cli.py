@@ -372,7 +372,7 @@ def reproduce_cmd(
     episodes: int | None = typer.Option(None, "--episodes", "-n", help="Evaluation episodes per seed and agent; default 500."),
     worlds: list[str] | None = typer.Option(None, "--worlds", help="Worlds, comma-separated; default bw-e,bw-h."),
     agents: list[str] | None = typer.Option(None, "--agents", help="Agents, comma-separated; default all seven."),
-    quick: bool = typer.Option(False, "--quick", help="Smoke run (1 seed, 20 episodes, 3 VAE epochs) into runs/quick and results/quick."),
+    quick: bool = typer.Option(False, "--quick", help="Smoke run (1 seed, 10 episodes, 10 VAE epochs, ~1 min) into runs/quick and results/quick."),
     workers: int = typer.Option(1, "--workers", "-j", help="Parallel processes (joblib), one (world, seed) at a time each."),
     runs: Path | None = typer.Option(None, "--runs", help="Datasets and models (default ./runs; --quick: ./runs/quick)."),
     results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default ./results; --quick: ./results/quick)."),

@@ -2,7 +2,8 @@
 
 Everything works on a *batch of maps* at once: arrays of shape ``(..., H, W)`` with any leading shape,
 typically ``(B, K, H, W)`` (K sampled maps for each of B episodes) or ``(N, H, W)``. No Python loop
-runs over maps, samples or cells; only the value-iteration sweeps are a loop.
+runs over maps, samples or cells; only the value-iteration sweeps (and, in numpy, cache-sized blocks
+of maps) are loops.
 
 MDP semantics (SPEC sections 2 and 4, identical to :mod:`mtrlx.env`):
 
@@ -27,7 +28,8 @@ map's terminal flag: a non-terminal cell with a positive reward can be collected
 the planner's model, so VI values a pair of adjacent bonus cells at about ``B / (1 - gamma)``. With
 ``terminal=True`` every cell with a positive bonus becomes terminal ("reach the frontier"): its value
 is then exactly the bonus paid once, which is what an unseen cell really pays (once entered it is seen
-and its bonus is gone). STRL uses that form; see :mod:`mtrlx.agents.strl`.
+and its bonus is gone). STRL uses that form; see :mod:`mtrlx.agents.strl`. Note that ``max(R, B)`` on
+a red cell turns its -1 into B (it stays terminal): pass ``where=~terminal`` to leave goals intact.
 
 Aggregation over K samples (the paper's V-bar): ``aggregate_q`` averages the per-sample Q tables,
 ``Q-bar(s, a) = mean_k Q_k(s, a)``. This is "greedy on V-bar of the successor cells" where the value
@@ -365,15 +367,25 @@ def q_values(
 # ----------------------------------------------------------------------------- action selection
 
 
-def greedy(q: np.ndarray, rng: np.random.Generator, *, tol: float = 1e-6) -> np.ndarray:
-    """Argmax over the last axis of ``q (B, A)``, ties (within ``tol``) broken uniformly at random."""
+#: Relative tolerance of a tie: float32 sweeps along different paths can leave equal values a few
+#: ulps apart. Relative, not absolute, because late in an STRL episode the pseudo-reward eps_n has
+#: decayed to ~1e-8 and its differences still say which way the frontier is.
+TIE_RTOL = 1e-5
+TIE_ATOL = 1e-12
+
+
+def greedy(q: np.ndarray, rng: np.random.Generator, *, rtol: float = TIE_RTOL, atol: float = TIE_ATOL) -> np.ndarray:
+    """Argmax over the last axis of ``q (B, A)``; ties (``q >= best - rtol * |best| - atol``) broken
+    uniformly at random."""
     q = np.asarray(q, dtype=np.float64)
     u = rng.random(q.shape)
     best = q.max(axis=-1, keepdims=True)
-    return np.where(q >= best - tol, u, -1.0).argmax(axis=-1).astype(np.int64)
+    return np.where(q >= best - rtol * np.abs(best) - atol, u, -1.0).argmax(axis=-1).astype(np.int64)
 
 
-def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator, *, tol: float = 1e-6) -> np.ndarray:
+def epsilon_greedy(
+    q: np.ndarray, epsilon: float, rng: np.random.Generator, *, rtol: float = TIE_RTOL, atol: float = TIE_ATOL
+) -> np.ndarray:
     """``(B,)`` int64 actions: with prob. epsilon uniform over all 4 actions, else greedy on ``q (B, 4)``.
 
     Exactly three draws from ``rng`` per call (tie-break, explore flag, random action), independent of
@@ -384,7 +396,7 @@ def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator, *, t
         raise MtrlxError(f"epsilon_greedy expects q of shape (B, A), got {q.shape}")
     if not 0.0 <= epsilon <= 1.0:
         raise MtrlxError(f"epsilon must be in [0, 1], got {epsilon}")
-    a = greedy(q, rng, tol=tol)
+    a = greedy(q, rng, rtol=rtol, atol=atol)
     explore = rng.random(q.shape[0]) < epsilon
     rand = rng.integers(0, q.shape[1], size=q.shape[0])
     return np.where(explore, rand, a).astype(np.int64)

@@ -355,6 +355,32 @@ def _options_of(df: pd.DataFrame) -> dict[tuple[str, str], dict[str, str]]:
     return out
 
 
+def _setup_lines(provenance: dict[str, Any] | None) -> list[str]:
+    """A short "Setup" section from ``provenance.json``: what differs from the paper is stated here."""
+    if not provenance or not isinstance(provenance.get("step_configs"), dict):
+        return []
+    cfg = provenance.get("config") or {}
+    sc = provenance["step_configs"]
+    L = ["## Setup", ""]
+    if cfg:
+        L.append(f"- seeds {provenance.get('seeds')} (each an independent collect + train + evaluate); "
+                 f"{cfg.get('episodes')} evaluation episodes per seed and agent"
+                 + ("; **quick smoke run**, not a result" if cfg.get("quick") else "") + ".")
+    for key in sorted(sc):
+        c = sc[key]
+        if key.startswith("collect"):
+            L.append(f"- {key}: {c.get('episodes')} random episodes per seed (the paper: 400; SPEC 8: BW-E's "
+                     "left goal is almost never seen in 400, so BW-E collects more by default).")
+        elif key.startswith("train-vae") and isinstance(c.get("vae"), dict):
+            v = c["vae"]
+            L.append(f"- {key}: " + ", ".join(f"{k}={v[k]}" for k in sorted(v)) + ".")
+        elif key.startswith("train-rbm") and isinstance(c.get("rbm"), dict):
+            r = c["rbm"]
+            L.append(f"- {key}: " + ", ".join(f"{k}={r[k]}" for k in sorted(r)) + ".")
+    L.append("")
+    return L
+
+
 def render_markdown(
     summary: pd.DataFrame, df: pd.DataFrame, files: Sequence[Path], out_dir: Path,
     provenance: dict[str, Any] | None, *, bootstrap_seed: int,
@@ -374,6 +400,7 @@ def render_markdown(
               "intervals resample episodes (`episodes (1 seed)`), so they show episode noise only, not the "
               "variability between independently trained models."]
     L.append("")
+    L += _setup_lines(provenance)
 
     # The paper's two tables, ours beside the paper's number where it has one.
     for title, metric, nd, pidx in (("Table 1: average reward", "final_reward", 2, 0),

@@ -69,7 +69,8 @@ class ReproduceConfig:
         vae: other ``VAEConfig`` fields to override.
         rbm: ``RBMConfig`` fields to override.
         agent_options: per agent, options passed to its constructor (and recorded in its CSV).
-        batch_size: evaluation episodes stepped together (does not change results).
+        batch_size: evaluation episodes stepped together; ``None`` uses ``mtrlx evaluate``'s default,
+            so that both give the same CSV for the same seed (it regroups the agents' random draws).
         workers: parallel processes (joblib, loky backend), one (world, seed) chain at a time each.
         threads: torch threads per process; ``None`` uses ``cpu_count // workers`` in workers and
             leaves torch's default in a single-process run.
@@ -92,7 +93,7 @@ class ReproduceConfig:
     vae: dict[str, Any] = field(default_factory=dict)
     rbm: dict[str, Any] = field(default_factory=dict)
     agent_options: dict[str, dict[str, Any]] = field(default_factory=dict)
-    batch_size: int = 500
+    batch_size: int | None = None
     workers: int = 1
     threads: int | None = None
     runs: Path = Path("runs")
@@ -102,7 +103,7 @@ class ReproduceConfig:
     force: tuple[str, ...] = ()
 
     #: What ``--quick`` sets (before any option given explicitly): a smoke run of about a minute.
-    QUICK = {"seeds": 1, "episodes": 20, "collect_episodes": 200, "vae_epochs": 3, "rbm": {"epochs": 20}}
+    QUICK = {"seeds": 1, "episodes": 10, "collect_episodes": 300, "vae_epochs": 10, "rbm": {"epochs": 20}}
 
     @classmethod
     def quick_preset(cls, **overrides: Any) -> ReproduceConfig:
@@ -167,6 +168,8 @@ class Task:
             parts.append(f"seed {self.seed}")
         if self.agent:
             parts.append(self.agent)
+        if self.step == "figures":  # several figures can share world, seed and agent
+            parts.append(self.output.name)
         return " ".join(parts)
 
 
@@ -461,6 +464,12 @@ def plan(config: ReproduceConfig) -> tuple[list[list[Task]], list[Task]]:
     config.validate()
     runs, results = Path(config.runs), Path(config.results)
     vae_cfg, rbm_cfg = _model_configs(config)
+    if config.batch_size is None:
+        from .evaluate import DEFAULT_BATCH_SIZE
+
+        batch_size = DEFAULT_BATCH_SIZE
+    else:
+        batch_size = config.batch_size
     models = {a: needs_models(a, config.agent_options.get(a)) for a in config.agents}
     train = any(models.values())
     chains: list[list[Task]] = []
@@ -488,7 +497,7 @@ def plan(config: ReproduceConfig) -> tuple[list[list[Task]], list[Task]]:
                 eval_outputs.append(out)
                 chain.append(Task("evaluate", w, k, a, out, {
                     "v": STEP_VERSIONS["evaluate"], "world": w, "world_digest": digest, "agent": a, "seed": k,
-                    "episodes": config.episodes, "batch_size": config.batch_size,
+                    "episodes": config.episodes, "batch_size": batch_size,
                     "options": dict(config.agent_options.get(a, {}))},
                     (rbm, vae) if models[a] else (), wname))
             chains.append(chain)
@@ -627,7 +636,8 @@ class RichProgress:
     def __call__(self, ev: dict[str, Any]) -> None:
         with self._lock:
             seed = "" if ev.get("seed") is None else f"seed {ev['seed']}"
-            what = f"{ev['step']:<9} {ev['world']:<6} {seed:<7} {ev.get('agent') or '':<10}"
+            who = Path(ev["output"]).name if ev["step"] == "figures" else ev.get("agent") or ""
+            what = f"{ev['step']:<9} {ev['world']:<6} {seed:<7} {who:<10}"
             if ev["status"] == "start":
                 self.bar.update(self.task, now=what.strip())
                 return

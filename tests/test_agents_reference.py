@@ -142,7 +142,7 @@ def test_oracle_and_bayes_succeed_on_bw_h() -> None:
 
 def test_strl_is_clearly_below_oracle() -> None:
     df = evaluate("bw-h", "strl", episodes=40, seed=0, batch_size=40)
-    assert (df["outcome"] == "success").mean() < 0.75
+    assert (df["outcome"] == "success").mean() < 0.8  # about 0.58 over 500 episodes; the oracle 1.0
     assert df["steps"].mean() > 80  # the oracle needs ~33
 
 

@@ -106,7 +106,7 @@ def done_labels(records: list[dict[str, Any]]) -> set[str]:
     for r in records:
         if r["status"] == "done":
             parts = [r["step"], r["world"]] + ([f"seed {r['seed']}"] if r["seed"] is not None else []) + \
-                ([r["agent"]] if r["agent"] else [])
+                ([r["agent"]] if r["agent"] else []) + ([Path(r["output"]).name] if r["step"] == "figures" else [])
             out.add(" ".join(parts))
     return out
 
@@ -192,7 +192,8 @@ def test_changed_vae_config_redoes_training_and_model_agents_only(tmp_path: Path
     expect = {f"{s} {w} seed {k}" for s in ("train-vae", "train-rbm") for w in ("bw-e", "bw-h") for k in (0, 1)}
     expect |= {f"evaluate {w} seed {k} mtrl0" for w in ("bw-e", "bw-h") for k in (0, 1)}
     # and the model figures (drawn from the first seed's models)
-    expect |= {"figures bw-e seed 0", "figures bw-h seed 0", "figures bw-h seed 0 mtrl0"}
+    expect |= {"figures bw-e seed 0 bonus_bw-e.png", "figures bw-h seed 0 bonus_bw-h.png",
+               "figures bw-h seed 0 mtrl0 path_bw-h_mtrl0.png"}
     assert redone == expect
 
 

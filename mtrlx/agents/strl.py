@@ -15,11 +15,17 @@ How an unseen cell pays (option ``pseudo``), a choice the paper leaves open:
   can collect eps_n on every step inside unseen territory (V about eps_n / (1 - gamma), 6 at step 0),
   so the agent ignores a seen blue goal until eps_n has decayed below about (1 - gamma), ~17 steps.
 
-Measured side by side (500 episodes, seed 0, epsilon 0.1, tau 3; `mtrlx evaluate --agent strl --world W
-[--option pseudo=reward]`): "terminal" gives mean final reward 0.214 / 0.218 and length 160 / 156 on
-BW-E / BW-H, against the paper's 0.21 / 0.23 and 184; "reward" gives 0.282 / 0.270 and 150 / 149
-(close to the throw-away prototype's 0.36 / 145 of SPEC 8). "terminal" is the default for matching
-the paper's rewards and for being the faithful model of a one-off payment.
+Measured side by side (500 episodes, seed 0, epsilon 0.1, tau 3; ``mtrlx evaluate --agent strl --world W
+[--option pseudo=reward]``): "terminal" gives mean final reward 0.436 / 0.428 and length 141 / 137 on
+BW-E / BW-H (success 0.58, failure 0.15, timeout 0.27); "reward" gives 0.464 / 0.438 and 141 / 138.
+The paper reports 0.21 / 0.23 and 184, the throw-away prototype 0.36 / 145 (SPEC 8). "terminal" is the
+default because it is the faithful model of a one-off payment; the two differ little in practice.
+Where the rest of the gap may come from: the failures are almost all stale plans (tau = 3 walks into a
+red cell that was an unseen frontier at the last replan; ``--persist 1`` gives failure 0.008), and the
+result is sensitive to how tiny values are compared: eps_n is ~1e-6 by step 120, and treating Q
+values within 1e-6 *absolute* as ties (an earlier version of ``planning.greedy``) made late STRL a
+random walk and gave 0.21 / 0.22 and 157 steps, close to the paper's rewards. Ties are now relative
+(exact up to float32 rounding), so the annealed pseudo-reward keeps steering to the frontier.
 """
 
 from __future__ import annotations

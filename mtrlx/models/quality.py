@@ -1,0 +1,142 @@
+"""Measured model quality (issue 3, item 7): decoded maps, informed and uninformed posteriors.
+
+Held-out partial maps come from a fresh random collection (seed ``10_000 + seed``), never the
+training data. A decoded map's *variant* is the world variant whose cells it matches on most of
+the distinguishing cells (``world.distinguishing_mask()``, nearest palette colours); it is *pure*
+when it matches that variant on at least ``PURE_FRACTION`` of them.
+
+- ``map_acc``: cells of the K samples drawn for held-out maps that saw a decisive cell, compared with
+  the true variant's full map; ``goal_acc`` / ``marker_acc`` on the goal and marker blocks alone;
+  the minimum over variants is reported (``*_min``).
+- ``informed_right``: fraction of those samples that are the right variant.
+- ``uninformed_*``: samples for the start window alone and for held-out maps that saw no
+  distinguishing cell: fraction pure and each variant's share (minimum share reported).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from ..collect import collect
+from ..env import BatchedGridEnv
+from ..world import EMPTY, MARKERS, START, World, rgb_to_cells
+from .sampler import PosteriorSampler
+
+PURE_FRACTION = 0.95
+
+
+def classify_maps(world: World, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``maps (..., 3, H, W)`` -> (variant index ``(...)``, match fraction on distinguishing cells)."""
+    diff = world.distinguishing_mask()
+    cells = rgb_to_cells(maps)
+    cells[cells == START] = EMPTY
+    true = np.stack([world.cells(v) for v in range(world.n_variants)])  # (V, H, W)
+    match = (cells[..., None, :, :] == true)[..., diff].mean(-1)  # (..., V)
+    return match.argmax(-1), match.max(-1)
+
+
+def decisive_cells(world: World) -> np.ndarray:
+    """``(V, H, W)`` bool: cells whose colour in variant v differs from every other variant's."""
+    v = world.variants
+    out = np.ones(v.shape, dtype=bool)
+    for a in range(v.shape[0]):
+        for b in range(v.shape[0]):
+            if a != b:
+                out[a] &= v[a] != v[b]
+    return out
+
+
+@dataclass
+class Quality:
+    world: str
+    seed: int
+    posterior: str
+    n_hidden: int
+    map_acc_min: float
+    goal_acc_min: float
+    marker_acc_min: float
+    informed_n: int
+    informed_right: float
+    uninformed_n: int
+    uninformed_pure: float
+    uninformed_share_min: float
+    uninformed_shares: str
+    start_pure: float
+    start_share_min: float
+    start_shares: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _shares(idx: np.ndarray, n: int) -> np.ndarray:
+    return np.bincount(idx.reshape(-1), minlength=n)[:n] / max(1, idx.size)
+
+
+def measure(
+    sampler: PosteriorSampler, world: World, seed: int, *, episodes: int = 1000, k: int = 10,
+) -> Quality:
+    """Measure one trained (world, seed) model on held-out random maps (see the module docstring)."""
+    rng = np.random.default_rng(20_000 + seed)
+    ds = collect(world, episodes, 10_000 + seed)
+    img, msk = ds.float_images(), ds.masks
+    V = world.n_variants
+    diff = world.distinguishing_mask()
+    dec = decisive_cells(world)
+    seen = msk > 0
+    decisive_seen = (seen & dec[ds.variants]).any((1, 2))
+    blind = ~(seen & diff).any((1, 2))
+    true = np.stack([world.cells(v) for v in range(V)])
+    goal_cells = diff & ~np.isin(world.variants, MARKERS).any(0)
+    marker_cells = diff & np.isin(world.variants, MARKERS).any(0)
+    acc, gacc, macc = [], [], []
+    right = []
+    sel = np.flatnonzero(decisive_seen)
+    if sel.size:
+        smp = sampler.sample(img[sel], msk[sel], k, rng)
+        cells = rgb_to_cells(smp)
+        cells[cells == START] = EMPTY
+        tv = true[ds.variants[sel]][:, None]  # (n, 1, H, W)
+        ok = cells == tv
+        var, _ = classify_maps(world, smp)
+        right.append((var == ds.variants[sel][:, None]).mean())
+        for v in range(V):
+            rows = ds.variants[sel] == v
+            if rows.any():
+                acc.append(ok[rows].mean())
+                gacc.append(ok[rows][..., goal_cells].mean() if goal_cells.any() else 1.0)
+                macc.append(ok[rows][..., marker_cells].mean() if marker_cells.any() else 1.0)
+            else:
+                acc.append(0.0)
+                gacc.append(0.0)
+                macc.append(0.0)
+    # uninformed: held-out maps that saw no distinguishing cell, and the start window alone
+    ub = np.flatnonzero(blind)
+    if ub.size:
+        var_u, frac_u = classify_maps(world, sampler.sample(img[ub], msk[ub], k, rng))
+        sh_u = _shares(var_u, V)
+        pure_u = float((frac_u >= PURE_FRACTION).mean())
+    else:
+        sh_u, pure_u = np.full(V, np.nan), float("nan")
+    env = BatchedGridEnv(world, 200)
+    obs, _ = env.reset(seed=seed)
+    if ((obs["mask"][0] > 0) & diff).any():  # the start window itself tells the variants apart
+        sh_s, pure_s = np.full(V, np.nan), float("nan")
+    else:
+        var_s, frac_s = classify_maps(world, sampler.sample(obs["image"], obs["mask"], k, rng))
+        sh_s, pure_s = _shares(var_s, V), float((frac_s >= PURE_FRACTION).mean())
+    return Quality(
+        world=world.name, seed=seed, posterior=sampler.posterior, n_hidden=sampler.n_hidden,
+        map_acc_min=float(min(acc)) if acc else float("nan"),
+        goal_acc_min=float(min(gacc)) if gacc else float("nan"),
+        marker_acc_min=float(min(macc)) if macc else float("nan"),
+        informed_n=int(sel.size), informed_right=float(right[0]) if right else float("nan"),
+        uninformed_n=int(ub.size), uninformed_pure=pure_u,
+        uninformed_share_min=float(np.min(sh_u)) if ub.size else float("nan"),
+        uninformed_shares=" ".join(f"{s:.2f}" for s in sh_u),
+        start_pure=pure_s, start_share_min=float(np.min(sh_s)),
+        start_shares=" ".join(f"{s:.2f}" for s in sh_s),
+    )
