@@ -100,8 +100,9 @@ def render(agent_rows: list[tuple], skipped: list[str], vi_rows: list[tuple], cm
         "python benchmarks/agent_throughput.py [--world bw-h] [--runs runs] [--repeats 3] [--readme]",
         "```",
         "",
-        f"Measured by `{cmd}` on {platform.machine()} with {os.cpu_count()} cores (shared; best of "
-        f"{repeats} runs), BW-H, default options, seed 0. Decisions/s counts agent steps including the "
+        f"Measured by `{cmd}` on {platform.machine()} with {os.cpu_count()} cores (shared: load average "
+        f"{os.getloadavg()[0]:.1f} when it finished; best of {repeats} runs), BW-H, default options, seed 0. "
+        "Decisions/s counts agent steps including the "
         "env's (what `mtrlx evaluate` costs); B is the number of episodes stepped together.",
         "",
         "| agent | B | episodes | decisions/s | episodes/s | mean length |",

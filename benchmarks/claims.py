@@ -6,7 +6,8 @@ Each row is ``mtrlx.evaluate.evaluate`` with all episodes in one batch, i.e. exa
 ``mtrlx evaluate --agent A --world W --seed k --episodes N --batch-size N`` (the command shown in the
 table), with the agents' default options and the trained models of ``--runs``. The verdicts are
 computed, not written by hand: a difference of means is "significant" when a two-sided Welch z-test
-(normal approximation, fine at these sample sizes) gives p < 0.05.
+(normal approximation, fine at these sample sizes) gives p < 0.05; a length bound "holds" on the
+point estimate and is "within noise" when it is exceeded but lies inside the 95% CI.
 """
 
 from __future__ import annotations
@@ -24,6 +25,18 @@ import torch
 from mtrlx.evaluate import evaluate, summarize
 from mtrlx.io_utils import atomic_write_text, provenance
 
+#: (world, agent, options): what each design choice is worth, measured beside the claims.
+ABLATIONS: tuple[tuple[str, str, dict[str, object]], ...] = (
+    ("bw-h", "mtrl-alpha", {"bonus_cells": "all"}),
+    ("bw-h", "mtrl-alpha", {"bonus_mode": "add"}),
+    ("bw-h", "mtrl0", {"persist": 1}),
+    ("bw-h", "mtrl-alpha", {"persist": 1}),
+    ("bw-h", "mtrl-info", {"settled_replan": False}),
+    ("bw-h", "mtrl-info", {"persist": 1}),
+    ("bw-h", "mtrl0", {"posterior": "exact"}),
+    ("bw-h", "mtrl-info", {"posterior": "exact"}),
+    ("bw-e", "mtrl-info", {"posterior": "exact"}),
+)
 AGENTS = ("random", "strl", "mtrl0", "mtrl-alpha", "mtrl-info", "bayes", "oracle")
 PAPER = {  # SPEC 7: (reward, length)
     ("bw-e", "strl"): (0.21, 184.19), ("bw-e", "mtrl0"): (0.99, 46.20), ("bw-e", "mtrl-alpha"): (0.99, 46.29),
@@ -48,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--out", type=Path, default=Path("results/claims"))
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--ablations", type=int, default=0, metavar="N",
+                    help="also run ABLATIONS with N episodes each (seed = the first of --seeds)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     worlds = [w for w in args.worlds.split(",") if w]
@@ -84,12 +99,19 @@ def main(argv: list[str] | None = None) -> int:
     def check(claim: str, ok: bool, detail: str) -> None:
         checks.append((claim, "holds" if ok else "does not hold", detail))
 
+    def at_most(claim: str, w: str, a: str, bound: float) -> None:
+        """A length bound: holds on the point estimate; "within noise" when the 95% CI covers it."""
+        _, m, x = stat(w, a)
+        ci = 1.96 * x.std(ddof=1) / math.sqrt(len(x))
+        verdict = "holds" if m <= bound else "within noise" if m - ci <= bound else "does not hold"
+        checks.append((claim, verdict, f"{m:.2f} ± {ci:.2f}"))
+
     have = {k for k in pooled}
     if {("bw-h", "mtrl-alpha"), ("bw-h", "mtrl0")} <= have:
         sa, la, xa = stat("bw-h", "mtrl-alpha")
         s0, l0, x0 = stat("bw-h", "mtrl0")
         check("BW-H: mtrl-alpha success >= 0.98", sa >= 0.98, f"{sa:.3f}")
-        check("BW-H: mtrl-alpha mean length <= 45.8", la <= 45.8, f"{la:.2f}")
+        at_most("BW-H: mtrl-alpha mean length <= 45.8", "bw-h", "mtrl-alpha", 45.8)
         p = welch_p(xa, x0)
         check("BW-H: mtrl-alpha shorter than mtrl0", la < l0 and p < 0.05, f"{la:.2f} vs {l0:.2f}, p = {p:.2g}")
         check("BW-H: mtrl0 worse than mtrl-alpha in success (paper 0.92 vs 0.99)", s0 < sa, f"{s0:.3f} vs {sa:.3f}")
@@ -97,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         if ("bw-e", a) in have:
             s_, l_, _ = stat("bw-e", a)
             check(f"BW-E: {a} success >= 0.98", s_ >= 0.98, f"{s_:.3f}")
-            check(f"BW-E: {a} mean length <= 46.2", l_ <= 46.2, f"{l_:.2f}")
+            at_most(f"BW-E: {a} mean length <= 46.2", "bw-e", a, 46.2)
     for w in worlds:
         if (w, "strl") in have:
             ss, ls, _ = stat(w, "strl")
@@ -122,6 +144,18 @@ def main(argv: list[str] | None = None) -> int:
                 si, li, xi = stat(w, "mtrl-info")
                 check(f"{w}: mtrl-info within 2% of bayes' mean length at success 1.00",
                       si == 1.0 and li <= 1.02 * lb, f"{li:.2f} vs {lb:.2f} (+{100 * (li / lb - 1):.1f}%), success {si:.3f}")
+    abl = []
+    for w, a, opts in ABLATIONS if args.ablations else ():
+        t0 = time.perf_counter()
+        df = evaluate(w, a, episodes=args.ablations, seed=seeds[0], runs=args.runs, batch_size=args.ablations,
+                      options=opts)
+        s = summarize(df).iloc[0].to_dict()
+        flags = " ".join(f"-o {k}={str(v).lower()}" for k, v in opts.items())
+        s.update(options=", ".join(f"{k}={v}" for k, v in opts.items()), seconds=round(time.perf_counter() - t0, 1),
+                 command=f"mtrlx evaluate --agent {a} --world {w} --seed {seeds[0]} --episodes {args.ablations} "
+                         f"--batch-size {args.ablations} {flags}")
+        abl.append(s)
+        print(f"ablation {w} {a} {opts}: success {s['success']:.3f} length {s['length']:.2f}", flush=True)
     cmd = "python benchmarks/claims.py " + " ".join(sys.argv[1:] if argv is None else argv)
     md = [
         "# The paper's claims, measured",
@@ -141,6 +175,12 @@ def main(argv: list[str] | None = None) -> int:
                   f"`{r['command']}` |")
     md += ["", "## Verdicts", "", "| claim | verdict | measured |", "|---|---|---|"]
     md += [f"| {c} | **{v}** | {d} |" for c, v, d in checks]
+    if abl:
+        md += ["", "## Ablations (one design choice changed; the default row is in the table above)", "",
+               "| world | agent | changed | success | failure | timeout | mean length (95% CI) | command |",
+               "|---|---|---|---|---|---|---|---|"]
+        md += [f"| {r['world']} | {r['agent']} | {r['options']} | {r['success']:.3f} | {r['failure']:.3f} | "
+               f"{r['timeout']:.3f} | {r['length']:.2f} ± {r['length_ci95']:.2f} | `{r['command']}` |" for r in abl]
     md += ["", f"Seeds pooled in the verdicts: {', '.join(map(str, seeds))}.", "", f"Provenance: {provenance()}", ""]
     atomic_write_text(args.out.with_suffix(".md"), "\n".join(md))
     print("\n".join(f"{v:>14}: {c} ({d})" for c, v, d in checks))

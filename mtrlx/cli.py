@@ -288,6 +288,7 @@ def evaluate_cmd(
         None, "--out", help="Episode CSV (default: results/episodes/<world>__<agent>__seed<k>.csv)."
     ),
     runs: Path = RUNS_OPT,
+    record: int = typer.Option(0, "--record", help="Also write GIFs of the first N episodes (replayed one at a time)."),
 ) -> None:
     """Run an agent for many episodes; write the per-episode CSV and print a summary."""
     from .evaluate import episodes_path, evaluate, summarize, summary_table, write_csv
@@ -313,6 +314,13 @@ def evaluate_cmd(
     write_csv(df, path)
     console.print(summary_table(summarize(df)))
     console.print(f"wrote {path}")
+    if record > 0:  # mtrlx.render: same env seeds; agent draws match the CSV only with --batch-size 1
+        from .render import render_episode
+
+        for e in range(min(record, episodes)):
+            gif = Path("results/figures/episodes") / f"{w.name}__{agent}__seed{seed}__ep{e}.gif"
+            s = render_episode(w, agent, gif, seed=seed, episode=e, runs=runs, options=opts)
+            console.print(f"wrote {gif}: {s['steps']} steps, {s['outcome']}")
 
 
 @app.command("render")
@@ -373,7 +381,7 @@ def reproduce_cmd(
     worlds: list[str] | None = typer.Option(None, "--worlds", help="Worlds, comma-separated; default bw-e,bw-h."),
     agents: list[str] | None = typer.Option(None, "--agents", help="Agents, comma-separated; default all seven."),
     quick: bool = typer.Option(False, "--quick", help="Smoke run (1 seed, 10 episodes, 10 VAE epochs, ~1 min) into runs/quick and results/quick."),
-    workers: int = typer.Option(1, "--workers", "-j", help="Parallel processes (joblib), one (world, seed) at a time each."),
+    workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes (joblib), one (world, seed) at a time each; 0: one per CPU core, 1: no subprocesses."),
     runs: Path | None = typer.Option(None, "--runs", help="Datasets and models (default ./runs; --quick: ./runs/quick)."),
     results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default ./results; --quick: ./results/quick)."),
     seed: int = typer.Option(0, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1."),

@@ -189,14 +189,14 @@ def bonus_figure(
     fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.7), squeeze=False)
     for ax, (w, b) in zip(axes[0], panels, strict=True):
         H, W = w.shape
-        im = ax.imshow(b, cmap="viridis", vmin=0.0, vmax=max(float(alpha), float(b.max()), 1e-9),
-                       interpolation="nearest")
+        # Scaled to the panel's own maximum, so the most salient cells are yellow as in the paper.
+        im = ax.imshow(b, cmap="viridis", vmin=0.0, vmax=max(float(b.max()), 1e-9), interpolation="nearest")
         # Outline the decisive cells (they differ between variants) and mark the start.
         dm = w.distinguishing_mask().astype(float)
         ax.contour(dm, levels=[0.5], colors="white", linewidths=0.6)
         ax.plot(w.start[1], w.start[0], "o", color="white", markersize=4, markeredgecolor="black")
         _grid(ax, H, W)
-        ax.set_title(f"{w.name}: bonus at the start (alpha={alpha:g})", fontsize=8)
+        ax.set_title(f"{w.name}: Jacobian bonus at the start (alpha={alpha:g})", fontsize=8)
         fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     if title:
         fig.suptitle(title, fontsize=9)
@@ -304,7 +304,8 @@ def make_figures(
 ) -> list[Path]:
     """The paper's figures from the trained models of ``runs`` (seed ``seed``).
 
-    ``bonus_<world>.png`` (the Jacobian bonus at the start observation, mtrl-alpha's alpha),
+    ``bonus_<world>.png`` and ``bonus_worlds.png`` (the Jacobian bonus at the start observation,
+    mtrl-alpha's alpha),
     ``path_<world>_mtrl0.png`` / ``path_<world>_mtrl-alpha.png`` (the same episode for both agents),
     ``episode_<world>_<agent>.gif``. Returns the paths written.
     """
@@ -314,10 +315,14 @@ def make_figures(
     a = float(MTRLAlphaAgent.defaults["alpha"] if alpha is None else alpha)
     out_dir = Path(out_dir)
     written: list[Path] = []
+    panels: list[tuple[World, np.ndarray]] = []
     for name in worlds:
         w = get_world(name)
         b = bonus_map(w, load_sampler(w, runs, seed, "model"), a)
+        panels.append((w, b))
         written.append(bonus_figure([(w, b)], out_dir / f"bonus_{w.name}.png", alpha=a))
+    if len(panels) > 1:
+        written.append(bonus_figure(panels, out_dir / "bonus_worlds.png", alpha=a))
     for agent in ("mtrl0", "mtrl-alpha"):
         t = run_episode(path_world, agent, seed=seed, episode=episode, runs=runs)
         written.append(path_figure(t, out_dir / f"path_{t.world.name}_{agent}.png"))

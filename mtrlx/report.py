@@ -366,12 +366,13 @@ def _setup_lines(provenance: dict[str, Any] | None) -> list[str]:
         L.append(f"- seeds {provenance.get('seeds')} (each an independent collect + train + evaluate); "
                  f"{cfg.get('episodes')} evaluation episodes per seed and agent"
                  + ("; **quick smoke run**, not a result" if cfg.get("quick") else "") + ".")
+    collect = [f"{c.get('world', k)} {c.get('episodes')}" for k, c in sorted(sc.items()) if k.startswith("collect")]
+    if collect:
+        L.append(f"- random episodes collected per seed: {', '.join(collect)} (the paper: 400; with 400, BW-E's "
+                 "left goal is seen in almost no sample (SPEC 8), so BW-E collects 1200 by default).")
     for key in sorted(sc):
         c = sc[key]
-        if key.startswith("collect"):
-            L.append(f"- {key}: {c.get('episodes')} random episodes per seed (the paper: 400; SPEC 8: BW-E's "
-                     "left goal is almost never seen in 400, so BW-E collects more by default).")
-        elif key.startswith("train-vae") and isinstance(c.get("vae"), dict):
+        if key.startswith("train-vae") and isinstance(c.get("vae"), dict):
             v = c["vae"]
             L.append(f"- {key}: " + ", ".join(f"{k}={v[k]}" for k in sorted(v)) + ".")
         elif key.startswith("train-rbm") and isinstance(c.get("rbm"), dict):

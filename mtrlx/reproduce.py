@@ -1,7 +1,7 @@
 """The whole experiment in one resumable call: collect → train-vae → train-rbm → evaluate → figures → report.
 
 ``reproduce(ReproduceConfig(...))`` plans one chain of steps per (world, seed) and runs the chains
-one after another or, with ``workers > 1``, in parallel processes through joblib. Seeds are
+one after another or, with several workers (default: one per CPU core), in parallel processes through joblib. Seeds are
 ``config.seed + i`` for ``i < config.seeds``; a seed's collect, training and evaluation all use
 it, and every agent of a (world, seed) is evaluated on the same episodes (common random numbers).
 
@@ -71,7 +71,8 @@ class ReproduceConfig:
         agent_options: per agent, options passed to its constructor (and recorded in its CSV).
         batch_size: evaluation episodes stepped together; ``None`` uses ``mtrlx evaluate``'s default,
             so that both give the same CSV for the same seed (it regroups the agents' random draws).
-        workers: parallel processes (joblib, loky backend), one (world, seed) chain at a time each.
+        workers: parallel processes (joblib, loky backend), one (world, seed) chain at a time each;
+            0 means one per CPU core (at most one per chain). 1 runs everything in this process.
         threads: torch threads per process; ``None`` uses ``cpu_count // workers`` in workers and
             leaves torch's default in a single-process run.
         runs: folder of datasets and checkpoints.
@@ -94,7 +95,7 @@ class ReproduceConfig:
     rbm: dict[str, Any] = field(default_factory=dict)
     agent_options: dict[str, dict[str, Any]] = field(default_factory=dict)
     batch_size: int | None = None
-    workers: int = 1
+    workers: int = 0
     threads: int | None = None
     runs: Path = Path("runs")
     results: Path = Path("results")
@@ -120,8 +121,8 @@ class ReproduceConfig:
             raise MtrlxError(f"--seeds must be >= 1, got {self.seeds}")
         if self.episodes < 1:
             raise MtrlxError(f"--episodes must be >= 1, got {self.episodes}")
-        if self.workers < 1:
-            raise MtrlxError(f"--workers must be >= 1, got {self.workers}")
+        if self.workers < 0:
+            raise MtrlxError(f"--workers must be >= 0 (0: one per CPU core), got {self.workers}")
         if self.collect_episodes is not None and self.collect_episodes < 1:
             raise MtrlxError(f"collect episodes must be >= 1, got {self.collect_episodes}")
         if not self.worlds:
@@ -754,13 +755,14 @@ def reproduce(
     t0 = time.perf_counter()
     try:
         with _progress_context(progress, total) as prog:
-            if config.workers <= 1 or len(chains) <= 1:
+            workers = n_workers(config, len(chains))
+            if workers <= 1:
                 _set_threads(config.threads)
                 for chain in chains:
                     for t in chain:
                         records.append(run_task(t, config, table, prog))
             else:
-                records.extend(_run_parallel(chains, config, table, prog))
+                _run_parallel(chains, config, table, prog, workers, records)
             write_provenance(config, chains)
             for t in finals:
                 records.append(run_task(t, config, table, prog))
@@ -777,46 +779,59 @@ def reproduce(
     return records
 
 
+def n_workers(config: ReproduceConfig, n_chains: int) -> int:
+    """Processes to use: ``config.workers`` (0: the CPU cores), never more than there are chains."""
+    w = config.workers or (os.cpu_count() or 1)
+    return max(1, min(w, n_chains))
+
+
 def _run_parallel(
     chains: Sequence[Sequence[Task]], config: ReproduceConfig, table: Mapping[str, StepFn], prog: Progress | None,
-) -> list[dict[str, Any]]:
-    """Chains in ``config.workers`` joblib (loky) processes; their step events come back through a
-    manager queue so the parent shows them as they happen."""
+    workers: int, records: list[dict[str, Any]],
+) -> None:
+    """Chains in ``workers`` joblib (loky) processes; every finished step's record is appended to
+    ``records`` as it happens (so an interrupted run still times what it finished)."""
     import multiprocessing
+    import queue as queue_mod
 
     from joblib import Parallel, delayed
 
-    threads = config.threads or max(1, (os.cpu_count() or 1) // config.workers)
-    records: list[dict[str, Any]] = []
+    threads = config.threads or max(1, (os.cpu_count() or 1) // workers)
+
+    # The workers' step events come back through a manager queue: the parent shows them as they
+    # happen and keeps every finished step's record, also of a chain that is interrupted midway.
     with multiprocessing.Manager() as mgr:
-        queue = mgr.Queue() if prog is not None else None
+        queue = mgr.Queue()
         stop = threading.Event()
 
         def drain() -> None:
-            while not (stop.is_set() and queue.empty()):  # type: ignore[union-attr]
+            while True:
                 try:
-                    ev = queue.get(timeout=0.1)  # type: ignore[union-attr]
-                except Exception:  # queue.Empty (the manager's proxy re-raises it as its own class)
+                    ev = queue.get(timeout=0.1)
+                except queue_mod.Empty:
+                    if stop.is_set():
+                        return
                     continue
-                prog(ev)  # type: ignore[misc]
+                except (OSError, EOFError):  # the manager went away (e.g. Ctrl-C reached it too)
+                    return
+                if ev.get("status") != "start":
+                    records.append(ev)
+                if prog is not None:
+                    prog(ev)
 
-        th = threading.Thread(target=drain, daemon=True) if queue is not None else None
-        if th:
-            th.start()
+        th = threading.Thread(target=drain, daemon=True)
+        th.start()
         try:
-            # Unordered: a chain's records are kept as soon as it ends (joblib >= 1.4; older: in order).
+            # Unordered: results are consumed as chains end (joblib >= 1.4; older: in order).
             try:
-                par = Parallel(n_jobs=config.workers, backend="loky", return_as="generator_unordered")
+                par = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")
             except ValueError:  # pragma: no cover - joblib 1.3
-                par = Parallel(n_jobs=config.workers, backend="loky", return_as="generator")
-            for recs in par(delayed(_run_chain)(c, config, table, queue.put if queue else None, threads)
-                            for c in chains):
-                records.extend(recs)
+                par = Parallel(n_jobs=workers, backend="loky", return_as="generator")
+            for _ in par(delayed(_run_chain)(c, config, table, queue.put, threads) for c in chains):
+                pass
         finally:
             stop.set()
-            if th:
-                th.join()
-    return records
+            th.join()
 
 
 __all__ = [

@@ -88,3 +88,18 @@ def test_cli_render(tiny_dir: Path, tmp_path: Path, runner) -> None:  # type: ig
     r = runner.invoke(app, ["render", "--agent", "mtrl-info", "--world", str(tiny_dir), "--out", str(out),
                             "-o", "nonsense=1"])
     assert r.exit_code == 2 and "no option" in r.output
+
+
+def test_cli_evaluate_record(tiny_dir: Path, tmp_path: Path, runner, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.chdir(tmp_path)
+    r = runner.invoke(app, ["evaluate", "--agent", "mtrl0", "--world", str(tiny_dir), "-n", "3", "--batch-size", "1",
+                            "-o", "posterior=exact", "--record", "2", "--out", str(tmp_path / "e.csv")])
+    assert r.exit_code == 0, r.output
+    gifs = sorted((tmp_path / "results" / "figures" / "episodes").glob("*.gif"))
+    assert [g.name for g in gifs] == [f"{tiny_dir.name}__mtrl0__seed0__ep{e}.gif" for e in (0, 1)]
+    import pandas as pd
+
+    steps = pd.read_csv(tmp_path / "e.csv")["steps"].tolist()
+    for g, n in zip(gifs, steps[:2], strict=True):  # batch size 1: the GIF is the CSV's episode
+        with Image.open(g) as im:
+            assert im.n_frames == n + 1

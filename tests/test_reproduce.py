@@ -86,7 +86,7 @@ def _reset() -> None:
 
 
 def cfg(tmp_path: Path, **kw: Any) -> ReproduceConfig:
-    base: dict[str, Any] = dict(worlds=("bw-e", "bw-h"), agents=AGENTS, seeds=2, episodes=12,
+    base: dict[str, Any] = dict(worlds=("bw-e", "bw-h"), agents=AGENTS, seeds=2, episodes=12, workers=1,
                                 runs=tmp_path / "runs", results=tmp_path / "results")
     base.update(kw)
     return ReproduceConfig(**base)
@@ -276,7 +276,7 @@ def test_rich_progress_and_validation(tmp_path: Path, capsys: pytest.CaptureFixt
     reproduce(c, progress="rich", steps=FAKES)
     err = capsys.readouterr().err
     assert "evaluate" in err and "skipped" in err and "bw-h" in err
-    for bad in (dict(seeds=0), dict(episodes=0), dict(workers=0), dict(agents=("random", "random"))):
+    for bad in (dict(seeds=0), dict(episodes=0), dict(workers=-1), dict(agents=("random", "random"))):
         with pytest.raises(MtrlxError):
             reproduce(cfg(tmp_path, **bad), progress=None, steps=FAKES)
 
@@ -293,13 +293,23 @@ def test_parallel_workers_through_joblib(tmp_path: Path) -> None:
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     try:
         c = cfg(tmp_path, seeds=2, workers=2, agents=("random", "mtrl0"))
+        # A failure inside a worker: the finished steps of every chain are kept (and timed) ...
+        FAIL_ON.update(label="evaluate bw-h seed 1 mtrl0", left=1, exc=Boom("in a worker"))
+        with pytest.raises(Boom):
+            reproduce(c, progress=None, steps=FAKES)
+        FAIL_ON.clear()
+        rows = list(csv.DictReader((c.results / "timings.csv").open()))
+        finished = len(rows) - 1
+        assert rows[-1]["status"].startswith("interrupted") and finished >= 4
+        # ... and the rerun does only the rest.
         events: list[dict[str, Any]] = []
         recs = reproduce(c, progress=events.append, steps=FAKES)
     finally:
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
-    assert statuses(recs) == {"done": n_tasks(c)}
-    assert len({r["pid"] for r in recs if r["step"] == "evaluate"}) >= 1
-    assert sum(e["status"] == "done" for e in events) == n_tasks(c)  # worker events reached the parent
+    assert statuses(recs)["skipped"] == finished and statuses(recs)["done"] == n_tasks(c) - finished
+    assert len({r["pid"] for r in recs if r["step"] == "evaluate" and r["status"] == "done"}) >= 1
+    done_events = sum(e["status"] in ("done", "skipped") for e in events)
+    assert done_events == n_tasks(c)  # worker events reached the parent
     recs = reproduce(c, progress=None, steps=FAKES)
     assert statuses(recs) == {"skipped": n_tasks(c)}
 
@@ -310,7 +320,7 @@ def test_cli_reproduce_with_fake_steps(tmp_path: Path, runner: Any, monkeypatch:
     for k, fn in FAKES.items():
         monkeypatch.setitem(rp.STEPS, k, fn)
     args = ["reproduce", "--worlds", "bw-e", "--agents", "random,mtrl0", "--seeds", "1", "--episodes", "5",
-            "--runs", str(tmp_path / "r"), "--results", str(tmp_path / "res"), "--seed", "3"]
+            "--runs", str(tmp_path / "r"), "--results", str(tmp_path / "res"), "--workers", "1", "--seed", "3"]
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     assert (tmp_path / "res" / "episodes" / "bw-e__mtrl0__seed3.csv").exists()
@@ -334,13 +344,20 @@ def _real_modules_available() -> bool:
 
 @pytest.mark.skipif(not _real_modules_available(), reason="models / agents / evaluate not built yet")
 def test_quick_end_to_end(tmp_path: Path) -> None:
-    c = ReproduceConfig.quick_preset(runs=tmp_path / "runs", results=tmp_path / "results", episodes=8)
+    # The real steps on one world; mtrl-alpha (its Jacobian makes it the slowest agent with a
+    # barely trained model) is left to the agents' own tests to keep this under ~20 s.
+    agents = tuple(a for a in rp.DEFAULT_AGENTS if a != "mtrl-alpha")
+    c = ReproduceConfig.quick_preset(runs=tmp_path / "runs", results=tmp_path / "results", episodes=4,
+                                     worlds=("bw-h",), agents=agents, vae_epochs=4, workers=1)
     recs = reproduce(c, progress=None)
     assert statuses(recs) == {"done": n_tasks(c)}
     res = tmp_path / "results"
     summary = pd.read_csv(res / "summary.csv")
-    assert set(summary["world"]) == {"bw-e", "bw-h"} and set(summary["agent"]) == set(rp.DEFAULT_AGENTS)
-    assert (res / "figures" / "bw-e_variants.png").exists()
-    assert "bw-e_variants.png" in (res / "REPORT.md").read_text()
+    assert set(summary["world"]) == {"bw-h"} and set(summary["agent"]) == set(agents)
+    assert summary["episodes"].eq(4).all()
+    figs = {p.name for p in (res / "figures").iterdir() if not p.name.endswith(".stamp.json")}
+    assert figs == {"bw-h_variants.png", "bonus_bw-h.png", "path_bw-h_mtrl0.png", "episode_bw-h_mtrl-info.gif"}
+    md = (res / "REPORT.md").read_text()
+    assert "(figures/episode_bw-h_mtrl-info.gif)" in md and "quick smoke run" in md
     recs = reproduce(c, progress=None)
     assert statuses(recs) == {"skipped": n_tasks(c)}

@@ -148,14 +148,12 @@ class MTRLAlphaAgent(MTRL0Agent):
 
     def bonus(self, obs: Obs, maps: np.ndarray, mdp: MDP) -> tuple[MDP, np.ndarray | None]:
         b = self.jacobian_bonus(obs)
+        seen = obs["mask"].astype(bool)
         shaped = bonus_mdp(
-            mdp,
-            b[:, None],
-            obs["mask"][:, None].astype(bool),
-            mode=self._options["bonus_mode"],
-            cells=self._options["bonus_cells"],
+            mdp, b[:, None], seen[:, None], mode=self._options["bonus_mode"], cells=self._options["bonus_cells"]
         )
-        return shaped, b
+        # Report the bonus where it is applied (figures show what the planner was paid).
+        return shaped, (np.where(seen, 0.0, b).astype(np.float32) if self._options["bonus_cells"] == "unseen" else b)
 
 
 __all__ = ["MTRL0Agent", "MTRLAlphaAgent", "Sampler", "load_sampler"]
