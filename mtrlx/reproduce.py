@@ -73,8 +73,11 @@ class ReproduceConfig:
             so that both give the same CSV for the same seed (it regroups the agents' random draws).
         workers: parallel processes (joblib, loky backend), one (world, seed) chain at a time each;
             0 means one per CPU core (at most one per chain). 1 runs everything in this process.
-        threads: torch threads per process; ``None`` uses ``cpu_count // workers`` in workers and
-            leaves torch's default in a single-process run.
+        threads: torch threads per process (default 1). The networks are tiny and the batches
+            small, so extra threads mostly spin: on the 2-core box, with other jobs running, one
+            Jacobian call took 0.71 s with 2 threads and 0.01 s with 1, and 5 VAE epochs 22 s
+            against 0.4 s. Parallelism comes from ``workers``; one thread also keeps the trained
+            weights independent of the number of workers.
         runs: folder of datasets and checkpoints.
         results: folder of episode CSVs, figures, tables and the report.
         figures: draw the figures.
@@ -96,7 +99,7 @@ class ReproduceConfig:
     agent_options: dict[str, dict[str, Any]] = field(default_factory=dict)
     batch_size: int | None = None
     workers: int = 0
-    threads: int | None = None
+    threads: int = 1
     runs: Path = Path("runs")
     results: Path = Path("results")
     figures: bool = True
@@ -121,6 +124,8 @@ class ReproduceConfig:
             raise MtrlxError(f"--seeds must be >= 1, got {self.seeds}")
         if self.episodes < 1:
             raise MtrlxError(f"--episodes must be >= 1, got {self.episodes}")
+        if self.threads < 1:
+            raise MtrlxError(f"--threads must be >= 1, got {self.threads}")
         if self.workers < 0:
             raise MtrlxError(f"--workers must be >= 0 (0: one per CPU core), got {self.workers}")
         if self.collect_episodes is not None and self.collect_episodes < 1:
@@ -337,6 +342,7 @@ def run_task(task: Task, config: ReproduceConfig, steps: Mapping[str, StepFn], p
 
 
 def _set_threads(n: int | None) -> None:
+    # Imports torch if needed: set before any step builds a network, or it keeps its default.
     if n is None:
         return
     try:
@@ -345,6 +351,19 @@ def _set_threads(n: int | None) -> None:
         torch.set_num_threads(max(1, n))
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
+
+
+@contextlib.contextmanager
+def _threads(n: int) -> Iterator[None]:
+    """Torch threads set to ``n`` for a block run in this process, the caller's count restored after."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(1, n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def _run_chain(
@@ -757,15 +776,16 @@ def reproduce(
         with _progress_context(progress, total) as prog:
             workers = n_workers(config, len(chains))
             if workers <= 1:
-                _set_threads(config.threads)
-                for chain in chains:
-                    for t in chain:
-                        records.append(run_task(t, config, table, prog))
+                with _threads(config.threads):
+                    for chain in chains:
+                        for t in chain:
+                            records.append(run_task(t, config, table, prog))
             else:
                 _run_parallel(chains, config, table, prog, workers, records)
             write_provenance(config, chains)
-            for t in finals:
-                records.append(run_task(t, config, table, prog))
+            with _threads(config.threads):
+                for t in finals:
+                    records.append(run_task(t, config, table, prog))
     finally:
         wall = time.perf_counter() - t0
         peak = max([r["peak_rss_mb"] for r in records if r.get("peak_rss_mb") == r.get("peak_rss_mb")]
@@ -796,7 +816,7 @@ def _run_parallel(
 
     from joblib import Parallel, delayed
 
-    threads = config.threads or max(1, (os.cpu_count() or 1) // workers)
+    threads = config.threads
 
     # The workers' step events come back through a manager queue: the parent shows them as they
     # happen and keeps every finished step's record, also of a chain that is interrupted midway.
