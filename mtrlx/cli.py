@@ -282,6 +282,8 @@ def evaluate_cmd(
     persist: int | None = typer.Option(None, "--persist", help="Replan every this many steps (tau)."),
     samples: int | None = typer.Option(None, "--samples", help="Posterior samples K (model agents)."),
     alpha: float | None = typer.Option(None, "--alpha", help="Exploration bonus scale (bonus agents)."),
+    bonus_mode: str | None = typer.Option(None, "--bonus-mode", help="mtrl-alpha: max(R, B) or R + B (max|add)."),
+    bonus_cells: str | None = typer.Option(None, "--bonus-cells", help="mtrl-alpha: bonus on unseen or all cells."),
     option: list[str] | None = typer.Option(None, "--option", "-o", help="Any other agent option, KEY=VALUE."),
     batch_size: int = typer.Option(100, "--batch-size", help="Episodes stepped together (part of the seed)."),
     out: Path | None = typer.Option(
@@ -295,7 +297,8 @@ def evaluate_cmd(
     from .registry import get_world
 
     opts: dict[str, Any] = {}
-    for k, v in (("epsilon", epsilon), ("persist", persist), ("samples", samples), ("alpha", alpha)):
+    for k, v in (("epsilon", epsilon), ("persist", persist), ("samples", samples), ("alpha", alpha),
+                 ("bonus_mode", bonus_mode), ("bonus_cells", bonus_cells)):
         if v is not None:  # only what was given: an agent's defaults stay its own
             opts[k] = v
     for item in option or []:
@@ -380,7 +383,7 @@ def reproduce_cmd(
     episodes: int | None = typer.Option(None, "--episodes", "-n", help="Evaluation episodes per seed and agent; default 500."),
     worlds: list[str] | None = typer.Option(None, "--worlds", help="Worlds, comma-separated; default bw-e,bw-h."),
     agents: list[str] | None = typer.Option(None, "--agents", help="Agents, comma-separated; default all seven."),
-    quick: bool = typer.Option(False, "--quick", help="Smoke run (1 seed, 10 episodes, 10 VAE epochs, ~1 min) into runs/quick and results/quick."),
+    quick: bool = typer.Option(False, "--quick", help="Smoke run (1 seed, 10 episodes, 30 VAE epochs, well under a minute) into runs/quick and results/quick."),
     workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes (joblib), one (world, seed) at a time each; 0: one per CPU core, 1: no subprocesses."),
     runs: Path | None = typer.Option(None, "--runs", help="Datasets and models (default ./runs; --quick: ./runs/quick)."),
     results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default ./results; --quick: ./results/quick)."),

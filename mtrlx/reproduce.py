@@ -107,7 +107,7 @@ class ReproduceConfig:
     force: tuple[str, ...] = ()
 
     #: What ``--quick`` sets (before any option given explicitly): a smoke run of about a minute.
-    QUICK = {"seeds": 1, "episodes": 10, "collect_episodes": 300, "vae_epochs": 10, "rbm": {"epochs": 20}}
+    QUICK = {"seeds": 1, "episodes": 10, "collect_episodes": 400, "vae_epochs": 30, "rbm": {"epochs": 20}}
 
     @classmethod
     def quick_preset(cls, **overrides: Any) -> ReproduceConfig:

@@ -212,35 +212,22 @@ def test_same_seed_same_csv(tiny: World, name: str, tmp_path: Path) -> None:
 
 # ----------------------------------------------------------------------------- a trained model
 
-REPO = Path(__file__).resolve().parent.parent
-
-
 @pytest.fixture(scope="session")
 def bw_h_sampler(tmp_path_factory: pytest.TempPathFactory) -> object:
-    """A trained BW-H posterior: the default collection's ``runs/bw-h/*_seed0.pt`` when present.
+    """A BW-H posterior trained here with the default model config on 1,200 random episodes.
 
-    Training one to quality takes ~40-70 s on the shared 2-core machine (measured; fewer epochs left
-    the marker no more salient than its surroundings), over this file's budget, so it is done only
-    with ``MTRLX_TEST_TRAIN=1``; otherwise the test skips with the commands that make the model.
+    ~12 s on an idle 2-core machine (measured; 1,200 episodes as in the default collection of
+    runs/bw-h seed 0, because 400 left the marker/goal association weaker).
     """
-    import os
-
     pytest.importorskip("mtrlx.models.sampler")
+    from mtrlx.collect import collect, dataset_path, save_dataset
     from mtrlx.models.sampler import PosteriorSampler
+    from mtrlx.models.train import train_models
 
-    runs = REPO / "runs"
-    if os.environ.get("MTRLX_TEST_TRAIN") == "1":
-        from mtrlx.collect import collect, dataset_path, save_dataset
-        from mtrlx.models.train import train_models
-
-        runs = tmp_path_factory.mktemp("runs")
-        save_dataset(collect("bw-h", 400, 0), dataset_path(runs, "bw-h", 0))
-        train_models(runs, "bw-h", 0)
-    elif not (runs / "bw-h" / "vae_seed0.pt").exists() or not (runs / "bw-h" / "rbm_seed0.pt").exists():
-        pytest.skip("no trained BW-H model in runs/ (make it with `mtrlx collect --world bw-h`, `mtrlx train-vae "
-                    "--world bw-h`, `mtrlx train-rbm --world bw-h`, or set MTRLX_TEST_TRAIN=1 to train one here)")
+    runs = tmp_path_factory.mktemp("runs")
+    save_dataset(collect("bw-h", 1200, 0), dataset_path(runs, "bw-h", 0))
+    train_models(runs, "bw-h", 0)
     return PosteriorSampler.load(runs, "bw-h", 0)
-
 
 
 def test_jacobian_bonus_is_largest_on_the_marker_of_a_trained_bw_h_model(bw_h_sampler: object) -> None:
@@ -257,3 +244,20 @@ def test_jacobian_bonus_is_largest_on_the_marker_of_a_trained_bw_h_model(bw_h_sa
     assert b[marker].mean() > 2 * b[others].mean(), (b[marker].mean(), b[others].mean())
     assert b[marker].mean() > b[goals].mean()
     assert b[marker].max() > np.quantile(b[others], 0.95)
+
+
+def test_cli_bonus_flags(tiny: World, tmp_path: Path) -> None:
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from mtrlx.cli import app
+
+    out = tmp_path / "e.csv"
+    args = ["evaluate", "--agent", "mtrl-alpha", "--world", str(tiny.path), "-n", "4", "--out", str(out),
+            "-o", "posterior=exact", "--bonus-mode", "add", "--bonus-cells", "all", "--alpha", "0.2"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    row = pd.read_csv(out).iloc[0]
+    assert (row["bonus_mode"], row["bonus_cells"], row["alpha"]) == ("add", "all", 0.2)
+    r = CliRunner().invoke(app, [*args[:-6], "--bonus-mode", "min"])
+    assert r.exit_code == 2 and "bonus_mode" in r.output

@@ -80,9 +80,12 @@ AGENTS = ("random", "strl", "mtrl0", "bayes")
 
 
 @pytest.fixture(autouse=True)
-def _reset() -> None:
+def _reset(monkeypatch: pytest.MonkeyPatch) -> None:
     CALLS.clear()
     FAIL_ON.clear()
+    # The git commit is part of provenance.json (so of the report's input): a commit landing
+    # between two runs of a test would rightly redo the report. Pin it.
+    monkeypatch.setattr(rp, "provenance", lambda: {"git_commit": "pinned", "mtrlx": "test"})
 
 
 def cfg(tmp_path: Path, **kw: Any) -> ReproduceConfig:
@@ -344,11 +347,10 @@ def _real_modules_available() -> bool:
 
 @pytest.mark.skipif(not _real_modules_available(), reason="models / agents / evaluate not built yet")
 def test_quick_end_to_end(tmp_path: Path) -> None:
-    # The real steps on one world; mtrl-alpha (its Jacobian makes it the slowest agent with a
-    # barely trained model) is left to the agents' own tests to keep this under ~20 s.
-    agents = tuple(a for a in rp.DEFAULT_AGENTS if a != "mtrl-alpha")
+    # The real steps, every agent, on one world (the CLI's --quick does both worlds).
+    agents = rp.DEFAULT_AGENTS
     c = ReproduceConfig.quick_preset(runs=tmp_path / "runs", results=tmp_path / "results", episodes=4,
-                                     worlds=("bw-h",), agents=agents, vae_epochs=4, workers=1)
+                                     worlds=("bw-h",), vae_epochs=10, workers=1)
     recs = reproduce(c, progress=None)
     assert statuses(recs) == {"done": n_tasks(c)}
     res = tmp_path / "results"
@@ -356,7 +358,8 @@ def test_quick_end_to_end(tmp_path: Path) -> None:
     assert set(summary["world"]) == {"bw-h"} and set(summary["agent"]) == set(agents)
     assert summary["episodes"].eq(4).all()
     figs = {p.name for p in (res / "figures").iterdir() if not p.name.endswith(".stamp.json")}
-    assert figs == {"bw-h_variants.png", "bonus_bw-h.png", "path_bw-h_mtrl0.png", "episode_bw-h_mtrl-info.gif"}
+    assert figs == {"bw-h_variants.png", "bonus_bw-h.png", "path_bw-h_mtrl0.png", "path_bw-h_mtrl-alpha.png",
+                    "episode_bw-h_mtrl-alpha.gif", "episode_bw-h_mtrl-info.gif"}
     md = (res / "REPORT.md").read_text()
     assert "(figures/episode_bw-h_mtrl-info.gif)" in md and "quick smoke run" in md
     recs = reproduce(c, progress=None)

@@ -10,9 +10,10 @@ upsamples back to exactly those sizes (no 28 hard-coded).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -209,9 +210,30 @@ class TrainHistory:
     kl: list[float] = field(default_factory=list)
     rec: list[float] = field(default_factory=list)
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run a block with ``n`` intra-op threads and denormals flushed, restoring both afterwards.
+
+    The networks are so small that one thread is faster than two: each op is too short to split,
+    and on a shared machine OpenMP's spin-waiting made two threads cost 9x the CPU time of one
+    (measured, ``benchmarks/model_training.py``). Near-zero sigmoid outputs make denormal floats
+    in the backward pass, which cost another 2x unless flushed.
+    """
+    old = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+        torch.set_num_threads(old)
 
 
 def seed_everything(seed: int) -> torch.Generator:
@@ -230,10 +252,20 @@ def train_vae(
     progress: ProgressFn | None = None,
     *,
     on_epoch: Callable[[int, MaskedConvVAE], None] | None = None,
+    threads: int | None = 1,
 ) -> tuple[MaskedConvVAE, dict[str, Any]]:
     """Fit the VAE on a collected ``Dataset`` (or any object with ``images`` uint8 (N,3,H,W) and
     ``masks`` (N,H,W)). ``progress(epoch, epochs, {"loss": ...})`` is called after every epoch and
-    ``on_epoch(epoch, model)`` too (used for the reconstruction figure). Same seed, same weights."""
+    ``on_epoch(epoch, model)`` too (used for the reconstruction figure). Same seed, same weights.
+    ``threads`` torch threads while training (None: leave as is; see ``torch_threads``)."""
+    with torch_threads(threads):
+        return _train_vae(dataset, config, seed, progress, on_epoch)
+
+
+def _train_vae(
+    dataset: Any, config: VAEConfig | None, seed: int, progress: ProgressFn | None,
+    on_epoch: Callable[[int, MaskedConvVAE], None] | None,
+) -> tuple[MaskedConvVAE, dict[str, Any]]:
     cfg = config or VAEConfig()
     cfg.validate()
     images = np.asarray(dataset.images)
@@ -249,7 +281,7 @@ def train_vae(
     model = MaskedConvVAE(images.shape[2], images.shape[3], cfg)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     hist = TrainHistory()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     bs = min(cfg.batch_size, n)
     model.train()
     for epoch in range(1, cfg.epochs + 1):
@@ -280,4 +312,5 @@ def train_vae(
             model.train()
     model.eval()
     hist.seconds = time.perf_counter() - t0
+    hist.cpu_seconds = time.process_time() - c0
     return model, hist.to_dict()
