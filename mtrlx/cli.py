@@ -256,6 +256,33 @@ def train_rbm_cmd(
     )
 
 
+@app.command("model-quality")
+@friendly
+def model_quality_cmd(
+    world: str = typer.Option("bw-h", "--world", "-w", help="World name or folder."),
+    seeds: list[int] = typer.Option([0, 1, 2], "--seeds", help="Seeds to measure (repeat the option or list them)."),
+    runs: Path = RUNS_OPT,
+    train: bool = typer.Option(True, "--train/--no-train", help="Collect and train missing models with the defaults."),
+    out: Path = typer.Option(Path("results/models/quality.csv"), "--out", help="CSV to merge the rows into."),
+) -> None:
+    """Measure decoded-map accuracy and informed/uninformed posteriors of trained models."""
+    from rich.table import Table
+
+    from .models.quality import quality_rows, write_quality_csv
+    from .registry import get_world
+
+    w = get_world(world)
+    rows = quality_rows(runs, w, list(seeds), train=train)
+    write_quality_csv(rows, out)
+    cols = ["world", "seed", "posterior", "map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right",
+            "uninformed_pure", "uninformed_shares", "start_pure", "start_shares", "vae_seconds", "rbm_seconds"]
+    t = Table(*cols)
+    for r in rows:
+        t.add_row(*[f"{r[c]:.3f}" if isinstance(r.get(c), float) else str(r.get(c, "")) for c in cols])
+    console.print(t)
+    console.print(f"wrote {out}")
+
+
 # ============================================================================ evaluate / render
 
 

@@ -302,8 +302,7 @@ def run_task(task: Task, config: ReproduceConfig, steps: Mapping[str, StepFn], p
     """Run ``task`` unless it is fresh; write its stamp; return its timing record."""
     base = {"step": task.step, "world": task.world, "seed": task.seed, "agent": task.agent or "",
             "output": str(task.output), "pid": os.getpid()}
-    forced = task.step in config.force or "all" in config.force
-    if not forced and is_fresh(task):
+    if _skippable(task, config):
         st = read_stamp(task.output) or {}
         rec = {**base, "status": "skipped", "seconds": 0.0, "peak_rss_mb": float("nan"),
                "original_seconds": st.get("seconds", float("nan")),
@@ -774,14 +773,20 @@ def reproduce(
     t0 = time.perf_counter()
     try:
         with _progress_context(progress, total) as prog:
-            workers = n_workers(config, len(chains))
+            # Chains with nothing to do are skipped here, so a finished run resumes without subprocesses.
+            todo = [c for c in chains if not all(_skippable(t, config) for t in c)]
+            with _threads(config.threads):
+                for chain in chains:
+                    if chain not in todo:
+                        records.extend(run_task(t, config, table, prog) for t in chain)
+            workers = n_workers(config, len(todo))
             if workers <= 1:
                 with _threads(config.threads):
-                    for chain in chains:
+                    for chain in todo:
                         for t in chain:
                             records.append(run_task(t, config, table, prog))
             else:
-                _run_parallel(chains, config, table, prog, workers, records)
+                _run_parallel(todo, config, table, prog, workers, records)
             write_provenance(config, chains)
             with _threads(config.threads):
                 for t in finals:
@@ -797,6 +802,10 @@ def reproduce(
                      "original_peak_rss_mb": float("nan"), "pid": os.getpid(), "output": ""}
         write_timings(results / "timings.csv", records + [total_rec])
     return records
+
+
+def _skippable(task: Task, config: ReproduceConfig) -> bool:
+    return not (task.step in config.force or "all" in config.force) and is_fresh(task)
 
 
 def n_workers(config: ReproduceConfig, n_chains: int) -> int:

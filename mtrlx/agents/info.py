@@ -18,7 +18,9 @@ Two changes to MTRL-alpha, both world-agnostic (nothing here knows where markers
    instead of following a plan made before it saw the decisive cell. SPEC 8 measured the stale plan
    as the cause of MTRL-0's failures (it walks into a red goal it can already see).
 
-Between those events the agent replans every ``persist`` steps as MTRL-0 does.
+Between those events the agent replans every ``persist`` steps as MTRL-0 does. A sampled map that
+shows no success anywhere (a model fault, measured on some trained seeds) gets a reach-the-frontier
+pseudo-reward instead (:meth:`MTRLInfoAgent.with_frontier`), so the agent explores rather than wanders.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..planning import GAMMA, ITERS, aggregate_q, mdp_from_cells, with_bonus
+from ..planning import GAMMA, ITERS, MDP, aggregate_q, mdp_from_cells, with_bonus
+from ..world import EMPTY, START
 from .base import Info, Obs, probability
 from .bonus import maps_to_cells, overlay_seen, sample_disagreement, view_bonus
 from .mtrl import MTRL0Agent
@@ -49,12 +52,33 @@ class MTRLInfoAgent(MTRL0Agent):
     """Project's own: sample-disagreement bonus where decisive cells come into view; no stale plans once settled."""
 
     name: ClassVar[str] = "mtrl-info"
-    defaults: ClassVar[dict[str, Any]] = {**MTRL0Agent.defaults, "alpha": 0.3, "settle": 0.02, "settled_replan": True}
+    defaults: ClassVar[dict[str, Any]] = {
+        **MTRL0Agent.defaults, "alpha": 0.3, "settle": 0.02, "settled_replan": True, "frontier": 0.05,
+    }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {**MTRL0Agent.checks, "settle": probability}
+
+    def with_frontier(self, mdp: MDP, seen: np.ndarray) -> MDP:
+        """Samples that promise no success anywhere get a reach-the-frontier pseudo-reward.
+
+        A sampled map with no positive cell gives the planner nothing to go for, so a settled agent
+        would wander until it happens to see a goal (measured with VAEs that decoded a variant with no
+        blue goal). There the agent falls back to exploring: every unseen cell pays ``frontier`` once,
+        on entering (terminal in the planner), as STRL's pseudo-reward does. Samples that show a
+        success are left alone, so with a good model this never fires.
+        """
+        f = self._options["frontier"]
+        hopeless = ~(mdp.reward > 0).any(axis=(-2, -1))  # (n, K)
+        if f <= 0 or not hopeless.any():
+            return mdp
+        where = hopeless[..., None, None] & ~seen[:, None]
+        return with_bonus(mdp, np.float32(f), combine="max", terminal=True, where=where)
 
     def reset(self, batch_size: int, rng: np.random.Generator) -> None:
         super().reset(batch_size, rng)
+        H, W = self.world.shape
         self.settled = np.zeros(batch_size, dtype=bool)
+        #: The map a settled plan was made on, and whether it is current (-1: no settled plan).
+        self.plan_cells = np.full((batch_size, H, W), -1, dtype=np.int8)
 
     # -------------------------------------------------------------- when to replan
     def replan_mask(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
@@ -68,7 +92,16 @@ class MTRLInfoAgent(MTRL0Agent):
             now[idx] = is_settled(probs, self._options["settle"])
         newly = now & ~self.settled
         self.settled = np.where(active, now, self.settled)
-        return due | newly
+        # A settled plan is only as good as its map: when a newly seen cell contradicts it (a model
+        # fault, e.g. a goal of the wrong colour), replan now instead of following it into red.
+        surprised = np.zeros_like(self.settled)
+        s = np.flatnonzero(active & self.settled & ~newly & (self.plan_cells[:, 0, 0] >= 0))
+        if s.size:
+            seen = obs["mask"][s].astype(bool)
+            codes = maps_to_cells(obs["image"][s])
+            codes[codes == START] = EMPTY
+            surprised[s] = (seen & (codes != self.plan_cells[s])).any(axis=(1, 2))
+        return due | newly | surprised
 
     # -------------------------------------------------------------- planning
     def settled_maps(self, obs: Obs) -> np.ndarray:
@@ -96,14 +129,19 @@ class MTRLInfoAgent(MTRL0Agent):
         if s.size:
             o = {k: v[s] for k, v in obs.items() if isinstance(v, np.ndarray)}
             maps = self.settled_maps(o)
-            table[s] = aggregate_q(*mdp_from_cells(maps_to_cells(maps)), gamma=GAMMA, iters=ITERS)
+            cells = maps_to_cells(maps)
+            cells[cells == START] = EMPTY
+            self.plan_cells[idx[s]] = cells[:, 0]
+            mdp = self.with_frontier(mdp_from_cells(cells), o["mask"].astype(bool))
+            table[s] = aggregate_q(*mdp, gamma=GAMMA, iters=ITERS)
             mean[s] = maps[:, 0]
         if u.size:
+            self.plan_cells[idx[u]] = -1
             o = {k: v[u] for k, v in obs.items() if isinstance(v, np.ndarray)}
             maps = self.sample_maps(o)  # (n, K, 3, H, W)
             codes = maps_to_cells(maps)
-            mdp = mdp_from_cells(codes)
             seen = o["mask"].astype(bool)
+            mdp = self.with_frontier(mdp_from_cells(codes), seen)
             b = view_bonus(sample_disagreement(codes), seen, self.world.offsets, self._options["alpha"])
             # Paid on non-terminal cells only: a goal is never worth entering "to look".
             mdp = with_bonus(mdp, b[:, None], combine="max", where=~mdp.terminal)

@@ -15,7 +15,9 @@ when it matches that variant on at least ``PURE_FRACTION`` of them.
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -140,3 +142,63 @@ def measure(
         start_pure=pure_s, start_share_min=float(np.min(sh_s)),
         start_shares=" ".join(f"{s:.2f}" for s in sh_s),
     )
+
+
+def ensure_models(runs: Path, world: World, seed: int, *, episodes: int | None = None) -> dict[str, float]:
+    """Collect (default episodes) and train (default configs) whatever is missing; returns seconds."""
+    from ..collect import CollectConfig, dataset_path, save_dataset
+    from .checkpoint import rbm_path, vae_path
+    from .train import train_rbm_for, train_vae_for
+
+    times: dict[str, float] = {}
+    dp = dataset_path(runs, world.name, seed)
+    if not dp.exists():
+        save_dataset(collect(world, episodes or CollectConfig().episodes, seed), dp)
+    if not vae_path(runs, world.name, seed).exists():
+        train_vae_for(runs, world, seed)
+    if not rbm_path(runs, world.name, seed).exists():
+        train_rbm_for(runs, world, seed)
+    for kind, p in (("vae", vae_path(runs, world.name, seed)), ("rbm", rbm_path(runs, world.name, seed))):
+        meta = json.loads(p.with_suffix(".json").read_text())
+        times[f"{kind}_seconds"] = float(meta["history"]["seconds"])
+        times[f"{kind}_cpu_seconds"] = float(meta["history"].get("cpu_seconds", float("nan")))
+        if kind == "vae":
+            times["samples"] = float(meta.get("samples", float("nan")))
+    return times
+
+
+def quality_rows(
+    runs: Path, world: World, seeds: list[int], *, posteriors: tuple[str, ...] = ("decoder", "rbm"), train: bool = True,
+) -> list[dict[str, Any]]:
+    """Measure every seed (training missing models when ``train``) under each posterior."""
+    from .checkpoint import rbm_path, vae_path
+
+    rows = []
+    for seed in seeds:
+        if train:
+            times = ensure_models(runs, world, seed)
+        else:
+            times = {}
+            if not (vae_path(runs, world.name, seed).exists() and rbm_path(runs, world.name, seed).exists()):
+                PosteriorSampler.load(runs, world.name, seed)  # raises the DataError naming the command
+        for post in posteriors:
+            s = PosteriorSampler.load(runs, world.name, seed, posterior=post)
+            rows.append({**measure(s, world, seed).to_dict(), **times})
+    return rows
+
+
+def write_quality_csv(rows: list[dict[str, Any]], path: Path) -> None:
+    """Merge ``rows`` into ``path``: rows of the same (world, seed, posterior) are replaced."""
+    import pandas as pd
+
+    from ..io_utils import atomic_path
+
+    new = pd.DataFrame(rows)
+    if Path(path).exists():
+        old = pd.read_csv(path)
+        keys = set(zip(new["world"], new["seed"], new["posterior"], strict=True))
+        keep = [(w, s, p) not in keys for w, s, p in zip(old["world"], old["seed"], old["posterior"], strict=True)]
+        new = pd.concat([old[keep], new], ignore_index=True)
+    new = new.sort_values(["world", "posterior", "seed"]).reset_index(drop=True)
+    with atomic_path(path) as tmp:
+        new.to_csv(tmp, index=False, float_format="%.4f")

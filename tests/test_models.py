@@ -1,0 +1,205 @@
+"""Models: VAE, RBM, posterior sampler, checkpoints (small data, still asserting learning)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mtrlx.collect import collect, dataset_path, save_dataset
+from mtrlx.errors import DataError
+from mtrlx.models.checkpoint import load_vae, rbm_path, vae_path
+from mtrlx.models.quality import classify_maps, measure
+from mtrlx.models.rbm import RBMConfig, default_hidden, hidden_states, train_rbm
+from mtrlx.models.sampler import PosteriorSampler
+from mtrlx.models.train import fit_rbm_to_dataset, informative_mask, train_models
+from mtrlx.models.vae import MaskedConvVAE, VAEConfig, train_vae
+from mtrlx.world import load_world
+
+TOY_A = """\
+..........
+...GGGG...
+..........
+..........
+....S.....
+..........
+..........
+..........
+RR......BB
+RR......BB
+"""
+TOY_B = TOY_A.replace("G", "Y").replace("RR", "xx").replace("BB", "RR").replace("xx", "BB")
+TOY_CFG = VAEConfig(epochs=40, lr=1e-2, batch_size=64)
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory: pytest.TempPathFactory):
+    folder = tmp_path_factory.mktemp("toy") / "toy"
+    folder.mkdir()
+    (folder / "a_green.txt").write_text(TOY_A)
+    (folder / "b_yellow.txt").write_text(TOY_B)
+    (folder / "world.toml").write_text("max_steps = 12\n")
+    world = load_world(folder)
+    ds = collect(world, 400, 0)
+    return world, ds
+
+
+@pytest.fixture(scope="module")
+def toy_models(toy):
+    world, ds = toy
+    vae, hist = train_vae(ds, TOY_CFG, seed=0)
+    rbm, rhist = fit_rbm_to_dataset(vae, ds, world.n_variants, RBMConfig(), seed=0)
+    return vae, rbm, hist, rhist
+
+
+def test_vae_shapes_any_size() -> None:
+    for h, w in ((28, 28), (12, 12), (9, 13), (5, 7)):
+        m = MaskedConvVAE(h, w, VAEConfig(decoder="hybrid"))
+        mu, ls = m.encode(torch.zeros(3, 3, h, w), torch.zeros(3, h, w))
+        assert mu.shape == ls.shape == (3, 2)
+        assert m.decode(mu).shape == (3, 3, h, w)
+
+
+def test_vae_separates_toy_variants(toy, toy_models) -> None:
+    world, ds = toy
+    vae, rbm, hist, _ = toy_models
+    assert hist["loss"][-1] < hist["loss"][0] / 3
+    sampler = PosteriorSampler(vae, rbm)
+    maps = sampler.state_maps()
+    var, frac = classify_maps(world, maps)
+    assert sorted(var.tolist()) == [0, 1] and (frac > 0.95).all()
+    q = measure(sampler, world, seed=0, episodes=300)
+    assert q.informed_right > 0.97 and q.map_acc_min > 0.97
+
+
+def test_rbm_recovers_two_clusters() -> None:
+    rng = np.random.default_rng(0)
+    centres = np.array([[-2.0, 0.5], [1.5, -1.0]])
+    lab = rng.random(600) < 0.3
+    codes = centres[lab.astype(int)] + 0.1 * rng.standard_normal((600, 2))
+    rbm, hist = train_rbm(codes, RBMConfig(), seed=0, n_variants=2)
+    means = rbm.state_means()
+    d = np.linalg.norm(means[:, None] - centres[None], axis=-1)
+    assert d.min(1).max() < 0.3 and sorted(d.argmin(1).tolist()) == [0, 1]
+    freq = rbm.set_state_prior(codes)
+    assert abs(freq[d[:, 1].argmin()] - lab.mean()) < 0.01
+    assert hist["log_likelihood"][-1] >= hist["log_likelihood"][0]
+
+
+def test_default_hidden_and_states() -> None:
+    assert [default_hidden(v) for v in (1, 2, 3, 4, 5, 8, 9)] == [1, 1, 2, 2, 3, 3, 4]
+    assert hidden_states(2).tolist() == [[0, 0], [1, 0], [0, 1], [1, 1]]
+
+
+def test_same_seed_same_weights(toy) -> None:
+    _, ds = toy
+    cfg = VAEConfig(epochs=2)
+    a, _ = train_vae(ds, cfg, seed=3)
+    b, _ = train_vae(ds, cfg, seed=3)
+    c, _ = train_vae(ds, cfg, seed=4)
+    sa, sb, sc = a.state_dict(), b.state_dict(), c.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert not all(torch.equal(sa[k], sc[k]) for k in sa)
+    r1, _ = train_rbm(np.random.default_rng(0).standard_normal((100, 2)), RBMConfig(epochs=3), seed=1)
+    r2, _ = train_rbm(np.random.default_rng(0).standard_normal((100, 2)), RBMConfig(epochs=3), seed=1)
+    assert all(torch.equal(r1.state_dict()[k], r2.state_dict()[k]) for k in r1.state_dict())
+
+
+def test_sampler_api(toy, toy_models) -> None:
+    world, ds = toy
+    vae, rbm, _, _ = toy_models
+    s = PosteriorSampler(vae, rbm)
+    img, msk = ds.float_images()[:7], ds.masks[:7]
+    H, W = world.shape
+    assert s.encode(img, msk).shape == (7, 2)
+    hp = s.hidden_probs(img, msk)
+    assert hp.shape == (7, 1) and ((hp >= 0) & (hp <= 1)).all()
+    out = s.sample(img, msk, 5, np.random.default_rng(1))
+    assert out.shape == (7, 5, 3, H, W) and out.dtype == np.float32
+    again = s.sample(img, msk, 5, np.random.default_rng(1))
+    assert np.array_equal(out, again)
+    kept = s.sample(img, msk, 5, np.random.default_rng(1), keep_seen=True)
+    assert np.array_equal(kept[:, 0][np.broadcast_to(msk[:, None] > 0, img.shape)],
+                          img[np.broadcast_to(msk[:, None] > 0, img.shape)])
+    rbm_post = PosteriorSampler(vae, rbm, posterior="rbm")
+    assert rbm_post.sample(img, msk, 3, np.random.default_rng(0)).shape == (7, 3, 3, H, W)
+
+
+def test_jacobian_matches_autograd(toy, toy_models) -> None:
+    _, ds = toy
+    vae, rbm, _, _ = toy_models
+    s = PosteriorSampler(vae, rbm)
+    img, msk = ds.float_images()[:4], ds.masks[:4]
+    J = s.jacobian_norm(img, msk)
+    x = torch.from_numpy(img[1:2])
+    m = torch.from_numpy(msk[1:2].astype(np.float32))
+    full = torch.autograd.functional.jacobian(lambda xx: vae.encode(xx, m)[0], x)  # (1, D, 1, 3, H, W)
+    ref = full.pow(2).sum((0, 1, 2, 3)).sqrt().numpy()
+    assert J.shape == (4, *img.shape[2:])
+    np.testing.assert_allclose(J[1], ref, rtol=1e-4, atol=1e-6)
+
+
+def test_informative_mask_from_data(toy) -> None:
+    world, ds = toy
+    info = informative_mask(ds.images, ds.masks)
+    diff = world.distinguishing_mask()
+    truth = ((ds.masks > 0) & diff).any((1, 2))
+    assert np.array_equal(info, truth)
+
+
+def test_save_load_round_trip_and_faults(toy, tmp_path: Path) -> None:
+    world, ds = toy
+    runs = tmp_path / "runs"
+    with pytest.raises(DataError, match="mtrlx collect"):
+        PosteriorSampler.load(runs, world.name, 0)
+    save_dataset(ds, dataset_path(runs, world.name, 0))
+    with pytest.raises(DataError, match="mtrlx train-vae"):
+        PosteriorSampler.load(runs, world.name, 0)
+    train_models(runs, world, 0, vae_config=VAEConfig(epochs=3), rbm_config=RBMConfig(epochs=3, restarts=1))
+    s = PosteriorSampler.load(runs, world.name, 0)
+    img, msk = ds.float_images()[:6], ds.masks[:6]
+    vae2, _ = load_vae(vae_path(runs, world.name, 0))
+    assert all(torch.equal(v, vae2.state_dict()[k]) for k, v in s.vae.state_dict().items())
+    s2 = PosteriorSampler.load(runs, world.name, 0)
+    np.testing.assert_array_equal(s.encode(img, msk), s2.encode(img, msk))
+    np.testing.assert_array_equal(s.sample(img, msk, 4, np.random.default_rng(0)),
+                                  s2.sample(img, msk, 4, np.random.default_rng(0)))
+    # truncated checkpoint
+    vp = vae_path(runs, world.name, 0)
+    data = vp.read_bytes()
+    vp.write_bytes(data[: len(data) // 2])
+    with pytest.raises(DataError, match="truncated"):
+        PosteriorSampler.load(runs, world.name, 0)
+    vp.write_bytes(data)
+    # corrupt JSON
+    rj = rbm_path(runs, world.name, 0).with_suffix(".json")
+    text = rj.read_text()
+    rj.write_text(text[:20])
+    with pytest.raises(DataError, match="rbm"):
+        PosteriorSampler.load(runs, world.name, 0)
+    rj.write_text(text)
+    # missing RBM names its command
+    rbm_path(runs, world.name, 0).unlink()
+    with pytest.raises(DataError, match="mtrlx train-rbm"):
+        PosteriorSampler.load(runs, world.name, 0)
+
+
+def test_cli_train_commands(toy, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from mtrlx.cli import app
+
+    world, ds = toy
+    runs = tmp_path / "runs"
+    r = CliRunner().invoke(app, ["train-vae", "--world", str(world.path), "--runs", str(runs), "--epochs", "2"])
+    assert r.exit_code == 2 and "mtrlx collect" in r.output
+    save_dataset(ds, dataset_path(runs, world.name, 0))
+    r = CliRunner().invoke(app, ["train-rbm", "--world", str(world.path), "--runs", str(runs)])
+    assert r.exit_code == 2 and "train-vae" in r.output
+    r = CliRunner().invoke(app, ["train-vae", "--world", str(world.path), "--runs", str(runs), "--epochs", "2"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(app, ["train-rbm", "--world", str(world.path), "--runs", str(runs), "--epochs", "2"])
+    assert r.exit_code == 0, r.output
+    assert PosteriorSampler.load(runs, world.name, 0).n_hidden == 1
