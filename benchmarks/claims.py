@@ -22,6 +22,9 @@ import numpy as np
 import pandas as pd
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from model_check import check as model_check  # noqa: E402
+
 from mtrlx.evaluate import evaluate, summarize
 from mtrlx.io_utils import atomic_write_text, provenance
 
@@ -68,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     worlds = [w for w in args.worlds.split(",") if w]
     names = [a for a in args.agents.split(",") if a]
     seeds = [int(s) for s in args.seeds.split(",") if s]
-    frames: dict[tuple[str, str], list[pd.DataFrame]] = {}
+    frames: dict[tuple[int, str, str], pd.DataFrame] = {}
+    runs_flag = "" if args.runs == Path("runs") else f" --runs {args.runs}"
     rows = []
     for seed in seeds:
         for w in worlds:
@@ -78,9 +82,9 @@ def main(argv: list[str] | None = None) -> int:
                 s = summarize(df).iloc[0].to_dict()
                 s.update(seed=seed, seconds=round(time.perf_counter() - t0, 1),
                          command=f"mtrlx evaluate --agent {a} --world {w} --seed {seed} --episodes {args.episodes} "
-                                 f"--batch-size {args.episodes}")
+                                 f"--batch-size {args.episodes}{runs_flag}")
                 rows.append(s)
-                frames.setdefault((w, a), []).append(df)
+                frames[(seed, w, a)] = df
                 print(f"seed {seed} {w} {a}: success {s['success']:.3f} length {s['length']:.2f} ± "
                       f"{s['length_ci95']:.2f} ({s['seconds']} s)", flush=True)
     table = pd.DataFrame(rows)
@@ -88,62 +92,70 @@ def main(argv: list[str] | None = None) -> int:
             "length_ci95", "return", "seconds", "command"]
     atomic_write_text(args.out.with_suffix(".csv"), table[cols].to_csv(index=False, float_format="%.4g",
                                                                        lineterminator="\n"))
-    pooled = {k: pd.concat(v, ignore_index=True) for k, v in frames.items()}
+    checks: list[tuple[str, str, str, str]] = []
 
-    def stat(w: str, a: str) -> tuple[float, float, np.ndarray]:
-        d = pooled[(w, a)]
-        return float((d["outcome"] == "success").mean()), float(d["steps"].mean()), d["steps"].to_numpy(float)
+    def verdicts(pooled: dict[tuple[str, str], pd.DataFrame], label: str) -> None:
 
-    checks: list[tuple[str, str, str]] = []
+        def stat(w: str, a: str) -> tuple[float, float, np.ndarray]:
+            d = pooled[(w, a)]
+            return float((d["outcome"] == "success").mean()), float(d["steps"].mean()), d["steps"].to_numpy(float)
 
-    def check(claim: str, ok: bool, detail: str) -> None:
-        checks.append((claim, "holds" if ok else "does not hold", detail))
+        def check(claim: str, ok: bool, detail: str) -> None:
+            checks.append((claim, label, "holds" if ok else "does not hold", detail))
 
-    def at_most(claim: str, w: str, a: str, bound: float) -> None:
-        """A length bound: holds on the point estimate; "within noise" when the 95% CI covers it."""
-        _, m, x = stat(w, a)
-        ci = 1.96 * x.std(ddof=1) / math.sqrt(len(x))
-        verdict = "holds" if m <= bound else "within noise" if m - ci <= bound else "does not hold"
-        checks.append((claim, verdict, f"{m:.2f} ± {ci:.2f}"))
+        def at_most(claim: str, w: str, a: str, bound: float) -> None:
+            """A length bound: holds on the point estimate; "within noise" when the 95% CI covers it."""
+            _, m, x = stat(w, a)
+            ci = 1.96 * x.std(ddof=1) / math.sqrt(len(x))
+            verdict = "holds" if m <= bound else "within noise" if m - ci <= bound else "does not hold"
+            checks.append((claim, label, verdict, f"{m:.2f} ± {ci:.2f}"))
 
-    have = {k for k in pooled}
-    if {("bw-h", "mtrl-alpha"), ("bw-h", "mtrl0")} <= have:
-        sa, la, xa = stat("bw-h", "mtrl-alpha")
-        s0, l0, x0 = stat("bw-h", "mtrl0")
-        check("BW-H: mtrl-alpha success >= 0.98", sa >= 0.98, f"{sa:.3f}")
-        at_most("BW-H: mtrl-alpha mean length <= 45.8", "bw-h", "mtrl-alpha", 45.8)
-        p = welch_p(xa, x0)
-        check("BW-H: mtrl-alpha shorter than mtrl0", la < l0 and p < 0.05, f"{la:.2f} vs {l0:.2f}, p = {p:.2g}")
-        check("BW-H: mtrl0 worse than mtrl-alpha in success (paper 0.92 vs 0.99)", s0 < sa, f"{s0:.3f} vs {sa:.3f}")
-    for a in ("mtrl0", "mtrl-alpha"):
-        if ("bw-e", a) in have:
-            s_, l_, _ = stat("bw-e", a)
-            check(f"BW-E: {a} success >= 0.98", s_ >= 0.98, f"{s_:.3f}")
-            at_most(f"BW-E: {a} mean length <= 46.2", "bw-e", a, 46.2)
-    for w in worlds:
-        if (w, "strl") in have:
-            ss, ls, _ = stat(w, "strl")
-            others = [(a, *stat(w, a)[:2]) for a in ("mtrl0", "mtrl-alpha") if (w, a) in have]
-            ok = all(ss < s_ - 0.1 and ls > l_ for _, s_, l_ in others)
-            check(f"{w}: strl clearly below mtrl0 and mtrl-alpha", ok,
-                  f"strl {ss:.3f} / {ls:.1f} steps vs " + ", ".join(f"{a} {s_:.3f} / {l_:.1f}" for a, s_, l_ in others))
-        if (w, "bayes") in have:
-            sb, lb, xb = stat(w, "bayes")
-            check(f"{w}: bayes success 1.00", sb == 1.0, f"{sb:.3f}")
-            faster = []
-            for a in names:
-                if a in ("bayes", "oracle") or (w, a) not in have:
-                    continue
-                _, la_, xa_ = stat(w, a)
-                p = welch_p(xa_, xb)
-                if la_ < lb and p < 0.05:
-                    faster.append(f"{a} {la_:.2f} (p = {p:.2g})")
-            check(f"{w}: no agent that does not know the variant significantly shorter than bayes", not faster,
-                  "none" if not faster else ", ".join(faster))
-            if (w, "mtrl-info") in have:
-                si, li, xi = stat(w, "mtrl-info")
-                check(f"{w}: mtrl-info within 2% of bayes' mean length at success 1.00",
-                      si == 1.0 and li <= 1.02 * lb, f"{li:.2f} vs {lb:.2f} (+{100 * (li / lb - 1):.1f}%), success {si:.3f}")
+        have = {k for k in pooled}
+        if {("bw-h", "mtrl-alpha"), ("bw-h", "mtrl0")} <= have:
+            sa, la, xa = stat("bw-h", "mtrl-alpha")
+            s0, l0, x0 = stat("bw-h", "mtrl0")
+            check("BW-H: mtrl-alpha success >= 0.98", sa >= 0.98, f"{sa:.3f}")
+            at_most("BW-H: mtrl-alpha mean length <= 45.8", "bw-h", "mtrl-alpha", 45.8)
+            p = welch_p(xa, x0)
+            check("BW-H: mtrl-alpha shorter than mtrl0", la < l0 and p < 0.05, f"{la:.2f} vs {l0:.2f}, p = {p:.2g}")
+            check("BW-H: mtrl0 worse than mtrl-alpha in success (paper 0.92 vs 0.99)", s0 < sa, f"{s0:.3f} vs {sa:.3f}")
+        for a in ("mtrl0", "mtrl-alpha"):
+            if ("bw-e", a) in have:
+                s_, l_, _ = stat("bw-e", a)
+                check(f"BW-E: {a} success >= 0.98", s_ >= 0.98, f"{s_:.3f}")
+                at_most(f"BW-E: {a} mean length <= 46.2", "bw-e", a, 46.2)
+        for w in worlds:
+            if (w, "strl") in have:
+                ss, ls, _ = stat(w, "strl")
+                others = [(a, *stat(w, a)[:2]) for a in ("mtrl0", "mtrl-alpha") if (w, a) in have]
+                ok = all(ss < s_ - 0.1 and ls > l_ for _, s_, l_ in others)
+                check(f"{w}: strl clearly below mtrl0 and mtrl-alpha", ok,
+                      f"strl {ss:.3f} / {ls:.1f} steps vs " + ", ".join(f"{a} {s_:.3f} / {l_:.1f}" for a, s_, l_ in others))
+            if (w, "bayes") in have:
+                sb, lb, xb = stat(w, "bayes")
+                check(f"{w}: bayes success 1.00", sb == 1.0, f"{sb:.3f}")
+                faster = []
+                for a in names:
+                    if a in ("bayes", "oracle") or (w, a) not in have:
+                        continue
+                    _, la_, xa_ = stat(w, a)
+                    p = welch_p(xa_, xb)
+                    if la_ < lb and p < 0.05:
+                        faster.append(f"{a} {la_:.2f} (p = {p:.2g})")
+                check(f"{w}: no agent that does not know the variant significantly shorter than bayes", not faster,
+                      "none" if not faster else ", ".join(faster))
+                if (w, "mtrl-info") in have:
+                    si, li, xi = stat(w, "mtrl-info")
+                    check(f"{w}: mtrl-info within 2% of bayes' mean length at success 1.00",
+                          si == 1.0 and li <= 1.02 * lb, f"{li:.2f} vs {lb:.2f} (+{100 * (li / lb - 1):.1f}%), success {si:.3f}")
+
+    for seed in seeds:
+        verdicts({(w, a): d for (k, w, a), d in frames.items() if k == seed}, f"seed {seed}")
+    if len(seeds) > 1:
+        grouped: dict[tuple[str, str], list[pd.DataFrame]] = {}
+        for (_, w, a), d in frames.items():
+            grouped.setdefault((w, a), []).append(d)
+        verdicts({k: pd.concat(v, ignore_index=True) for k, v in grouped.items()}, "pooled")
     abl = []
     for w, a, opts in ABLATIONS if args.ablations else ():
         t0 = time.perf_counter()
@@ -153,9 +165,16 @@ def main(argv: list[str] | None = None) -> int:
         flags = " ".join(f"-o {k}={str(v).lower()}" for k, v in opts.items())
         s.update(options=", ".join(f"{k}={v}" for k, v in opts.items()), seconds=round(time.perf_counter() - t0, 1),
                  command=f"mtrlx evaluate --agent {a} --world {w} --seed {seeds[0]} --episodes {args.ablations} "
-                         f"--batch-size {args.ablations} {flags}")
+                         f"--batch-size {args.ablations}{runs_flag} {flags}")
         abl.append(s)
         print(f"ablation {w} {a} {opts}: success {s['success']:.3f} length {s['length']:.2f}", flush=True)
+    model_rows = []
+    for w in worlds:
+        for seed in seeds:
+            try:
+                model_rows.append(model_check(w, args.runs, seed))
+            except Exception as e:  # a missing model is reported, not fatal, here
+                print(f"model check {w} seed {seed}: {e}")
     cmd = "python benchmarks/claims.py " + " ".join(sys.argv[1:] if argv is None else argv)
     md = [
         "# The paper's claims, measured",
@@ -173,17 +192,23 @@ def main(argv: list[str] | None = None) -> int:
         md.append(f"| {r['world']} | {r['agent']} | {r['seed']} | {r['success']:.3f} | {r['failure']:.3f} | "
                   f"{r['timeout']:.3f} | {r['reward']:.3f} | {r['length']:.2f} ± {r['length_ci95']:.2f} | {paper} | "
                   f"`{r['command']}` |")
-    md += ["", "## Verdicts", "", "| claim | verdict | measured |", "|---|---|---|"]
-    md += [f"| {c} | **{v}** | {d} |" for c, v, d in checks]
+    md += ["", "## Verdicts (per seed, then pooled)", "", "| claim | seeds | verdict | measured |", "|---|---|---|---|"]
+    md += [f"| {c} | {g} | **{v}** | {d} |" for c, g, v, d in checks]
     if abl:
         md += ["", "## Ablations (one design choice changed; the default row is in the table above)", "",
                "| world | agent | changed | success | failure | timeout | mean length (95% CI) | command |",
                "|---|---|---|---|---|---|---|---|"]
         md += [f"| {r['world']} | {r['agent']} | {r['options']} | {r['success']:.3f} | {r['failure']:.3f} | "
                f"{r['timeout']:.3f} | {r['length']:.2f} ± {r['length_ci95']:.2f} | `{r['command']}` |" for r in abl]
-    md += ["", f"Seeds pooled in the verdicts: {', '.join(map(str, seeds))}.", "", f"Provenance: {provenance()}", ""]
+    if model_rows:
+        md += ["", "## Model check (benchmarks/model_check.py): do the decoded hidden-state maps match the variants?",
+               "", "| world | seed | every variant decoded | wrong cells | wrong marker cells | wrong goal cells | ok |",
+               "|---|---|---|---|---|---|---|"]
+        md += [f"| {m['world']} | {m['seed']} | {m['variants_covered']} | {m['wrong_cells']} | "
+               f"{m['wrong_marker_cells']} | {m['wrong_goal_cells']} | {m['ok']} |" for m in model_rows]
+    md += ["", f"Provenance: {provenance()}", ""]
     atomic_write_text(args.out.with_suffix(".md"), "\n".join(md))
-    print("\n".join(f"{v:>14}: {c} ({d})" for c, v, d in checks))
+    print("\n".join(f"{v:>14}: {c} [{g}] ({d})" for c, g, v, d in checks))
     print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.csv')}")
     return 0
 

@@ -159,16 +159,17 @@ def agents_list() -> None:
 @friendly
 def collect_cmd(
     world: str = typer.Option("bw-h", "--world", "-w", help="World name or folder."),
-    episodes: int = typer.Option(400, "--episodes", "-n", help="Random episodes to collect."),
+    episodes: int | None = typer.Option(None, "--episodes", "-n", help="Random episodes to collect (default: CollectConfig.episodes)."),
     seed: int = SEED_OPT,
     runs: Path = RUNS_OPT,
     out: Path | None = typer.Option(None, "--out", help="Dataset file (default: RUNS/<world>/dataset_seed<k>.npz)."),
 ) -> None:
     """Collect end-of-episode seen maps with the random collector (epsilon = 1)."""
-    from .collect import collect, dataset_path, save_dataset
+    from .collect import CollectConfig, collect, dataset_path, save_dataset
     from .registry import get_world
 
     w = get_world(world)
+    episodes = episodes if episodes is not None else CollectConfig().episodes
     path = out or dataset_path(runs, w.name, seed)
     with progress_bar() as prog:
         task = prog.add_task(f"collect {w.name}", total=episodes, status="")
@@ -281,6 +282,31 @@ def model_quality_cmd(
         t.add_row(*[f"{r[c]:.3f}" if isinstance(r.get(c), float) else str(r.get(c, "")) for c in cols])
     console.print(t)
     console.print(f"wrote {out}")
+
+
+@app.command("model-figures")
+@friendly
+def model_figures_cmd(
+    world: str = typer.Option("bw-e", "--world", "-w", help="World name or folder."),
+    seed: int = SEED_OPT,
+    runs: Path = RUNS_OPT,
+    out: Path = typer.Option(Path("results/figures"), "--out", help="Folder for the PNGs."),
+) -> None:
+    """Draw VAE reconstructions after 30/60/90/120 epochs and the RBM fit at several epochs."""
+    from .collect import dataset_path, load_dataset
+    from .models.checkpoint import load_vae, vae_path
+    from .models.plots import rbm_figure, reconstruction_figure
+    from .registry import get_world
+
+    w = get_world(world)
+    ds = load_dataset(dataset_path(runs, w.name, seed), w)
+    p1 = out / f"vae_reconstructions_{w.name}.png"
+    reconstruction_figure(w, ds, p1, seed=seed)
+    console.print(f"wrote {p1}")
+    vae, _ = load_vae(vae_path(runs, w.name, seed), shape=w.shape, make_cmd=f"mtrlx train-vae --world {w.name}")
+    p2 = out / f"rbm_fit_{w.name}.png"
+    rbm_figure(w, ds, vae, p2, seed=seed)
+    console.print(f"wrote {p2}")
 
 
 # ============================================================================ evaluate / render

@@ -33,7 +33,9 @@ class CollectConfig:
     """Random collection: ``episodes`` epsilon = 1 episodes, only actions that stay on the grid and off walls."""
 
     world: str = "bw-h"
-    episodes: int = 400
+    # 2000, not the paper's 400: with 400 random episodes a BW-E goal block is seen in 0-4 samples and
+    # some of its cells in none, so no model can learn it (results/models/README.md has the counts).
+    episodes: int = 2000
     seed: int = 0
     batch_size: int = 1024  # episodes stepped together; does not change the data
 

@@ -157,6 +157,28 @@ def test_mtrl_info_looks_at_the_marker_first(tiny: World) -> None:
     assert env.t.max() <= 2 + 2 + 4 + 3 + 2  # up 2, back 2, down 4, across 3, +slack for ties
 
 
+class _GoallessSampler(ExactPosteriorSampler):
+    """A broken model: every map it decodes has lost its blue goal (seen in trained VAEs)."""
+
+    def __init__(self, world: World) -> None:
+        super().__init__(world)
+        blue = np.all(np.isclose(self._rgb, np.array([0, 0, 1.0], dtype=np.float32)[:, None, None]), axis=1)
+        self._rgb = np.where(blue[:, None], 0.0, self._rgb).astype(np.float32)
+
+    def posterior(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        # Its own maps are wrong about blue cells, so judge consistency on the other cells only.
+        img = np.asarray(images, dtype=np.float32)
+        blue = np.all(np.isclose(img, np.array([0, 0, 1.0], dtype=np.float32)[:, None, None]), axis=1)
+        return super().posterior(np.where(blue[:, None], 0.0, img), masks)
+
+
+def test_mtrl_info_explores_when_the_model_promises_no_success(tiny: World) -> None:
+    agent = MTRLInfoAgent(tiny, sampler=_GoallessSampler(tiny), epsilon=0.0)
+    env = play(agent, tiny, 16)
+    assert (env.final_reward == 1).all()  # it looked for a goal the model did not show, and found it
+    assert (agent.plan_cells[:, 0, 0] >= 0).any()  # and it did plan on settled maps on the way
+
+
 def test_mtrl_alpha_bonus_pulls_towards_decisive_cells(tiny: World) -> None:
     s = ExactPosteriorSampler(tiny)
     env = BatchedGridEnv(tiny, 1)

@@ -1,0 +1,13 @@
+"""Generative models of maps: the masked VAE, the Gaussian-Bernoulli RBM and the posterior sampler."""
+
+from __future__ import annotations
+
+from .rbm import GaussianBernoulliRBM, RBMConfig, train_rbm
+from .sampler import PosteriorSampler
+from .train import train_models, train_rbm_for, train_vae_for
+from .vae import MaskedConvVAE, VAEConfig, train_vae
+
+__all__ = [
+    "GaussianBernoulliRBM", "MaskedConvVAE", "PosteriorSampler", "RBMConfig", "VAEConfig",
+    "train_models", "train_rbm", "train_rbm_for", "train_vae", "train_vae_for",
+]

@@ -30,19 +30,21 @@ class VAEConfig:
     """Architecture and training hyperparameters of the masked VAE.
 
     Defaults follow SPEC section 3 (latent 2, dense 64 tanh, reconstruction sigma 0.1, minibatches
-    of 128, Adam) except where SPEC section 8 and our own measurements (``benchmarks/model_training.py``,
+    of 128, Adam) except where SPEC section 8 and our measurements (``benchmarks/model_training.py``,
     ``results/models/README.md``) show the original fails or is too slow for a 5-seed reproduction:
 
-    - ``lr`` 3e-3, not 1e-4: at 1e-4 the original shape had not converged after 120 epochs. A
-      higher rate collapses the output to constant grey unless the decoder's output bias starts
-      strongly negative (``out_bias`` -4: the data is mostly black), which we do.
+    - ``decoder`` "dense": one linear map from the decoder's hidden layer to every cell's colour.
+      The maps are cell grids, not images: each cell's colour is a per-cell fact, and a dense map
+      learns a cell seen in only a few samples (Adam scales each weight's step) while costing a
+      fraction of the 5x5 upsampling convolutions ("conv", SPEC 8's fast network), which at 60
+      epochs still had goal blocks wrong. Its price: a cell no sample ever saw stays black
+      (BW-E at 2000 episodes: 0-1 such cell per seed).
     - ``enc_channels`` (8, 16) with 3x3 stride-2 convolutions instead of 5x5 convs of 64/128
-      channels plus max-pooling: same quality targets, a fraction of the time.
-    - the decoder keeps 5x5 kernels (``dec_kernel``): goal cells that no sample ever shows must be
-      extrapolated, and SPEC 8 found 3x3 or transposed-conv decoders got the goal blocks wrong.
-    - ``epochs`` 60 with the higher rate instead of 120 (the quality report measures this default).
-    - ``downsample`` "pool" with ``enc_kernel`` 5 and channels (64, 128) gives the original shape
-      (``VAEConfig.original()``), kept for the benchmark.
+      channels plus max-pooling: the encoder only has to spot marker and goal colours.
+    - ``lr`` 3e-3, not 1e-4 (at 1e-4 the original had not converged in 120 epochs); the output bias
+      starts at ``out_bias`` -4 so a high rate does not collapse the output to grey (SPEC 8).
+    - ``epochs`` 40 of 2000 samples (the collector's default) instead of 120 of 400.
+    - ``VAEConfig.original()`` is the original code's shape, kept for the benchmark.
     """
 
     latent_dim: int = 2
@@ -56,7 +58,7 @@ class VAEConfig:
     out_bias: float = -4.0
     lr: float = 3e-3
     batch_size: int = 128
-    epochs: int = 60
+    epochs: int = 40
     channels_last: bool = False
 
     @classmethod
