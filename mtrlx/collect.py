@@ -30,7 +30,16 @@ FORMAT_VERSION = 1
 
 @dataclass
 class CollectConfig:
-    """Random collection: ``episodes`` epsilon = 1 episodes, only actions that stay on the grid and off walls."""
+    """Random collection: ``episodes`` epsilon = 1 episodes, only actions that stay on the grid and off walls.
+
+    ``persistence`` is the probability of repeating the previous action when it is still allowed
+    (otherwise a uniformly random allowed action); 0 is the paper's uniform collector. Why not 0:
+    a uniform random walk of 200 steps stays within ~14 cells of the start, so on BW-H only ~0.9%
+    of 2000 samples see the marker *and* a goal, and the VAE learns the marker and the goals as
+    independent factors (goal blocks blended in every sample; results/models/README.md). With
+    persistence 0.8 the walk covers the map (BW-H: 32% of samples see both, BW-E 60%, quad 55%),
+    still knowing nothing about the task.
+    """
 
     world: str = "bw-h"
     # 2000, not the paper's 400: with 400 random episodes a BW-E goal block is seen in 0-4 samples and
@@ -38,6 +47,7 @@ class CollectConfig:
     episodes: int = 2000
     seed: int = 0
     batch_size: int = 1024  # episodes stepped together; does not change the data
+    persistence: float = 0.8
 
 
 @dataclass
@@ -59,12 +69,14 @@ class Dataset:
 
 def collect(
     world: World | str, episodes: int, seed: int, *, batch_size: int = 1024,
-    progress: Callable[[int], None] | None = None,
+    persistence: float = CollectConfig.persistence, progress: Callable[[int], None] | None = None,
 ) -> Dataset:
     """Run ``episodes`` random episodes; episode ``i`` is independent of the batch size."""
     w = resolve_world(world)
     if episodes < 1:
         raise DataError(f"episodes must be >= 1, got {episodes}")
+    if not 0.0 <= persistence < 1.0:
+        raise DataError(f"persistence must be in [0, 1), got {persistence}")
     ss = np.random.SeedSequence(seed)
     env_seeds = ss.generate_state(episodes, dtype=np.uint32).astype(np.int64)
     action_seqs = ss.spawn(episodes)
@@ -79,15 +91,21 @@ def collect(
         B = hi - lo
         env = BatchedGridEnv(w, B, copy_obs=False)  # only the last observation is read, right away
         obs, _ = env.reset(seed=env_seeds[lo:hi].tolist())
-        # One uniform per episode and step, drawn per episode so the data do not depend on batching.
-        u = np.stack([np.random.default_rng(action_seqs[i]).random(env.max_steps) for i in range(lo, hi)])
+        # Two uniforms per episode and step (keep?, which action), drawn per episode so the data do
+        # not depend on batching.
+        u = np.stack([np.random.default_rng(action_seqs[i]).random((env.max_steps, 2)) for i in range(lo, hi)])
         step = 0
+        rows = np.arange(B)
+        prev = np.full(B, -1, dtype=np.int64)
         while not env.done.all():
             valid = env.valid_actions()
             n_valid = valid.sum(1)
-            k = np.minimum((u[:, step] * n_valid).astype(np.int64), np.maximum(n_valid - 1, 0))
+            k = np.minimum((u[:, step, 1] * n_valid).astype(np.int64), np.maximum(n_valid - 1, 0))
             # index of the k-th valid action
             a = np.argmax(np.cumsum(valid, axis=1) > k[:, None], axis=1)
+            keep = (prev >= 0) & (u[:, step, 0] < persistence) & valid[rows, np.maximum(prev, 0)]
+            a = np.where(keep, prev, a)
+            prev = a
             obs, *_ = env.step(a)
             step += 1
         out_img[lo:hi] = np.round(obs["image"] * 255).astype(np.uint8)
@@ -100,8 +118,9 @@ def collect(
     meta = {
         "format_version": FORMAT_VERSION, "world": w.name, "shape": [H, W],
         "n_variants": w.n_variants, "variant_names": list(w.variant_names),
-        "config": asdict(CollectConfig(world=w.name, episodes=episodes, seed=seed, batch_size=batch_size)),
-        "collector": "random (epsilon=1, grid- and wall-leaving actions excluded)",
+        "config": asdict(CollectConfig(world=w.name, episodes=episodes, seed=seed, batch_size=batch_size,
+                                       persistence=persistence)),
+        "collector": f"random walk (persistence={persistence}; grid- and wall-leaving actions excluded)",
         "provenance": provenance(),
     }
     return Dataset(out_img, out_mask, out_var, out_len, out_outc, meta)
