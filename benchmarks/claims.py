@@ -192,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
         md.append(f"| {r['world']} | {r['agent']} | {r['seed']} | {r['success']:.3f} | {r['failure']:.3f} | "
                   f"{r['timeout']:.3f} | {r['reward']:.3f} | {r['length']:.2f} ± {r['length_ci95']:.2f} | {paper} | "
                   f"`{r['command']}` |")
+    md += ["", "The model agents can only be as right as the maps their posterior decodes: the model check at the end",
+           "says, per (world, seed), whether each hidden state decodes to a variant with the right marker and goal",
+           "colours. A seed whose BW-H model swaps or drops a goal block fails the BW-H claims for every model agent,",
+           "whatever its exploration; the `posterior=exact` ablations show the same agents with a perfect model."]
     md += ["", "## Verdicts (per seed, then pooled)", "", "| claim | seeds | verdict | measured |", "|---|---|---|---|"]
     md += [f"| {c} | {g} | **{v}** | {d} |" for c, g, v, d in checks]
     if abl:

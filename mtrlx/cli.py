@@ -441,7 +441,7 @@ def reproduce_cmd(
     runs: Path | None = typer.Option(None, "--runs", help="Datasets and models (default ./runs; --quick: ./runs/quick)."),
     results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default ./results; --quick: ./results/quick)."),
     seed: int = typer.Option(0, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1."),
-    collect_episodes: int | None = typer.Option(None, "--collect-episodes", help="Random episodes collected per seed (default: 1200 bw-e, 400 otherwise)."),
+    collect_episodes: int | None = typer.Option(None, "--collect-episodes", help="Random episodes collected per seed (default: the collector's, CollectConfig.episodes)."),
     vae_epochs: int | None = typer.Option(None, "--vae-epochs", help="VAE training epochs (default: the VAE config's)."),
     threads: int | None = typer.Option(None, "--threads", help="Torch threads per process (default 1: more only spin at this network size)."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures."),

@@ -37,6 +37,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .collect import CollectConfig
 from .errors import DataError, MtrlxError
 from .io_utils import atomic_write_json, atomic_write_text, provenance
 
@@ -44,9 +45,6 @@ DEFAULT_WORLDS: tuple[str, ...] = ("bw-e", "bw-h")
 DEFAULT_AGENTS: tuple[str, ...] = ("random", "oracle", "strl", "mtrl0", "mtrl-alpha", "mtrl-info", "bayes")
 #: Agents that plan with the VAE + RBM of their seed (so their evaluation depends on training).
 MODEL_AGENTS: frozenset[str] = frozenset({"mtrl0", "mtrl-alpha", "mtrl-info"})
-#: Random episodes collected per world when ``collect_episodes`` is not given. BW-E needs more than
-#: the paper's 400: with 400 its left goal is seen in 0-1 samples, so no model can learn it (SPEC 8).
-COLLECT_EPISODES: dict[str, int] = {"bw-e": 1200, "bw-h": 400}
 STAMP_SUFFIX = ".stamp.json"
 #: Bump to force every step of that kind to be redone after a change of its output format.
 STEP_VERSIONS: dict[str, int] = {"collect": 1, "train-vae": 1, "train-rbm": 1, "evaluate": 1, "figures": 1,
@@ -63,8 +61,9 @@ class ReproduceConfig:
         seeds: number of independent seeds (collect + train + evaluate each), ``seed .. seed+seeds-1``.
         seed: base seed offset.
         episodes: evaluation episodes per (world, agent, seed).
-        collect_episodes: random episodes collected per seed; ``None`` uses ``COLLECT_EPISODES``
-            for the world (else the collector's default).
+        collect_episodes: random episodes collected per seed; ``None`` uses the collector's default
+            (``CollectConfig.episodes``, the same for every world; why it is not the paper's 400 is
+            said there).
         vae_epochs: VAE training epochs; ``None`` uses ``VAEConfig``'s default.
         vae: other ``VAEConfig`` fields to override.
         rbm: ``RBMConfig`` fields to override.
@@ -497,7 +496,7 @@ def plan(config: ReproduceConfig) -> tuple[list[list[Task]], list[Task]]:
     for wname in config.worlds:
         world = get_world(wname)
         w, digest = world.name, world_digest(world)
-        n_collect = config.collect_episodes or COLLECT_EPISODES.get(w, 400)
+        n_collect = config.collect_episodes or CollectConfig.episodes
         for k in config.seed_list():
             chain: list[Task] = []
             ds = runs / w / f"dataset_seed{k}.npz"
@@ -506,7 +505,7 @@ def plan(config: ReproduceConfig) -> tuple[list[list[Task]], list[Task]]:
             if train:
                 chain.append(Task("collect", w, k, None, ds, {
                     "v": STEP_VERSIONS["collect"], "world": w, "world_digest": digest, "episodes": n_collect,
-                    "seed": k}, source=wname))
+                    "persistence": CollectConfig.persistence, "seed": k}, source=wname))
                 chain.append(Task("train-vae", w, k, None, vae, {
                     "v": STEP_VERSIONS["train-vae"], "world": w, "seed": k, "vae": vae_cfg}, (ds,), wname))
                 chain.append(Task("train-rbm", w, k, None, rbm, {
@@ -864,7 +863,7 @@ def _run_parallel(
 
 
 __all__ = [
-    "COLLECT_EPISODES", "DEFAULT_AGENTS", "DEFAULT_WORLDS", "MODEL_AGENTS", "STEPS", "ReproduceConfig",
+    "DEFAULT_AGENTS", "DEFAULT_WORLDS", "MODEL_AGENTS", "STEPS", "ReproduceConfig",
     "RichProgress", "Task", "is_fresh", "plan", "read_stamp", "reproduce", "run_task",
     "stamp_path", "write_timings",
 ]
