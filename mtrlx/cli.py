@@ -17,7 +17,10 @@ from rich.markup import escape
 
 from .errors import MtrlxError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
+app = typer.Typer(
+    add_completion=False, no_args_is_help=True,
+    help="mtrlx: multi-task RL with deep generative models. Collect, train, evaluate, reproduce the paper.",
+)
 worlds_app = typer.Typer(no_args_is_help=True, help="List, show and export worlds.")
 agents_app = typer.Typer(no_args_is_help=True, help="List agents.")
 app.add_typer(worlds_app, name="worlds")
@@ -163,17 +166,21 @@ def collect_cmd(
     seed: int = SEED_OPT,
     runs: Path = RUNS_OPT,
     out: Path | None = typer.Option(None, "--out", help="Dataset file (default: RUNS/<world>/dataset_seed<k>.npz)."),
+    persistence: float | None = typer.Option(
+        None, "--persistence", help="Probability of repeating the last action (0: the paper's uniform walk; "
+        "default: CollectConfig.persistence)."),
 ) -> None:
-    """Collect end-of-episode seen maps with the random collector (epsilon = 1)."""
+    """Collect end-of-episode seen maps with the random collector (random actions, never off the grid)."""
     from .collect import CollectConfig, collect, dataset_path, save_dataset
     from .registry import get_world
 
     w = get_world(world)
     episodes = episodes if episodes is not None else CollectConfig().episodes
+    pers = persistence if persistence is not None else CollectConfig().persistence
     path = out or dataset_path(runs, w.name, seed)
     with progress_bar() as prog:
         task = prog.add_task(f"collect {w.name}", total=episodes, status="")
-        ds = collect(w, episodes, seed, progress=lambda n: prog.advance(task, n))
+        ds = collect(w, episodes, seed, persistence=pers, progress=lambda n: prog.advance(task, n))
     save_dataset(ds, path)
     console.print(
         f"wrote {path}: {len(ds)} episodes, mean length {ds.lengths.mean():.1f}, "

@@ -366,10 +366,13 @@ def _setup_lines(provenance: dict[str, Any] | None) -> list[str]:
         L.append(f"- seeds {provenance.get('seeds')} (each an independent collect + train + evaluate); "
                  f"{cfg.get('episodes')} evaluation episodes per seed and agent"
                  + ("; **quick smoke run**, not a result" if cfg.get("quick") else "") + ".")
-    collect = [f"{c.get('world', k)} {c.get('episodes')}" for k, c in sorted(sc.items()) if k.startswith("collect")]
+    collect = [f"{c.get('world', k)} {c.get('episodes')} (persistence {c.get('persistence', 0.0)})"
+               for k, c in sorted(sc.items()) if k.startswith("collect")]
     if collect:
-        L.append(f"- random episodes collected per seed: {', '.join(collect)} (the paper: 400; with 400, BW-E's "
-                 "left goal is seen in almost no sample (SPEC 8), so BW-E collects 1200 by default).")
+        L.append(f"- random-walk episodes collected per seed: {', '.join(collect)}. The paper collects 400 "
+                 "uniform random episodes; those rarely show a marker and a goal together, so the VAE cannot "
+                 "learn which goal goes with which marker (see `mtrlx.collect.CollectConfig` and "
+                 "results/models/README.md).")
     for key in sorted(sc):
         c = sc[key]
         if key.startswith("train-vae") and isinstance(c.get("vae"), dict):

@@ -11,16 +11,18 @@ frequencies of the informative codes.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from ..collect import Dataset, dataset_path, load_dataset
 from ..errors import DataError
-from ..world import EMPTY, START, World, rgb_to_cells
+from ..world import EMPTY, PALETTE_F, START, World, rgb_to_cells
 from .checkpoint import load_vae, rbm_path, save_rbm, save_vae, sha256, vae_path
 from .rbm import (
     GaussianBernoulliRBM,
@@ -30,7 +32,7 @@ from .rbm import (
     hidden_states,
     train_rbm,
 )
-from .vae import MaskedConvVAE, VAEConfig, train_vae
+from .vae import MaskedConvVAE, VAEConfig, torch_threads, train_vae
 
 ProgressFn = Callable[[int, int, dict[str, float]], None]
 
@@ -67,11 +69,140 @@ def encode_dataset(vae: MaskedConvVAE, ds: Dataset, batch: int = 1024) -> np.nda
     return np.concatenate(out).astype(np.float64)
 
 
+def _observed_cells(ds: Dataset, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    cells = rgb_to_cells(ds.images[rows].astype(np.float32) / 255.0).astype(np.int64)
+    cells[cells == START] = EMPTY
+    return cells, np.asarray(ds.masks[rows]) > 0
+
+
+def informative_cells(ds: Dataset) -> np.ndarray:
+    """``(H, W)`` bool: the data's variable cells (see ``variable_cells``)."""
+    return variable_cells(ds.images, ds.masks)
+
+
+def _greedy_templates(obs: np.ndarray, seen: np.ndarray, var: np.ndarray, n: int) -> np.ndarray:
+    """``n`` template maps ``(n, H, W)`` (-1 = unknown) from samples taken most informative first:
+    a sample joins the first template it agrees with on every cell both know (filling its unknown
+    cells), starts a new template while fewer than ``n`` exist, else joins the least contradicted.
+    Most-informative-first means the templates are laid down by the samples that link several
+    variable cells (marker and goals together), before partial views can fill them inconsistently."""
+    order = np.argsort(-(seen & var).sum((1, 2)), kind="stable")
+    temps: list[np.ndarray] = []
+    for i in order:
+        o, m = obs[i], seen[i]
+        bad = [int(((t >= 0) & m & (t != o)).sum()) for t in temps]
+        if temps and min(bad) == 0:
+            j = bad.index(0)
+        elif len(temps) < n:
+            temps.append(np.full(o.shape, -1, dtype=np.int64))
+            j = len(temps) - 1
+        else:
+            continue  # contradicts every template: leave it to the EM's majority vote
+        t = temps[j]
+        fill = m & (t < 0)
+        t[fill] = o[fill]
+    while len(temps) < n:
+        temps.append(np.full(obs.shape[1:], -1, dtype=np.int64))
+    return np.stack(temps)
+
+
+def _match(score: np.ndarray) -> np.ndarray:
+    """``state_of[t]``: a one-to-one assignment of templates (rows) to states (columns) with the
+    largest total score; exhaustive for up to 8 states, greedy beyond."""
+    S = score.shape[0]
+    if S <= 8:
+        best = max(itertools.permutations(range(S)), key=lambda q: sum(score[t, q[t]] for t in range(S)))
+        return np.asarray(best, dtype=np.int64)
+    out = np.full(S, -1, dtype=np.int64)
+    sc = score.astype(np.float64).copy()
+    for _ in range(S):
+        t, st = np.unravel_index(np.argmax(sc), sc.shape)
+        out[t] = st
+        sc[t, :] = -np.inf
+        sc[:, st] = -np.inf
+    return out
+
+
+def tune_decoder_to_states(
+    vae: MaskedConvVAE, rbm: GaussianBernoulliRBM, ds: Dataset, info: np.ndarray, codes: np.ndarray, *,
+    em_iters: int = 20, steps: int = 300, lr: float = 1e-2,
+) -> dict[str, Any]:
+    """Make the decoded map of every RBM state mean ``b + W h`` (Algorithm 1's MAP latent) a map that
+    the informative samples agree with; sets the RBM's state prior; returns a summary.
+
+    Why: with n hidden units the 2^n state means are constrained (2 units: a parallelogram,
+    mu00 + mu11 = mu01 + mu10) while the VAE's clusters need not be, so a state mean can fall between
+    clusters and decode to a blend (quad: 4 variants, 2 units). Hard EM over the 2^n state maps:
+    start from each informative sample's most probable state under ``p(h | z)``; each state's map
+    is the majority colour, per cell, of the samples assigned to it (cells none of them saw keep the
+    decoder's colour); a sample is then assigned, in equal parts, to every state whose map disagrees
+    least with its seen cells; repeat until stable. Only the decoder is then trained (cross-entropy
+    on the logits, which does not saturate) to output those maps at the state means, so sampling
+    is still Algorithm 1: h ~ p(h | x), decode b + W h. The encoder, and so every code, is untouched.
+    """
+    rows = np.flatnonzero(info)
+    obs, seen = _observed_cells(ds, rows)  # (n, H, W)
+    H = hidden_states(rbm.n_hidden)
+    S = H.shape[0]
+    means = torch.from_numpy(rbm.state_means().astype(np.float32))
+    with torch.no_grad():
+        cur = rgb_to_cells(vae.decode(means).numpy()).astype(np.int64)
+    cur[cur == START] = EMPTY
+    p = rbm.hidden_probs(codes[rows])
+    logp = np.log(p + 1e-300) @ H.T + np.log(1 - p + 1e-300) @ (1 - H).T  # (n, S)
+    n_codes = PALETTE_F.shape[0]
+    maps = _greedy_templates(obs, seen, informative_cells(ds), S)
+    # Give each template to the state whose p(h | z) assignments agree with it most, so that the
+    # literal "rbm" posterior (p(h | z)) stays as consistent with the decoded maps as the codes allow.
+    hard = logp.argmax(1)
+    agree = np.zeros((S, S))
+    for t in range(S):
+        ok = ((obs == maps[t]) | (maps[t] < 0) | ~seen).all((1, 2)).astype(np.float64)
+        agree[t] = np.bincount(hard, weights=ok, minlength=S)
+    state_of = _match(agree)
+    maps = maps[np.argsort(state_of)]
+    maps = np.where(maps < 0, cur, maps)
+    flat_obs, flat_seen = obs.reshape(rows.size, -1), seen.reshape(rows.size, -1)
+    weight = np.full((rows.size, S), 1.0 / S)
+    changed = True
+    it = 0
+    for it in range(1, em_iters + 1):  # noqa: B007 (reported below)
+        if it > 1:
+            votes = np.stack([weight.T @ ((flat_obs == c) & flat_seen) for c in range(n_codes)], 1)  # (S, C, HW)
+            maps = np.where(votes.sum(1) > 0, votes.argmax(1), cur.reshape(S, -1)).reshape(cur.shape)
+        mism = ((obs[:, None] != maps[None]) & seen[:, None]).sum((2, 3))  # (n, S)
+        best = mism == mism.min(1, keepdims=True)
+        new = best / best.sum(1, keepdims=True)
+        changed = not np.array_equal(new, weight)
+        weight = new
+        if not changed:
+            break
+    target = torch.from_numpy(PALETTE_F[maps].transpose(0, 3, 1, 2).astype(np.float32))  # (S, 3, H, W)
+    params = [q for name, q in vae.named_parameters() if name.startswith("dec_")]
+    opt = torch.optim.Adam(params, lr=lr)
+    vae.train()
+    for _ in range(steps):
+        loss = F.binary_cross_entropy_with_logits(vae.decode_logits(means), target, reduction="sum") / S
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    vae.eval()
+    freq = (weight.sum(0) + 1e-3) / (weight.sum() + 1e-3 * S)
+    rbm.log_prior.copy_(torch.from_numpy(np.log(freq)))
+    with torch.no_grad():
+        got = rgb_to_cells(vae.decode(means).numpy()).astype(np.int64)
+    got[got == START] = EMPTY
+    return {"em_iterations": it, "em_converged": not changed, "state_frequencies": freq.tolist(),
+            "cells_off_target": int((got != maps).sum()), "final_loss": float(loss.detach()) if steps else None}
+
+
 def fit_rbm_to_dataset(
     vae: MaskedConvVAE, ds: Dataset, n_variants: int, config: RBMConfig | None = None, seed: int = 0,
-    progress: ProgressFn | None = None, snapshot_epochs: tuple[int, ...] = (),
+    progress: ProgressFn | None = None, snapshot_epochs: tuple[int, ...] = (), *, tune_decoder: bool = True,
 ) -> tuple[GaussianBernoulliRBM, dict[str, Any]]:
-    """Encode, select the informative codes, fit the RBM, set its state prior and calibrate it."""
+    """Encode, select the informative codes, fit the RBM, set its state prior and calibrate it;
+    with ``tune_decoder`` also fit ``vae``'s decoder to the state means (``tune_decoder_to_states``,
+    which modifies ``vae`` in place and resets the state prior to its assignment frequencies)."""
     cfg = config or RBMConfig()
     codes = encode_dataset(vae, ds)
     info = informative_mask(ds.images, ds.masks)
@@ -88,6 +219,9 @@ def fit_rbm_to_dataset(
         shift = calibrate_hidden_bias(rbm, z0, target)
         calib.update(z_uninformed=z0.tolist(), target=target.tolist(), bias_shift=shift.tolist())
     hist["calibration"] = calib
+    if tune_decoder:
+        with torch_threads(1):
+            hist["decoder_tuning"] = tune_decoder_to_states(vae, rbm, ds, info, codes)
     hist["codes_informative"] = codes[info].tolist() if snapshot_epochs else None
     return rbm, hist
 
@@ -116,8 +250,11 @@ def train_vae_for(
 
 def train_rbm_for(
     runs: Path, world: World, seed: int, config: RBMConfig | None = None, progress: ProgressFn | None = None,
+    *, tune_decoder: bool = True,
 ) -> tuple[GaussianBernoulliRBM, dict[str, Any], Path]:
-    """Encode the dataset with ``vae_seed<k>.pt`` and fit ``rbm_seed<k>.pt/.json``."""
+    """Encode the dataset with ``vae_seed<k>.pt`` and fit ``rbm_seed<k>.pt/.json``; with
+    ``tune_decoder`` the VAE's decoder is fitted to the RBM's state means and ``vae_seed<k>.pt``
+    is rewritten (see ``tune_decoder_to_states``)."""
     opts = f"--world {world.name} --seed {seed}" + ("" if Path(runs) == Path("runs") else f" --runs {runs}")
     dpath = dataset_path(runs, world.name, seed)
     vp = vae_path(runs, world.name, seed)
@@ -125,8 +262,15 @@ def train_rbm_for(
     ds = load_dataset(dpath, world)
     _check_dataset(ds, world, dpath)
     cfg = config or RBMConfig()
-    rbm, hist = fit_rbm_to_dataset(vae, ds, world.n_variants, cfg, seed, progress)
+    rbm, hist = fit_rbm_to_dataset(vae, ds, world.n_variants, cfg, seed, progress, tune_decoder=tune_decoder)
     hist.pop("codes_informative", None)
+    if tune_decoder:
+        # The decoder now belongs to this RBM (its state means decode to the states' maps): rewrite
+        # the VAE checkpoint so that the pair, checked by sha256 on load, stays consistent.
+        keep = {k: v for k, v in vmeta.items() if k not in ("kind", "config", "height", "width", "history",
+                                                            "format_version", "sha256", "provenance")}
+        save_vae(vae, vp, history=vmeta["history"], extra={**keep, "decoder_tuning": hist.get("decoder_tuning")})
+        vmeta = {**vmeta, "sha256": sha256(vp)}
     out = rbm_path(runs, world.name, seed)
     cfg_used = RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": cfg.n_hidden or default_hidden(world.n_variants)})
     save_rbm(rbm, out, config=cfg_used, history=hist, extra={

@@ -55,6 +55,8 @@ class VAEConfig:
     dec_kernel: int = 5
     decoder: str = "dense"  # "conv" (upsample + conv per level), "dense" (one linear map to every cell) or "hybrid" (sum of both)
     recon_sigma: float = 0.1
+    recon: str = "gauss"  # "gauss" (squared error / sigma^2) or "bce" (Bernoulli cross-entropy on the logits)
+    recon_scale: float = 1.0  # weight of the "bce" reconstruction term
     out_bias: float = -4.0
     lr: float = 3e-3
     batch_size: int = 128
@@ -91,6 +93,8 @@ class VAEConfig:
             raise MtrlxError("VAE kernel sizes must be odd")
         if self.decoder not in ("conv", "dense", "hybrid"):
             raise MtrlxError(f"VAE decoder must be 'conv', 'dense' or 'hybrid', got {self.decoder!r}")
+        if self.recon not in ("gauss", "bce"):
+            raise MtrlxError(f"VAE recon must be 'gauss' or 'bce', got {self.recon!r}")
         if self.downsample not in ("stride", "pool"):
             raise MtrlxError(f"VAE downsample must be 'stride' or 'pool', got {self.downsample!r}")
         if self.recon_sigma <= 0 or self.lr <= 0 or self.batch_size < 1 or self.epochs < 0:
@@ -167,6 +171,10 @@ class MaskedConvVAE(nn.Module):
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """``z (B, D)`` -> maps ``(B, 3, H, W)`` in (0, 1)."""
+        return torch.sigmoid(self.decode_logits(z))
+
+    def decode_logits(self, z: torch.Tensor) -> torch.Tensor:
+        """``z (B, D)`` -> the pre-sigmoid outputs ``(B, 3, H, W)``."""
         hc, wc = self.sizes[-1]
         h0 = torch.relu(self.dec_fc1(z))
         logits = torch.zeros((), dtype=z.dtype)
@@ -181,23 +189,30 @@ class MaskedConvVAE(nn.Module):
             logits = h
         if self.use_dense:
             logits = logits + self.dec_dense(h0).view(z.shape[0], 3, self.height, self.width)
-        return torch.sigmoid(logits)
+        return logits
 
     def forward(
         self, image: torch.Tensor, mask: torch.Tensor, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Returns the decoder *logits* of a reparameterised sample, and ``(mu, log_sigma)``."""
         mu, logsig = self.encode(image, mask)
         eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype)
-        return self.decode(mu + eps * logsig.exp()), mu, logsig
+        return self.decode_logits(mu + eps * logsig.exp()), mu, logsig
 
 
 def vae_loss(
     model: MaskedConvVAE, image: torch.Tensor, mask: torch.Tensor, generator: torch.Generator | None = None
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-batch mean of KL(q(z|x) || N(0, I)) + sum_i m_i ||(y_i - x_i) / sigma||^2; returns (loss, kl, rec)."""
-    y, mu, logsig = model(image, mask, generator)
+    logits, mu, logsig = model(image, mask, generator)
     m = mask.to(image.dtype).unsqueeze(1)
-    rec = (((y - image) * m / model.config.recon_sigma) ** 2).flatten(1).sum(1).mean()
+    cfg = model.config
+    if cfg.recon == "bce":
+        bce = F.binary_cross_entropy_with_logits(logits, image, reduction="none")
+        rec = cfg.recon_scale * (bce * m).flatten(1).sum(1).mean()
+    else:
+        y = torch.sigmoid(logits)
+        rec = (((y - image) * m / cfg.recon_sigma) ** 2).flatten(1).sum(1).mean()
     kl = 0.5 * (mu.pow(2) + (2 * logsig).exp() - 1 - 2 * logsig).sum(1).mean()
     return kl + rec, kl, rec
 
