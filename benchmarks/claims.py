@@ -179,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     md = [
         "# The paper's claims, measured",
         "",
-        f"Produced by `{cmd.strip()}`; models `{args.runs}/<world>/{{vae,rbm}}_seed<k>.pt` (the default collection), "
+        f"Produced by `{cmd.strip()}`; models `{args.runs}/<world>/{{vae,rbm}}_seed<k>.pt` (their .json files "
+        "and the datasets' meta give the recipe), "
         f"agents at their default options, {args.episodes} episodes per row (one batch). Each row's number is also "
         "what its command prints. Paper = SPEC section 7.",
         "",
