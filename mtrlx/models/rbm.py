@@ -82,6 +82,7 @@ class GaussianBernoulliRBM(nn.Module):
     W: torch.Tensor
     b: torch.Tensor
     c: torch.Tensor
+    log_prior: torch.Tensor
 
     def __init__(self, n_visible: int, n_hidden: int, sigma: float = 0.3) -> None:
         super().__init__()

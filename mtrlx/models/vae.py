@@ -150,12 +150,12 @@ class MaskedConvVAE(nn.Module):
             # The data is mostly black: a strongly negative output bias stops the sigmoid outputs
             # starting at grey, where ReLUs die and the decoder collapses to a constant (SPEC 8).
             if self.use_conv:
-                self.dec_convs[-1].bias.fill_(cfg.out_bias)
+                self.dec_convs[-1].bias.fill_(cfg.out_bias)  # type: ignore[operator]  # ModuleList indexing is untyped
             if self.use_dense:
                 self.dec_dense.bias.fill_(0.0 if self.use_conv else cfg.out_bias)
                 self.dec_dense.weight.mul_(0.1)
         if cfg.channels_last:
-            self.to(memory_format=torch.channels_last)
+            self.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs lack memory_format
 
     def _input(self, image: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         x = torch.cat([image, mask.to(image.dtype).unsqueeze(1)], dim=1)
