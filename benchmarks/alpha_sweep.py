@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worlds", default="bw-h,bw-e")
     ap.add_argument("--alphas", default="0.03,0.1,0.3,1.0")
     ap.add_argument("--episodes", type=int, default=300)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=str, default="0", help="model seed(s), comma-separated; rows are averaged over them")
     ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--option", "-o", action="append", default=[], help="extra agent option KEY=VALUE")
     ap.add_argument("--out", type=Path, default=Path("results/sweep_alpha"))
@@ -40,14 +40,15 @@ def main(argv: list[str] | None = None) -> int:
         extra[k] = float(v) if v.replace(".", "", 1).isdigit() else v
     worlds = [w for w in args.worlds.split(",") if w]
     alphas = [float(a) for a in args.alphas.split(",") if a]
+    seeds = [int(k) for k in str(args.seed).split(",") if k]
     rows = []
     for w in worlds:
         for a in [0.0, *alphas]:
             agent, opts = ("mtrl0", {}) if a == 0 else ("mtrl-alpha", {"alpha": a, **extra})
             t0 = time.perf_counter()
-            df = evaluate(w, agent, episodes=args.episodes, seed=args.seed, runs=args.runs,
-                          batch_size=args.episodes, options=opts)
-            s = summarize(df).iloc[0].to_dict()
+            df = pd.concat([evaluate(w, agent, episodes=args.episodes, seed=k, runs=args.runs,
+                                     batch_size=args.episodes, options=opts) for k in seeds], ignore_index=True)
+            s = summarize(df.assign(seed=0)).iloc[0].to_dict()
             s.update(alpha=a, seconds=round(time.perf_counter() - t0, 1))
             rows.append(s)
             print(f"{w} {agent} alpha={a:g}: success {s['success']:.3f} length {s['length']:.2f} "
@@ -63,8 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     md = [
         "# mtrl-alpha: alpha sweep",
         "",
-        f"Command: `{cmd.strip()}` (models: `{args.runs}/<world>/*_seed{args.seed}.pt`; "
-        f"{args.episodes} episodes per row, seed {args.seed}; alpha 0 = mtrl0).",
+        f"Command: `{cmd.strip()}` (models: `{args.runs}/<world>/*_seed<k>.pt`, k in {seeds}, "
+        f"trained with the defaults and not used by the reproduction's seeds 0-4; {args.episodes} episodes per "
+        f"row and seed, pooled; alpha 0 = mtrl0).",
         "",
         "| world | alpha | success | failure | timeout | mean length (95% CI) | return |",
         "|---|---|---|---|---|---|---|",

@@ -64,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--out", type=Path, default=Path("results/claims"))
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--from-csv", type=Path, default=None, metavar="DIR",
+                    help="read the episode CSVs of a reproduction (DIR/<world>__<agent>__seed<k>.csv) instead of "
+                         "evaluating again")
     ap.add_argument("--ablations", type=int, default=0, metavar="N",
                     help="also run ABLATIONS with N episodes each (seed = the first of --seeds)")
     args = ap.parse_args(argv)
@@ -78,11 +81,16 @@ def main(argv: list[str] | None = None) -> int:
         for w in worlds:
             for a in names:
                 t0 = time.perf_counter()
-                df = evaluate(w, a, episodes=args.episodes, seed=seed, runs=args.runs, batch_size=args.episodes)
+                if args.from_csv is not None:
+                    csv = args.from_csv / f"{w}__{a}__seed{seed}.csv"
+                    df = pd.read_csv(csv)
+                    command = f"mtrlx evaluate --agent {a} --world {w} --seed {seed} --episodes {len(df)}{runs_flag}"
+                else:
+                    df = evaluate(w, a, episodes=args.episodes, seed=seed, runs=args.runs, batch_size=args.episodes)
+                    command = (f"mtrlx evaluate --agent {a} --world {w} --seed {seed} --episodes {args.episodes} "
+                               f"--batch-size {args.episodes}{runs_flag}")
                 s = summarize(df).iloc[0].to_dict()
-                s.update(seed=seed, seconds=round(time.perf_counter() - t0, 1),
-                         command=f"mtrlx evaluate --agent {a} --world {w} --seed {seed} --episodes {args.episodes} "
-                                 f"--batch-size {args.episodes}{runs_flag}")
+                s.update(seed=seed, seconds=round(time.perf_counter() - t0, 1), command=command)
                 rows.append(s)
                 frames[(seed, w, a)] = df
                 print(f"seed {seed} {w} {a}: success {s['success']:.3f} length {s['length']:.2f} ± "

@@ -127,10 +127,12 @@ class MTRLAlphaAgent(MTRL0Agent):
     """Paper's MTRL-alpha: MTRL-0 plus the Jacobian bonus alpha * tanh(eps + ||dz/dx_s||)."""
 
     name: ClassVar[str] = "mtrl-alpha"
-    #: alpha's default is the best of the sweep in results/sweep_alpha.md (benchmarks/alpha_sweep.py).
+    #: alpha's default is the best of the sweep in results/sweep_alpha.md (benchmarks/alpha_sweep.py,
+    #: models of seeds 5-7, held out from the reproduction's seeds 0-4): 0.03. Larger alphas make
+    #: episodes longer on both worlds (bonus-driven wandering), as SPEC 8's prototype found.
     defaults: ClassVar[dict[str, Any]] = {
         **MTRL0Agent.defaults,
-        "alpha": 0.1,
+        "alpha": 0.03,
         "bonus_mode": "max",
         "bonus_cells": "unseen",
     }
