@@ -10,11 +10,11 @@ import torch
 
 from mtrlx.collect import collect, dataset_path, save_dataset
 from mtrlx.errors import DataError
-from mtrlx.models.checkpoint import load_vae, rbm_path, vae_path
+from mtrlx.models.checkpoint import load_vae, rbm_path, tuned_vae_path, vae_path
 from mtrlx.models.quality import classify_maps, measure
 from mtrlx.models.rbm import RBMConfig, default_hidden, hidden_states, train_rbm
 from mtrlx.models.sampler import PosteriorSampler
-from mtrlx.models.train import fit_rbm_to_dataset, informative_mask, train_models
+from mtrlx.models.train import fit_rbm_to_dataset, informative_mask, train_models, train_rbm_for
 from mtrlx.models.vae import MaskedConvVAE, VAEConfig, train_vae
 from mtrlx.world import load_world
 
@@ -160,8 +160,12 @@ def test_save_load_round_trip_and_faults(toy, tmp_path: Path) -> None:
     train_models(runs, world, 0, vae_config=VAEConfig(epochs=3), rbm_config=RBMConfig(epochs=3, restarts=1))
     s = PosteriorSampler.load(runs, world.name, 0)
     img, msk = ds.float_images()[:6], ds.masks[:6]
-    vae2, _ = load_vae(vae_path(runs, world.name, 0))
+    # the sampler's VAE is the one train-rbm tuned; vae_seed0.pt stays as train-vae wrote it
+    vae2, _ = load_vae(tuned_vae_path(runs, world.name, 0))
     assert all(torch.equal(v, vae2.state_dict()[k]) for k, v in s.vae.state_dict().items())
+    before = vae_path(runs, world.name, 0).read_bytes()
+    train_rbm_for(runs, world, 0, RBMConfig(epochs=3, restarts=1))
+    assert vae_path(runs, world.name, 0).read_bytes() == before
     s2 = PosteriorSampler.load(runs, world.name, 0)
     np.testing.assert_array_equal(s.encode(img, msk), s2.encode(img, msk))
     np.testing.assert_array_equal(s.sample(img, msk, 4, np.random.default_rng(0)),

@@ -26,6 +26,11 @@ def vae_path(runs: Path, world: str, seed: int) -> Path:
     return Path(runs) / world / f"vae_seed{seed}.pt"
 
 
+def tuned_vae_path(runs: Path, world: str, seed: int) -> Path:
+    """The VAE whose decoder ``train-rbm`` fitted to its RBM's states (the sampler's VAE)."""
+    return Path(runs) / world / f"vae_tuned_seed{seed}.pt"
+
+
 def rbm_path(runs: Path, world: str, seed: int) -> Path:
     return Path(runs) / world / f"rbm_seed{seed}.pt"
 

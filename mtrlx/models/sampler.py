@@ -32,7 +32,7 @@ import torch
 
 from ..errors import DataError, MtrlxError
 from ..world import EMPTY, START, rgb_to_cells
-from .checkpoint import load_rbm, load_vae, rbm_path, vae_path
+from .checkpoint import load_rbm, load_vae, rbm_path, tuned_vae_path, vae_path
 from .rbm import GaussianBernoulliRBM, hidden_states
 from .vae import MaskedConvVAE
 
@@ -77,6 +77,11 @@ class PosteriorSampler:
         rbm, rmeta = load_rbm(rp, make_cmd=f"mtrlx train-rbm {opts}")
         if rmeta.get("vae_sha256") not in (None, vmeta.get("sha256")):
             raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `mtrlx train-rbm {opts}`)")
+        if rmeta.get("tuned_vae_sha256"):
+            tp = tuned_vae_path(runs, world_name, seed)
+            vae, tmeta = load_vae(tp, make_cmd=f"mtrlx train-rbm {opts}")
+            if tmeta.get("sha256") != rmeta["tuned_vae_sha256"]:
+                raise DataError(f"{tp}: not the decoder tuned for {rp.name} (remake both with `mtrlx train-rbm {opts}`)")
         return cls(vae, rbm, **kwargs)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ helpers

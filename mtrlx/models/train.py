@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from ..collect import Dataset, dataset_path, load_dataset
 from ..errors import DataError
 from ..world import EMPTY, PALETTE_F, START, World, rgb_to_cells
-from .checkpoint import load_vae, rbm_path, save_rbm, save_vae, sha256, vae_path
+from .checkpoint import load_vae, rbm_path, save_rbm, save_vae, sha256, tuned_vae_path, vae_path
 from .rbm import (
     GaussianBernoulliRBM,
     RBMConfig,
@@ -259,7 +259,7 @@ def train_rbm_for(
 ) -> tuple[GaussianBernoulliRBM, dict[str, Any], Path]:
     """Encode the dataset with ``vae_seed<k>.pt`` and fit ``rbm_seed<k>.pt/.json``; with
     ``tune_decoder`` the VAE's decoder is fitted to the RBM's state means and ``vae_seed<k>.pt``
-    is rewritten (see ``tune_decoder_to_states``)."""
+    is written beside it as ``vae_tuned_seed<k>.pt`` (see ``tune_decoder_to_states``)."""
     opts = f"--world {world.name} --seed {seed}" + ("" if Path(runs) == Path("runs") else f" --runs {runs}")
     dpath = dataset_path(runs, world.name, seed)
     vp = vae_path(runs, world.name, seed)
@@ -269,18 +269,24 @@ def train_rbm_for(
     cfg = config or RBMConfig()
     rbm, hist = fit_rbm_to_dataset(vae, ds, world.n_variants, cfg, seed, progress, tune_decoder=tune_decoder)
     hist.pop("codes_informative", None)
+    extra: dict[str, Any] = {}
     if tune_decoder:
-        # The decoder now belongs to this RBM (its state means decode to the states' maps): rewrite
-        # the VAE checkpoint so that the pair, checked by sha256 on load, stays consistent.
+        # The tuned decoder belongs to this RBM (its state means decode to the states' maps). It goes
+        # to a file of its own so that vae_seed<k>.pt stays what train-vae made: rerunning train-rbm
+        # then starts from the same VAE and gives the same result, and a resumed reproduce sees the
+        # VAE unchanged. The RBM's JSON names both files by sha256; the sampler loads the tuned one.
+        tp = tuned_vae_path(runs, world.name, seed)
         keep = {k: v for k, v in vmeta.items() if k not in ("kind", "config", "height", "width", "history",
                                                             "format_version", "sha256", "provenance")}
-        save_vae(vae, vp, history=vmeta["history"], extra={**keep, "decoder_tuning": hist.get("decoder_tuning")})
-        vmeta = {**vmeta, "sha256": sha256(vp)}
+        save_vae(vae, tp, history=vmeta["history"], extra={
+            **keep, "tuned_from": str(vp), "tuned_from_sha256": vmeta["sha256"],
+            "decoder_tuning": hist.get("decoder_tuning")})
+        extra = {"tuned_vae": str(tp), "tuned_vae_sha256": sha256(tp)}
     out = rbm_path(runs, world.name, seed)
     cfg_used = RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": cfg.n_hidden or default_hidden(world.n_variants)})
     save_rbm(rbm, out, config=cfg_used, history=hist, extra={
         "world": world.name, "seed": seed, "vae": str(vp), "vae_sha256": vmeta["sha256"],
-        "dataset_sha256": sha256(dpath),
+        "dataset_sha256": sha256(dpath), **extra,
     })
     return rbm, hist, out
 
