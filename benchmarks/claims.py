@@ -189,8 +189,10 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Produced by `{cmd.strip()}`; models `{args.runs}/<world>/{{vae,rbm}}_seed<k>.pt` (their .json files "
         "and the datasets' meta give the recipe), "
-        f"agents at their default options, {args.episodes} episodes per row (one batch). Each row's number is also "
-        "what its command prints. Paper = SPEC section 7.",
+        f"agents at their default options, "
+        + (f"rows read from the episode CSVs in `{args.from_csv}` (a `mtrlx reproduce` run). "
+           if args.from_csv is not None else f"{args.episodes} episodes per row (one batch). ")
+        + "Each row's number is also what its command prints. Paper = SPEC section 7.",
         "",
         "| world | agent | seed | success | failure | timeout | mean reward | mean length (95% CI) | paper reward / length | command |",
         "|---|---|---|---|---|---|---|---|---|---|",

@@ -437,7 +437,7 @@ def _model_configs(config: ReproduceConfig) -> tuple[dict[str, Any], dict[str, A
 #: Model figures: the Jacobian bonus at the start of every world; on ``PATH_WORLD`` the path of one
 #: episode for each of ``PATH_AGENTS`` and an animation for each of ``GIF_AGENTS`` (the paper's figures).
 PATH_WORLD = "bw-h"
-PATH_AGENTS = ("mtrl0", "mtrl-alpha")
+PATH_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info")
 GIF_AGENTS = ("mtrl-alpha", "mtrl-info")
 
 
