@@ -218,8 +218,8 @@ def train_vae_cmd(
     from .registry import get_world
 
     w = get_world(world)
-    over = {k: v for k, v in dict(epochs=epochs, lr=lr, batch_size=batch_size, latent_dim=latent_dim,
-                                  recon_sigma=recon_sigma).items() if v is not None}
+    over: dict[str, Any] = {k: v for k, v in dict(epochs=epochs, lr=lr, batch_size=batch_size, latent_dim=latent_dim,
+                                                  recon_sigma=recon_sigma).items() if v is not None}
     cfg = replace(VAEConfig(), **over)
     cfg.validate()
     with progress_bar() as prog:
@@ -249,8 +249,8 @@ def train_rbm_cmd(
     from .registry import get_world
 
     w = get_world(world)
-    over = {kk: v for kk, v in dict(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k,
-                                    restarts=restarts).items() if v is not None}
+    over: dict[str, Any] = {kk: v for kk, v in dict(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k,
+                                                    restarts=restarts).items() if v is not None}
     cfg = replace(RBMConfig(), **over)
     cfg.validate()
     with progress_bar() as prog:

@@ -233,7 +233,7 @@ def episode_frames(trace: EpisodeTrace, *, scale: int = 8) -> list[np.ndarray]:
     T = len(trace.actions)
     for t in range(T + 1):
         seen = trace.masks[t]
-        img = np.where(seen[..., None], truth, np.float32(UNSEEN_RGB))
+        img = np.where(seen[..., None], truth, np.asarray(UNSEEN_RGB, dtype=np.float32))
         img[tuple(trace.positions[t])] = AGENT_COLOUR
         panels = [_upscale(img.astype(np.uint8), scale)]
         k = min(t, T - 1)  # the plan behind action t (the last frame repeats the last plan)

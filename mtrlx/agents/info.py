@@ -45,7 +45,7 @@ def is_settled(hidden_probs: np.ndarray, tol: float) -> np.ndarray:
     the posterior is (almost) one-hot.
     """
     p = np.asarray(hidden_probs, dtype=np.float64).reshape(len(hidden_probs), -1)
-    return (np.minimum(p, 1.0 - p) <= tol).all(axis=1)
+    return np.asarray((np.minimum(p, 1.0 - p) <= tol).all(axis=1))
 
 
 class MTRLInfoAgent(MTRL0Agent):
@@ -67,11 +67,11 @@ class MTRLInfoAgent(MTRL0Agent):
         success are left alone, so with a good model this never fires.
         """
         f = self._options["frontier"]
-        hopeless = ~(mdp.reward > 0).any(axis=(-2, -1))  # (n, K)
+        hopeless = np.asarray(~(mdp.reward > 0).any(axis=(-2, -1)))  # (n, K)
         if f <= 0 or not hopeless.any():
             return mdp
         where = hopeless[..., None, None] & ~seen[:, None]
-        return with_bonus(mdp, np.float32(f), combine="max", terminal=True, where=where)
+        return with_bonus(mdp, np.full(where.shape, f, dtype=np.float32), combine="max", terminal=True, where=where)
 
     def reset(self, batch_size: int, rng: np.random.Generator) -> None:
         super().reset(batch_size, rng)
