@@ -39,7 +39,7 @@ from typing import Any
 
 from .collect import CollectConfig
 from .errors import DataError, MtrlxError
-from .io_utils import atomic_write_json, atomic_write_text, provenance
+from .io_utils import atomic_write_json, atomic_write_text, file_sha256, provenance
 
 DEFAULT_WORLDS: tuple[str, ...] = ("bw-e", "bw-h")
 DEFAULT_AGENTS: tuple[str, ...] = ("random", "oracle", "strl", "mtrl0", "mtrl-alpha", "mtrl-info", "bayes")
@@ -189,12 +189,6 @@ def _hash_json(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def stamp_path(output: Path) -> Path:

@@ -7,7 +7,6 @@ Every fault (missing, truncated, edited, or made for another world or VAE) is a 
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -15,7 +14,7 @@ from typing import Any
 import torch
 
 from ..errors import DataError
-from ..io_utils import atomic_path, atomic_write_json, provenance
+from ..io_utils import atomic_path, atomic_write_json, file_sha256, provenance
 from .rbm import GaussianBernoulliRBM, RBMConfig
 from .vae import MaskedConvVAE, VAEConfig
 
@@ -40,11 +39,7 @@ def json_path(pt: Path) -> Path:
 
 
 def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return file_sha256(path)
 
 
 def _save(module: torch.nn.Module, path: Path, meta: dict[str, Any]) -> None:
