@@ -176,3 +176,32 @@ def test_cli_collect_bad_world_is_one_line(runner: CliRunner, tmp_path: Path) ->
     assert res.exit_code == 2 and "unknown world 'nope'" in res.stderr and "Traceback" not in res.output
     res = runner.invoke(app, ["collect", "--world", "bw-h", "--episodes", "0", "--runs", str(tmp_path)])
     assert res.exit_code == 2 and "episodes" in res.stderr
+
+
+def test_persistent_walk_sees_marker_and_goal_together_far_more_often() -> None:
+    # Why the default collector keeps its last action (CollectConfig docstring): a uniform walk
+    # almost never shows BW-H's marker and a goal in one episode, so no model can tie them.
+    from mtrlx.collect import collect
+    from mtrlx.registry import get_world
+    from mtrlx.world import MARKERS
+
+    w = get_world("bw-h")
+    diff = w.distinguishing_mask()
+    marker = diff & np.isin(w.variants[0], MARKERS)
+    goal = diff & ~marker
+
+    def both(persistence: float) -> float:
+        ds = collect(w, 600, 3, persistence=persistence)
+        m = ds.masks.astype(bool)
+        return float(((m & marker).any((1, 2)) & (m & goal).any((1, 2))).mean())
+
+    uniform, persistent = both(0.0), both(0.8)
+    assert uniform < 0.05 and persistent > 0.2
+
+
+def test_persistence_out_of_range_is_refused() -> None:
+    from mtrlx.collect import collect
+    from mtrlx.errors import DataError
+
+    with pytest.raises(DataError, match="persistence"):
+        collect("bw-h", 2, 0, persistence=1.0)
