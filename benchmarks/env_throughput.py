@@ -114,10 +114,11 @@ def main() -> None:
         ratio = f"{rate / mg:10.1f}" if mg else f"{'-':>10}"
         print(f"{name:<{width}}  {rate:12,.0f}  {ratio}")
     if mg:
-        single, batched = rows[1][1] or 0.0, rows[2][1] or 0.0
+        single, copied, views = rows[1][1] or 0.0, rows[2][1] or 0.0, rows[3][1] or 0.0
         print(f"target single >= minigrid: {'met' if single >= mg else 'NOT met'}; "
-              f"target batched >= 50 x minigrid: {'met' if batched >= 50 * mg else 'NOT met'} "
-              f"({batched / mg:.1f}x)")
+              f"target batched >= 50 x minigrid: copy_obs=False (what collect and evaluate use) "
+              f"{'met' if views >= 50 * mg else 'NOT met'} ({views / mg:.1f}x), "
+              f"with copied observations {'met' if copied >= 50 * mg else 'NOT met'} ({copied / mg:.1f}x)")
     if args.json:
         print(json.dumps({name: rate for name, rate in rows}))
 
