@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from mtrlx.evaluate import evaluate, summarize
+from mtrlx.evaluate import evaluate, parse_options, summarize
 from mtrlx.io_utils import atomic_write_text, provenance
 
 
@@ -34,10 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    extra: dict[str, object] = {}
-    for item in args.option:
-        k, _, v = item.partition("=")
-        extra[k] = float(v) if v.replace(".", "", 1).isdigit() else v
+    extra = parse_options(args.option)
     worlds = [w for w in args.worlds.split(",") if w]
     alphas = [float(a) for a in args.alphas.split(",") if a]
     seeds = [int(k) for k in str(args.seed).split(",") if k]

@@ -14,6 +14,7 @@ import argparse
 import json
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -26,10 +27,8 @@ def _best(fn: Callable[[float], float], seconds: float, repeats: int) -> float:
     return max(fn(seconds) for _ in range(repeats))
 
 
-def single_rate(world: str, seconds: float) -> float:
-    env = GridWorldEnv(world)
-    env.reset(seed=0)
-    acts = np.random.default_rng(0).integers(4, size=1 << 16).tolist()
+def _gym_rate(env: Any, acts: list[int], seconds: float) -> float:
+    """Steps/s of a gymnasium-style env under a fixed action list, reset at every episode end."""
     n, t0 = 0, time.perf_counter()
     while True:
         for a in acts[:4096]:
@@ -41,6 +40,13 @@ def single_rate(world: str, seconds: float) -> float:
         dt = time.perf_counter() - t0
         if dt >= seconds:
             return n / dt
+
+
+def single_rate(world: str, seconds: float) -> float:
+    env = GridWorldEnv(world)
+    env.reset(seed=0)
+    acts = np.random.default_rng(0).integers(4, size=1 << 16).tolist()
+    return _gym_rate(env, acts, seconds)
 
 
 def batched_rate(world: str, batch: int, seconds: float, *, copy_obs: bool = True) -> float:
@@ -71,17 +77,7 @@ def minigrid_rate(seconds: float) -> float | None:
     env.reset(seed=0)
     # The three navigation actions (left, right, forward): the others are no-ops in EmptyEnv.
     acts = np.random.default_rng(0).integers(3, size=1 << 16).tolist()
-    n, t0 = 0, time.perf_counter()
-    while True:
-        for a in acts[:4096]:
-            _, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                env.reset()
-        n += 4096
-        acts = acts[4096:] + acts[:4096]
-        dt = time.perf_counter() - t0
-        if dt >= seconds:
-            return n / dt
+    return _gym_rate(env, acts, seconds)
 
 
 def main() -> None:

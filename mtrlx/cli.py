@@ -319,18 +319,6 @@ def model_figures_cmd(
 # ============================================================================ evaluate / render
 
 
-def _parse_option_value(text: str) -> Any:
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
-
-
 @app.command("evaluate")
 @friendly
 def evaluate_cmd(
@@ -353,7 +341,7 @@ def evaluate_cmd(
     record: int = typer.Option(0, "--record", help="Also write GIFs of the first N episodes (replayed one at a time)."),
 ) -> None:
     """Run an agent for many episodes; write the per-episode CSV and print a summary."""
-    from .evaluate import episodes_path, evaluate, summarize, summary_table, write_csv
+    from .evaluate import episodes_path, evaluate, parse_options, summarize, summary_table, write_csv
     from .registry import get_world
 
     opts: dict[str, Any] = {}
@@ -361,11 +349,7 @@ def evaluate_cmd(
                  ("bonus_mode", bonus_mode), ("bonus_cells", bonus_cells)):
         if v is not None:  # only what was given: an agent's defaults stay its own
             opts[k] = v
-    for item in option or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise MtrlxError(f"--option expects KEY=VALUE, got {item!r}")
-        opts[key.strip()] = _parse_option_value(value.strip())
+    opts.update(parse_options(option or []))
     w = get_world(world)
     path = out or episodes_path(Path("results"), w.name, agent, seed)
     with progress_bar() as prog:
@@ -399,14 +383,11 @@ def render_cmd(
     runs: Path = RUNS_OPT,
 ) -> None:
     """Play one episode and draw it: an animated GIF or the path on the map."""
+    from .evaluate import parse_options
     from .render import render_episode
 
     opts: dict[str, Any] = {}
-    for item in option or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise MtrlxError(f"--option expects KEY=VALUE, got {item!r}")
-        opts[key.strip()] = _parse_option_value(value.strip())
+    opts.update(parse_options(option or []))
     s = render_episode(world, agent, out, seed=seed, episode=episode, runs=runs, options=opts, scale=scale)
     console.print(f"wrote {out}: {s['world']} {s['agent']} variant {s['variant']}, {s['steps']} steps, {s['outcome']}")
 

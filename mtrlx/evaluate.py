@@ -40,6 +40,33 @@ def agent_rng(seed: int, first_episode: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([_AGENT_STREAM, int(seed), int(first_episode)]))
 
 
+def parse_options(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """``["alpha=0.3", "settled_replan=false"]`` -> ``{"alpha": 0.3, "settled_replan": False}``.
+
+    Values become bool, int or float where they read as one, else stay strings; the agent's own
+    option checks then say whether a value is acceptable.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise MtrlxError(f"--option expects KEY=VALUE, got {item!r}")
+        out[key.strip()] = _parse_value(value.strip())
+    return out
+
+
+def _parse_value(text: str) -> Any:
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
 def make_agent(world: World, agent_name: str, *, runs: Path, seed: int, options: Mapping[str, Any] | None) -> Any:
     """Look the agent up in the registry and construct it (its own option checks apply)."""
     from .registry import agents
