@@ -240,6 +240,9 @@ def train_rbm_cmd(
     n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units (default: ceil(log2(variants)))."),
     k: int | None = typer.Option(None, "--cd-k", help="Gibbs steps of CD-k."),
     restarts: int | None = typer.Option(None, "--restarts", help="Independent fits; the best likelihood is kept."),
+    fit_codes: str | None = typer.Option(None, "--fit-codes", help="Codes to fit: informative (default) or all (paper)."),
+    calibrate: bool | None = typer.Option(None, "--calibrate/--no-calibrate",
+                                          help="Calibrate the hidden biases on the uninformed code (default) or not (paper)."),
 ) -> None:
     """Fit the RBM to the VAE's codes of the dataset; writes rbm_seed<k>.pt/.json."""
     from dataclasses import replace
@@ -250,7 +253,8 @@ def train_rbm_cmd(
 
     w = get_world(world)
     over: dict[str, Any] = {kk: v for kk, v in dict(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k,
-                                                    restarts=restarts).items() if v is not None}
+                                                    restarts=restarts, fit_codes=fit_codes,
+                                                    calibrate=calibrate).items() if v is not None}
     cfg = replace(RBMConfig(), **over)
     cfg.validate()
     with progress_bar() as prog:

@@ -2,7 +2,7 @@
 
 Most tests use the exact test sampler (:class:`ExactPosteriorSampler`) on a tiny two-variant world, so
 they need no training; one trains a small VAE + RBM on BW-H data and checks where its Jacobian bonus
-is largest.
+is largest (``test_trained_bw_e.py`` trains a BW-E model and plays the agents on it).
 """
 
 from __future__ import annotations
@@ -179,16 +179,69 @@ def test_mtrl_info_explores_when_the_model_promises_no_success(tiny: World) -> N
     assert (agent.plan_cells[:, 0, 0] >= 0).any()  # and it did plan on settled maps on the way
 
 
-def test_mtrl_alpha_bonus_pulls_towards_decisive_cells(tiny: World) -> None:
-    s = ExactPosteriorSampler(tiny)
-    env = BatchedGridEnv(tiny, 1)
-    obs, info = env.reset(seed=0)
-    a = MTRLAlphaAgent(tiny, sampler=s, epsilon=0.0, alpha=1.0)
-    a.reset(1, np.random.default_rng(0))
-    q_alpha = P.q_at(a.plan(obs, info, np.array([0])), obs["position"])[0]
-    assert q_alpha.argmax() in (0, 1)  # north (marker) or south (goals): both decisive, never sideways
+# The marker is off to the east of the start, away from the goals (south-west): only an agent paid
+# to look at decisive unseen cells walks east first.
+SIDE_A = "..........\n..S.....GG\n" + "..........\n" * 5 + "R.........\n..........\nB.........\n"
+SIDE_B = SIDE_A.replace("G", "Y").replace("R", "x").replace("B", "R").replace("x", "B")
+
+
+def first_seen(world: World, agent: object, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray, BatchedGridEnv]:
+    """Step at which each episode first saw a marker cell and a goal cell (max_steps + 1: never)."""
+    marker = np.isin(world.variants, (5, 6, 7, 8)).any(0)
+    goal = np.isin(world.variants, (3, 4)).any(0)
+    env = BatchedGridEnv(world, episodes)
+    obs, info = env.reset(seed=seed)
+    agent.reset(episodes, np.random.default_rng(seed))  # type: ignore[attr-defined]
+    never = world.max_steps + 1
+    saw_m, saw_g = np.full(episodes, never), np.full(episodes, never)
+    t = 0
+    while not env.done.all():
+        seen = obs["mask"].astype(bool)
+        saw_m = np.where((saw_m == never) & (seen & marker).any((1, 2)), t, saw_m)
+        saw_g = np.where((saw_g == never) & (seen & goal).any((1, 2)), t, saw_g)
+        obs, *_, info = env.step(agent.act(obs, info, ~env.done))  # type: ignore[attr-defined]
+        t += 1
+    return saw_m, saw_g, env
+
+
+def test_mtrl_alpha_bonus_makes_it_look_at_the_marker_where_mtrl0_does_not(tmp_path: Path) -> None:
+    (tmp_path / "a_green.txt").write_text(SIDE_A)
+    (tmp_path / "b_yellow.txt").write_text(SIDE_B)
+    side = load_world(tmp_path, name="side")
+    s = ExactPosteriorSampler(side)  # its Jacobian stand-in is 1 on every decisive cell, marker and goals
+    m_alpha, g_alpha, env_alpha = first_seen(side, MTRLAlphaAgent(side, sampler=s, epsilon=0.0, alpha=0.3), 24, 0)
+    m_zero, g_zero, env_zero = first_seen(side, MTRL0Agent(side, sampler=s, epsilon=0.0), 24, 0)
+    assert (m_alpha < g_alpha).all(), (m_alpha, g_alpha)  # mtrl-alpha: marker first, every episode
+    assert (env_alpha.final_reward == 1).all()  # and then it knows which goal is blue
+    assert (m_zero < g_zero).mean() <= 0.25, (m_zero, g_zero)  # mtrl0 heads for the goals unknowing
+    a = MTRLAlphaAgent(side, sampler=s, alpha=1.0)
+    obs, _ = BatchedGridEnv(side, 1).reset(seed=0)
     b = a.jacobian_bonus(obs)
-    np.testing.assert_allclose(b[0][tiny.distinguishing_mask()], np.tanh(1 + 1e-3), rtol=1e-5)
+    np.testing.assert_allclose(b[0][side.distinguishing_mask()], np.tanh(1 + 1e-3), rtol=1e-5)
+
+
+def test_persist_mode_action_repeats_the_action_tau_steps(tiny: World) -> None:
+    s = ExactPosteriorSampler(tiny)
+    agent = MTRL0Agent(tiny, sampler=s, persist=3, persist_mode="action")
+    env = BatchedGridEnv(tiny, 16)
+    obs, info = env.reset(seed=2)
+    agent.reset(16, np.random.default_rng(2))
+    acts = []
+    while not env.done.all():
+        active = ~env.done
+        a = agent.act(obs, info, active)
+        acts.append(np.where(active, a, -1))
+        obs, *_, info = env.step(a)
+    A = np.stack(acts)  # (T, B), -1 once finished
+    for t in range(A.shape[0]):
+        live = A[t] >= 0
+        np.testing.assert_array_equal(A[t][live], A[t - t % 3][live])  # one action per block of tau steps
+    # a held action can carry the agent into a red goal it has just seen (14/16 reach blue here)
+    assert (env.final_reward == 1).mean() >= 0.75
+    plan = MTRL0Agent(tiny, sampler=s, persist=3)
+    assert plan.options()["persist_mode"] == "plan"
+    with pytest.raises(MtrlxError, match="persist_mode"):
+        MTRL0Agent(tiny, sampler=s, persist_mode="step")
 
 
 def test_options_are_checked(tiny: World) -> None:
@@ -204,13 +257,19 @@ def test_options_are_checked(tiny: World) -> None:
     opts = MTRLAlphaAgent(tiny, sampler=s).options()
     assert opts["samples"] == 10 and opts["persist"] == 3 and opts["epsilon"] == 0.1
     assert opts["bonus_mode"] == "max" and opts["bonus_cells"] == "unseen"
+    # the paper's agents run Algorithm 1 by default, the project's agent the likelihood posterior
+    assert opts["posterior"] == "alg1" and MTRL0Agent(tiny, sampler=s).options()["posterior"] == "alg1"
+    assert MTRLInfoAgent(tiny, sampler=s).options()["posterior"] == "likelihood"
+    assert opts["persist_mode"] == "plan"
+    with pytest.raises(MtrlxError, match="alg1, likelihood, exact"):
+        MTRL0Agent(tiny, sampler=s, posterior="model")
 
 
-def test_missing_model_is_a_one_line_error(tiny: World, tmp_path: Path) -> None:
-    pytest.importorskip("mtrlx.models.sampler")
+@pytest.mark.parametrize("posterior", ["alg1", "likelihood"])
+def test_missing_model_is_a_one_line_error(tiny: World, tmp_path: Path, posterior: str) -> None:
     with pytest.raises(MtrlxError) as e:
-        MTRL0Agent(tiny, runs=tmp_path)
-    assert "\n" not in str(e.value)
+        MTRL0Agent(tiny, runs=tmp_path, posterior=posterior)
+    assert "\n" not in str(e.value) and "mtrlx train-vae --world tiny --seed 0" in str(e.value)
 
 
 @pytest.mark.parametrize("name", sorted(["random", "oracle", "strl", "bayes", *MODEL_AGENTS]))
@@ -241,7 +300,6 @@ def bw_h_sampler(tmp_path_factory: pytest.TempPathFactory) -> object:
     ~12 s on an idle 2-core machine (measured; 1,200 episodes as in the default collection of
     runs/bw-h seed 0, because 400 left the marker/goal association weaker).
     """
-    pytest.importorskip("mtrlx.models.sampler")
     from mtrlx.collect import collect, dataset_path, save_dataset
     from mtrlx.models.sampler import PosteriorSampler
     from mtrlx.models.train import train_models

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import json
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +11,7 @@ import pytest
 import torch
 
 from mtrlx.collect import collect, dataset_path, save_dataset
-from mtrlx.errors import DataError
+from mtrlx.errors import DataError, MtrlxError
 from mtrlx.models.checkpoint import load_vae, rbm_path, tuned_vae_path, vae_path
 from mtrlx.models.quality import classify_maps, measure
 from mtrlx.models.rbm import RBMConfig, default_hidden, hidden_states, train_rbm
@@ -48,10 +50,12 @@ def toy(tmp_path_factory: pytest.TempPathFactory):
 
 @pytest.fixture(scope="module")
 def toy_models(toy):
+    """(tuned VAE, RBM, VAE history, RBM history, VAE as train_vae made it)."""
     world, ds = toy
     vae, hist = train_vae(ds, TOY_CFG, seed=0)
+    untuned = copy.deepcopy(vae)
     rbm, rhist = fit_rbm_to_dataset(vae, ds, world.n_variants, RBMConfig(), seed=0)
-    return vae, rbm, hist, rhist
+    return vae, rbm, hist, rhist, untuned
 
 
 def test_vae_shapes_any_size() -> None:
@@ -64,8 +68,10 @@ def test_vae_shapes_any_size() -> None:
 
 def test_vae_separates_toy_variants(toy, toy_models) -> None:
     world, ds = toy
-    vae, rbm, hist, _ = toy_models
+    vae, rbm, hist, _, _ = toy_models
     assert hist["loss"][-1] < hist["loss"][0] / 3
+    # (alg1 on this 40-epoch toy model decodes both goal corners alike at the state means: the
+    # likelihood posterior's tuned decoder is what fixes that; BW-E's alg1 is tested on a real model)
     sampler = PosteriorSampler(vae, rbm)
     maps = sampler.state_maps()
     var, frac = classify_maps(world, maps)
@@ -109,7 +115,7 @@ def test_same_seed_same_weights(toy) -> None:
 
 def test_sampler_api(toy, toy_models) -> None:
     world, ds = toy
-    vae, rbm, _, _ = toy_models
+    vae, rbm, _, _, untuned = toy_models
     s = PosteriorSampler(vae, rbm)
     img, msk = ds.float_images()[:7], ds.masks[:7]
     H, W = world.shape
@@ -123,13 +129,85 @@ def test_sampler_api(toy, toy_models) -> None:
     kept = s.sample(img, msk, 5, np.random.default_rng(1), keep_seen=True)
     assert np.array_equal(kept[:, 0][np.broadcast_to(msk[:, None] > 0, img.shape)],
                           img[np.broadcast_to(msk[:, None] > 0, img.shape)])
-    rbm_post = PosteriorSampler(vae, rbm, posterior="rbm")
-    assert rbm_post.sample(img, msk, 3, np.random.default_rng(0)).shape == (7, 3, 3, H, W)
+    alg1 = PosteriorSampler(untuned, rbm, posterior="alg1")
+    assert alg1.sample(img, msk, 3, np.random.default_rng(0)).shape == (7, 3, 3, H, W)
+    for post in (s, alg1):
+        cells, prior = post.hypotheses()
+        assert cells.shape == (2, H, W) and prior.shape == (2,) and abs(prior.sum() - 1) < 1e-9
+        np.testing.assert_array_equal(cells, post.state_cells())
+    np.testing.assert_allclose(s.hypotheses()[1], np.exp(rbm.log_prior.numpy()), rtol=1e-9)
+    np.testing.assert_allclose(alg1.hypotheses()[1], np.exp(rbm.state_log_prior()), rtol=1e-9)
+    with pytest.raises(MtrlxError, match="alg1, likelihood"):
+        PosteriorSampler(vae, rbm, posterior="rbm")
+
+
+def test_alg1_samples_come_from_the_encoder_and_p_h_given_z(toy, toy_models) -> None:
+    """Algorithm 1 as written: the encoder's mean decides p(h | z), p(h | z) decides the draws, and
+    the draws decode with the untuned VAE. Injected encoders and RBMs must change the samples."""
+    world, ds = toy
+    vae, rbm, _, _, untuned = toy_models
+    img, msk = ds.float_images()[:40], ds.masks[:40]
+    alg1 = PosteriorSampler(untuned, rbm, posterior="alg1")
+    # the maps are the untuned decoder's, at the MAP latents b + W h
+    with torch.no_grad():
+        want = untuned.decode(torch.from_numpy(rbm.state_means().astype(np.float32))).numpy()
+    np.testing.assert_array_equal(alg1.state_maps(), want)
+    # the draws follow p(h | z) of the encoder mean: each sample's hidden state is a Bernoulli draw
+    p = rbm.hidden_probs(alg1.encode(img, msk))[:, 0]
+    idx = alg1.sample_states(img, msk, 400, np.random.default_rng(0))
+    np.testing.assert_allclose(idx.mean(1), p, atol=0.08)
+    # an injected encoder that always answers state 1's mean: every draw is state 1, whatever the input
+    calls = []
+
+    class FixedEncoder:
+        def __init__(self, z: np.ndarray) -> None:
+            self.z = torch.from_numpy(z.astype(np.float32))
+
+        def __call__(self, x: torch.Tensor, m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            calls.append(x.shape[0])
+            return self.z.expand(x.shape[0], -1), torch.zeros(x.shape[0], self.z.shape[0])
+
+    means = rbm.state_means()
+    for state in (0, 1):
+        enc_vae = copy.deepcopy(untuned)
+        enc_vae.encode = FixedEncoder(means[state])  # type: ignore[method-assign]
+        got = PosteriorSampler(enc_vae, rbm, posterior="alg1").sample_states(img, msk, 5, np.random.default_rng(1))
+        assert (got == state).all()
+    assert calls == [40, 40]
+    # an injected RBM whose hidden bias says "always state 1" (then 0): the draws follow it ...
+    for state, shift in ((1, 1e3), (0, -1e3)):
+        r = copy.deepcopy(rbm)
+        W, b, c = r.params()
+        r.set_params(W, b, c + shift)
+        got = PosteriorSampler(untuned, r, posterior="alg1").sample_states(img, msk, 5, np.random.default_rng(1))
+        assert (got == state).all()
+        # ... while the likelihood posterior, which never reads p(h | z), is unchanged
+        base = PosteriorSampler(vae, rbm).sample_states(img, msk, 5, np.random.default_rng(1))
+        np.testing.assert_array_equal(PosteriorSampler(vae, r).sample_states(img, msk, 5, np.random.default_rng(1)), base)
+
+
+def test_paper_literal_rbm_fit_is_reachable(toy, toy_models) -> None:
+    """fit_codes="all" and calibrate=False give the paper's RBM: fitted on every code, no bias shift."""
+    world, ds = toy
+    _, rbm, _, rhist, untuned = toy_models
+    assert rhist["calibration"]["calibrated"] and "bias_shift" in rhist["calibration"]
+    cfg = RBMConfig(fit_codes="all", calibrate=False)
+    plain, hist = fit_rbm_to_dataset(copy.deepcopy(untuned), ds, world.n_variants, cfg, seed=0, tune_decoder=False)
+    cal = hist["calibration"]
+    assert cal["fit_codes"] == "all" and not cal["calibrated"] and "bias_shift" not in cal
+    # all codes against the informative ones: another fit; calibration then moves the hidden bias only
+    uncal, _ = fit_rbm_to_dataset(copy.deepcopy(untuned), ds, world.n_variants, RBMConfig(calibrate=False), seed=0,
+                                  tune_decoder=False)
+    assert not np.allclose(plain.params()[0], uncal.params()[0])
+    np.testing.assert_array_equal(uncal.params()[0], rbm.params()[0])
+    assert not np.allclose(uncal.params()[2], rbm.params()[2])
+    with pytest.raises(MtrlxError, match="fit_codes"):
+        RBMConfig(fit_codes="some").validate()
 
 
 def test_jacobian_matches_autograd(toy, toy_models) -> None:
     _, ds = toy
-    vae, rbm, _, _ = toy_models
+    vae, rbm, _, _, _ = toy_models
     s = PosteriorSampler(vae, rbm)
     img, msk = ds.float_images()[:4], ds.masks[:4]
     J = s.jacobian_norm(img, msk)
@@ -160,9 +238,16 @@ def test_save_load_round_trip_and_faults(toy, tmp_path: Path) -> None:
     train_models(runs, world, 0, vae_config=VAEConfig(epochs=3), rbm_config=RBMConfig(epochs=3, restarts=1))
     s = PosteriorSampler.load(runs, world.name, 0)
     img, msk = ds.float_images()[:6], ds.masks[:6]
-    # the sampler's VAE is the one train-rbm tuned; vae_seed0.pt stays as train-vae wrote it
+    # the likelihood sampler's VAE is the one train-rbm tuned; vae_seed0.pt stays as train-vae wrote
+    # it and is alg1's; tuning changed the decoder only, so both have the same encoder
     vae2, _ = load_vae(tuned_vae_path(runs, world.name, 0))
+    vae1, _ = load_vae(vae_path(runs, world.name, 0))
     assert all(torch.equal(v, vae2.state_dict()[k]) for k, v in s.vae.state_dict().items())
+    a = PosteriorSampler.load(runs, world.name, 0, posterior="alg1")
+    assert a.posterior == "alg1" and all(torch.equal(v, vae1.state_dict()[k]) for k, v in a.vae.state_dict().items())
+    diff = [k for k, v in vae1.state_dict().items() if not torch.equal(v, vae2.state_dict()[k])]
+    assert diff and all(k.startswith("dec_") for k in diff)
+    np.testing.assert_array_equal(a.jacobian_norm(img, msk), s.jacobian_norm(img, msk))
     before = vae_path(runs, world.name, 0).read_bytes()
     train_rbm_for(runs, world, 0, RBMConfig(epochs=3, restarts=1))
     assert vae_path(runs, world.name, 0).read_bytes() == before
@@ -184,10 +269,11 @@ def test_save_load_round_trip_and_faults(toy, tmp_path: Path) -> None:
     with pytest.raises(DataError, match="rbm"):
         PosteriorSampler.load(runs, world.name, 0)
     rj.write_text(text)
-    # missing RBM names its command
+    # missing RBM names its command, under either posterior
     rbm_path(runs, world.name, 0).unlink()
-    with pytest.raises(DataError, match="mtrlx train-rbm"):
-        PosteriorSampler.load(runs, world.name, 0)
+    for post in ("alg1", "likelihood"):
+        with pytest.raises(DataError, match=f"mtrlx train-vae --world {world.name} --seed 0 --runs {runs}"):
+            PosteriorSampler.load(runs, world.name, 0, posterior=post)
 
 
 def test_cli_train_commands(toy, tmp_path: Path) -> None:
@@ -207,6 +293,16 @@ def test_cli_train_commands(toy, tmp_path: Path) -> None:
     r = CliRunner().invoke(app, ["train-rbm", "--world", str(world.path), "--runs", str(runs), "--epochs", "2"])
     assert r.exit_code == 0, r.output
     assert PosteriorSampler.load(runs, world.name, 0).n_hidden == 1
+    cfg = json.loads(rbm_path(runs, world.name, 0).with_suffix(".json").read_text())["config"]
+    assert (cfg["fit_codes"], cfg["calibrate"]) == ("informative", True)
+    r = CliRunner().invoke(app, ["train-rbm", "--world", str(world.path), "--runs", str(runs), "--epochs", "2",
+                                 "--fit-codes", "all", "--no-calibrate"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads(rbm_path(runs, world.name, 0).with_suffix(".json").read_text())
+    assert (meta["config"]["fit_codes"], meta["config"]["calibrate"]) == ("all", False)
+    assert "bias_shift" not in meta["history"]["calibration"]
+    r = CliRunner().invoke(app, ["train-rbm", "--world", str(world.path), "--runs", str(runs), "--fit-codes", "x"])
+    assert r.exit_code == 2 and "fit_codes" in r.output
 
 
 QUAD_BASE = """\

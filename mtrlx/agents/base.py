@@ -12,10 +12,17 @@ Contract (ARCHITECTURE.md "agents/"):
 * ``options() -> dict`` the options it runs with, written as CSV columns.
 
 ``PlanningAgent`` adds the paper's action loop: every ``persist`` (tau) steps the agent replans
-(``plan`` returns a Q table ``(n, 4, H, W)`` for the episodes being replanned), and at *every* step it
-acts epsilon-greedily on the current table at its current position (the original code's reading of
-"persistence": the value function persists, not the action). Subclasses implement ``plan``; they may
-override ``replan_mask`` (e.g. to replan early when the belief changes).
+(``plan`` returns a Q table ``(n, 4, H, W)`` for the episodes being replanned). Option
+``persist_mode`` (offered by the model agents, ``PlanningAgent.persist_option``) says what persists
+between replans:
+
+- ``"plan"`` (default; the authors' code): the Q table persists, and at *every* step the agent acts
+  epsilon-greedily on it at its current position;
+- ``"action"`` (the paper's wording, "the action persists tau steps"): the epsilon-greedy action
+  chosen at the replan is repeated until the next replan.
+
+Subclasses implement ``plan``; they may override ``replan_mask`` (e.g. to replan early when the
+belief changes; in ``"action"`` mode such a replan also picks a new action).
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ from ..planning import epsilon_greedy, q_at
 from ..world import World
 
 Obs = dict[str, np.ndarray]
+#: ``PlanningAgent`` option ``persist_mode``: what persists for ``persist`` steps (default first).
+PERSIST_MODES: tuple[str, ...] = ("plan", "action")
 Info = dict[str, Any]
 
 
@@ -153,12 +162,18 @@ class PlanningAgent(Agent):
 
     defaults: ClassVar[dict[str, Any]] = {"epsilon": 0.1, "persist": 3}
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {"epsilon": probability, "persist": positive_int}
+    #: Merge into ``defaults`` / ``checks`` to offer option ``persist_mode`` (the model agents do;
+    #: an agent without it runs "plan").
+    persist_option: ClassVar[dict[str, Any]] = {"persist_mode": "plan"}
+    persist_check: ClassVar[dict[str, Callable[[str, Any], Any]]] = {"persist_mode": choice(*PERSIST_MODES)}
 
     def reset(self, batch_size: int, rng: np.random.Generator) -> None:
         super().reset(batch_size, rng)
         H, W = self.world.shape
         self.t = np.zeros(batch_size, dtype=np.int64)
         self.table = np.zeros((batch_size, 4, H, W), dtype=np.float32)
+        #: ``persist_mode="action"``: the action chosen at each episode's last replan.
+        self.held = np.zeros(batch_size, dtype=np.int64)
 
     def replan_mask(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
         """Which episodes replan before this step: every ``persist`` steps, starting at step 0."""
@@ -172,7 +187,12 @@ class PlanningAgent(Agent):
         idx = np.flatnonzero(self.replan_mask(obs, info, active))
         if idx.size:
             self.table[idx] = self.plan(take(obs, idx), take(info, idx), idx)
-        q = q_at(self.table, obs["position"])
-        actions = epsilon_greedy(q, self._options["epsilon"], self.rng)
+        if self._options.get("persist_mode", "plan") == "plan":
+            actions = epsilon_greedy(q_at(self.table, obs["position"]), self._options["epsilon"], self.rng)
+        else:
+            if idx.size:
+                q = q_at(self.table[idx], obs["position"][idx])
+                self.held[idx] = epsilon_greedy(q, self._options["epsilon"], self.rng)
+            actions = self.held.copy()
         self.t[active] += 1
         return actions

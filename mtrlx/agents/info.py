@@ -53,7 +53,8 @@ class MTRLInfoAgent(MTRL0Agent):
 
     name: ClassVar[str] = "mtrl-info"
     defaults: ClassVar[dict[str, Any]] = {
-        **MTRL0Agent.defaults, "alpha": 0.3, "settle": 0.02, "settled_replan": True, "frontier": 0.05,
+        **MTRL0Agent.defaults, "posterior": "likelihood", "alpha": 0.3, "settle": 0.02, "settled_replan": True,
+        "frontier": 0.05,
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {**MTRL0Agent.checks, "settle": probability}
 

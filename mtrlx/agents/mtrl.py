@@ -10,10 +10,19 @@ epsilon-greedily on that table at its current position (:class:`~mtrlx.agents.ba
 through the encoder (the sampler's ``jacobian_norm``), recomputed at every replan and folded into
 every sample's reward as ``max(R, B)`` (default) or ``R + B`` on the unseen cells (default) or on all.
 
-The posterior comes from ``runs/<world>/{vae,rbm}_seed<k>.pt`` (``seed`` names the models). Option
-``posterior="exact"`` swaps in :class:`~mtrlx.agents.bonus.ExactPosteriorSampler`, the exact
-posterior over the world's own variant files: a diagnostic of "the same agent with a perfect model"
-(it reads the variant files, as ``bayes`` does), never the default.
+The posterior comes from ``runs/<world>/*_seed<k>.pt`` (``seed`` names the models); option
+``posterior`` picks how (``mtrlx.models.sampler``):
+
+- ``"alg1"`` (default of ``mtrl0`` and ``mtrl-alpha``): the paper's Algorithm 1 as written, encoder
+  mean -> ``h ~ p(h | z)`` -> MAP ``z`` -> decode, with the VAE as ``train-vae`` made it;
+- ``"likelihood"`` (the project's; default of ``mtrl-info``): Bayes' rule over the decoded maps of
+  the RBM's hidden states, with the decoder ``train-rbm`` tuned to them;
+- ``"exact"``: :class:`~mtrlx.agents.bonus.ExactPosteriorSampler`, the exact posterior over the
+  world's own variant files: a diagnostic of "the same agent with a perfect model" (it reads the
+  variant files, as ``bayes`` does), never a default.
+
+The Jacobian bonus is of the encoder, which is the same under both model posteriors (tuning changes
+the decoder only).
 """
 
 from __future__ import annotations
@@ -51,24 +60,32 @@ class Sampler(Protocol):
     def jacobian_norm(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray: ...
 
 
+#: Values of the model agents' ``posterior`` option (fixed names other code relies on).
+POSTERIOR_OPTIONS: tuple[str, ...] = ("alg1", "likelihood", "exact")
+
+
 def load_sampler(world: World, runs: Path, seed: int, posterior: str) -> Sampler:
-    """The trained posterior of ``runs/<world>/*_seed<k>.pt`` or, for ``"exact"``, the test double."""
+    """The trained posterior (``"alg1"`` or ``"likelihood"``) of ``runs/<world>/*_seed<k>.pt`` or,
+    for ``"exact"``, the test double."""
     if posterior == "exact":
         return ExactPosteriorSampler(world)
     from ..models.sampler import PosteriorSampler  # torch is imported only by agents that need it
 
-    return PosteriorSampler.load(runs, world.name, seed)  # type: ignore[no-any-return]
+    return PosteriorSampler.load(runs, world.name, seed, posterior=posterior)  # type: ignore[no-any-return]
 
 
 class MTRL0Agent(PlanningAgent):
     """Paper's MTRL-0: value iteration over K maps sampled from the VAE + RBM posterior, no bonus."""
 
     name: ClassVar[str] = "mtrl0"
-    defaults: ClassVar[dict[str, Any]] = {**PlanningAgent.defaults, "samples": 10, "posterior": "model"}
+    defaults: ClassVar[dict[str, Any]] = {
+        **PlanningAgent.defaults, **PlanningAgent.persist_option, "samples": 10, "posterior": "alg1",
+    }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **PlanningAgent.checks,
+        **PlanningAgent.persist_check,
         "samples": positive_int,
-        "posterior": choice("model", "exact"),
+        "posterior": choice(*POSTERIOR_OPTIONS),
     }
 
     def __init__(
@@ -158,4 +175,4 @@ class MTRLAlphaAgent(MTRL0Agent):
         return shaped, (np.where(seen, 0.0, b).astype(np.float32) if self._options["bonus_cells"] == "unseen" else b)
 
 
-__all__ = ["MTRL0Agent", "MTRLAlphaAgent", "Sampler", "load_sampler"]
+__all__ = ["POSTERIOR_OPTIONS", "MTRL0Agent", "MTRLAlphaAgent", "Sampler", "load_sampler"]

@@ -11,6 +11,10 @@ when it matches that variant on at least ``PURE_FRACTION`` of them.
 - ``informed_right``: fraction of those samples that are the right variant.
 - ``uninformed_*``: samples for the start window alone and for held-out maps that saw no
   distinguishing cell: fraction pure and each variant's share (minimum share reported).
+
+``quality_rows`` measures every posterior the agents can run side by side: ``alg1`` (the paper's
+Algorithm 1, VAE as ``train-vae`` made it), ``likelihood`` (the project's, tuned decoder) and
+``exact`` (the test double over the variant files: the ceiling, and a check of the measure itself).
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ from ..world import EMPTY, MARKERS, START, World, rgb_to_cells
 from .sampler import PosteriorSampler
 
 PURE_FRACTION = 0.95
+#: What ``model-quality`` reports, side by side: the agents' three ``posterior`` values.
+QUALITY_POSTERIORS = ("alg1", "likelihood", "exact")
 
 
 def classify_maps(world: World, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -79,9 +85,12 @@ def _shares(idx: np.ndarray, n: int) -> np.ndarray:
 
 
 def measure(
-    sampler: PosteriorSampler, world: World, seed: int, *, episodes: int = 1000, k: int = 10,
+    sampler: Any, world: World, seed: int, *, episodes: int = 1000, k: int = 10, posterior: str | None = None,
 ) -> Quality:
-    """Measure one trained (world, seed) model on held-out random maps (see the module docstring)."""
+    """Measure one trained (world, seed) model on held-out random maps (see the module docstring).
+    ``sampler``: a ``PosteriorSampler`` or anything with its ``sample``; ``posterior`` names it
+    (default: ``sampler.posterior``)."""
+    name = posterior if posterior is not None else str(sampler.posterior)
     rng = np.random.default_rng(20_000 + seed)
     ds = collect(world, episodes, 10_000 + seed)
     img, msk = ds.float_images(), ds.masks
@@ -131,7 +140,7 @@ def measure(
         var_s, frac_s = classify_maps(world, sampler.sample(obs["image"], obs["mask"], k, rng))
         sh_s, pure_s = _shares(var_s, V), float((frac_s >= PURE_FRACTION).mean())
     return Quality(
-        world=world.name, seed=seed, posterior=sampler.posterior, n_hidden=sampler.n_hidden,
+        world=world.name, seed=seed, posterior=name, n_hidden=int(getattr(sampler, "n_hidden", 0)),
         map_acc_min=float(min(acc)) if acc else float("nan"),
         goal_acc_min=float(min(gacc)) if gacc else float("nan"),
         marker_acc_min=float(min(macc)) if macc else float("nan"),
@@ -168,9 +177,11 @@ def ensure_models(runs: Path, world: World, seed: int, *, episodes: int | None =
 
 
 def quality_rows(
-    runs: Path, world: World, seeds: list[int], *, posteriors: tuple[str, ...] = ("decoder", "rbm"), train: bool = True,
+    runs: Path, world: World, seeds: list[int], *, posteriors: tuple[str, ...] = QUALITY_POSTERIORS,
+    train: bool = True,
 ) -> list[dict[str, Any]]:
     """Measure every seed (training missing models when ``train``) under each posterior."""
+    from ..agents.bonus import ExactPosteriorSampler
     from .checkpoint import rbm_path, vae_path
 
     rows = []
@@ -182,8 +193,9 @@ def quality_rows(
             if not (vae_path(runs, world.name, seed).exists() and rbm_path(runs, world.name, seed).exists()):
                 PosteriorSampler.load(runs, world.name, seed)  # raises the DataError naming the command
         for post in posteriors:
-            s = PosteriorSampler.load(runs, world.name, seed, posterior=post)
-            rows.append({**measure(s, world, seed).to_dict(), **times})
+            s: Any = ExactPosteriorSampler(world) if post == "exact" else PosteriorSampler.load(
+                runs, world.name, seed, posterior=post)
+            rows.append({**measure(s, world, seed, posterior=post).to_dict(), **times})
     return rows
 
 

@@ -33,12 +33,27 @@ def default_hidden(n_variants: int) -> int:
     return max(1, math.ceil(math.log2(max(2, n_variants))))
 
 
+#: ``RBMConfig.fit_codes`` values: the project's default first, then the paper's.
+FIT_CODES = ("informative", "all")
+
+
 @dataclass
 class RBMConfig:
     """RBM hyperparameters.
 
-    ``sigma`` 0.3: SPEC 8 found sigma >= 1 merges both hidden states onto one map and 0.1
-    collapsed for some seeds. ``n_hidden`` None means ``default_hidden(world.n_variants)``.
+    ``sigma`` 0.3: sigma >= 1 merged both hidden states onto one map and 0.1 collapsed for some
+    seeds (measured). ``n_hidden`` None means ``default_hidden(world.n_variants)``.
+
+    Two project fixes that Algorithm 1 needs to work at all, each with the paper's value reachable
+    (``mtrlx train-rbm --fit-codes all --no-calibrate``; ``fit_rbm_to_dataset`` applies them):
+
+    - ``fit_codes`` "informative" (default): fit only the codes of samples that saw a cell whose
+      colour differs between samples (``train.informative_mask``); "all" fits every code, as the
+      paper does. Maps that saw nothing decisive all encode near one point, a third cluster that
+      drags the two-state mixture's means off the variants.
+    - ``calibrate`` True (default): shift the hidden biases so that the mean code of the uninformed
+      maps gets the prior (``calibrate_hidden_bias``); False leaves the CD fit as it is (paper).
+      Uncalibrated, the uninformed split came out anywhere from 0.24 to 0.83 over seeds.
     """
 
     n_hidden: int | None = None
@@ -49,6 +64,8 @@ class RBMConfig:
     batch_size: int = 64
     k: int = 1
     restarts: int = 4
+    fit_codes: str = "informative"
+    calibrate: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -68,6 +85,10 @@ class RBMConfig:
             raise MtrlxError("RBM sigma, lr, batch_size, k and restarts must be positive")
         if self.epochs < 0 or not 0 <= self.momentum < 1:
             raise MtrlxError("RBM epochs must be >= 0 and momentum in [0, 1)")
+        if self.fit_codes not in FIT_CODES:
+            raise MtrlxError(f"RBM fit_codes must be one of {', '.join(FIT_CODES)}, got {self.fit_codes!r}")
+        if not isinstance(self.calibrate, bool):
+            raise MtrlxError(f"RBM calibrate must be true or false, got {self.calibrate!r}")
 
 
 def hidden_states(n_hidden: int) -> np.ndarray:

@@ -1,23 +1,31 @@
-"""Posterior sampler (the paper's Algorithm 1): partial maps in, K full maps per input out.
+"""Posterior samplers over whole maps: partial maps in, K full maps per input out.
 
-Algorithm 1: ``z`` = encoder mean of the partial map; draw K hidden states ``h ~ p(h | z)`` from
-the RBM; the MAP latent of each is the mean of ``p(z | h)`` = ``b + W h``; decode it. The MAP latent
-depends only on ``h``, so there are only ``2^n_hidden`` distinct decoded maps: they are decoded
-once and cached, and sampling is an index into that table (exact, and ~1000x cheaper than
-decoding B x K latents).
+Two posteriors share one trained model (``runs/<world>/{vae,vae_tuned,rbm}_seed<k>.pt``);
+``posterior=`` picks one (the agents' ``--option posterior=``):
 
-Two ways to weigh the hidden states (``posterior=``):
+- ``"alg1"``: the paper's Algorithm 1 as written. ``z`` = encoder mean of the partial map; draw K
+  hidden states ``h ~ p(h | z)`` from the RBM; the MAP latent of each is the mean of ``p(z | h)``
+  = ``b + W h``; decode it with the VAE exactly as ``train-vae`` made it (``vae_seed<k>.pt``). No
+  template fitting, no decoder tuning. What the project adds is in the RBM's fit only, and each is
+  an ``RBMConfig`` option whose paper value is reachable (``train-rbm --fit-codes all
+  --no-calibrate``): the RBM is fitted on the codes of informative maps, and its hidden biases are
+  calibrated so that the code of the uninformed maps gets the prior (``rbm.calibrate_hidden_bias``).
+- ``"likelihood"`` (the project's): ``p(h | x) ~ p(h) * eps^(mismatches)``, where ``mismatches``
+  counts the seen cells of ``x`` whose colour differs from the decoded map of state ``h`` (nearest
+  palette colour) and ``p(h)`` is ``rbm.log_prior`` (the state frequencies of the informative
+  training maps). Bayes' rule with the decoder as the likelihood of the seen cells: a map that shows
+  nothing decisive gets exactly the prior, one seen marker cell is decisive. It decodes with
+  ``vae_tuned_seed<k>.pt``, whose decoder ``train-rbm`` fitted to the RBM's states
+  (``train.tune_decoder_to_states``); the encoder is not used to sample (only for the Jacobian).
 
-- ``"decoder"`` (default): ``p(h | x) ~ p(h) * eps^(mismatches)``, where ``mismatches`` counts the
-  seen cells of ``x`` whose colour differs from the decoded map of state ``h`` (nearest palette
-  colour) and ``p(h)`` is the state frequency among the informative training codes. A map that
-  shows nothing decisive matches every state equally and gets exactly the prior; one seen marker
-  cell is decisive. This is Bayes' rule with the VAE decoder as the likelihood of the seen cells,
-  and needs nothing from the world files.
-- ``"rbm"``: the literal ``p(h | z)`` of Algorithm 1, with hidden biases calibrated at training
-  time so that the code of the uninformed maps gets the prior (``rbm.calibrate_hidden_bias``).
-  It is kept for comparison: uninformed maps do not all encode to one point, and the RBM's
-  conditional is so steep (slope ``|W| / sigma^2``) that their spread still tips the split.
+Tuning changes the decoder's weights only, so the encoder, and with it ``encode`` and the Jacobian
+bonus, is the same in both files. The MAP latent depends only on ``h``, so there are only
+``2^n_hidden`` distinct decoded maps: they are decoded once and cached, and sampling is an index
+into that table (exact, and ~1000x cheaper than decoding B x K latents). ``hypotheses()`` returns
+that finite set with its prior, for planners over the model's own hypotheses (``mtrl-bayes``).
+
+The third value of the agents' option, ``"exact"``, is not a model posterior: it is the test
+double :class:`mtrlx.agents.bonus.ExactPosteriorSampler`, which reads the world's variant files.
 
 Numpy in, numpy out; the Bernoulli/categorical draws use the caller's ``np.random.Generator``.
 """
@@ -36,14 +44,26 @@ from .checkpoint import load_rbm, load_vae, rbm_path, tuned_vae_path, vae_path
 from .rbm import GaussianBernoulliRBM, hidden_states
 from .vae import MaskedConvVAE
 
-POSTERIORS = ("decoder", "rbm")
+#: The model posteriors, in the order ``model-quality`` reports them.
+POSTERIORS = ("alg1", "likelihood")
+
+
+def make_command(runs: Path, world_name: str, seed: int) -> str:
+    """The command that trains the model of (world, seed): ``mtrlx train-vae`` (VAE, then RBM)."""
+    opts = f"--world {world_name} --seed {seed}" + ("" if Path(runs) == Path("runs") else f" --runs {runs}")
+    return f"mtrlx train-vae {opts}"
 
 
 class PosteriorSampler:
-    """``PosteriorSampler(vae, rbm)``; see the module docstring for the two posteriors."""
+    """``PosteriorSampler(vae, rbm, posterior=...)``; see the module docstring for the posteriors.
+
+    Give ``vae`` as ``train-vae`` made it for ``"alg1"`` and the tuned one for ``"likelihood"``
+    (``load`` picks the right file).
+    """
 
     def __init__(
-        self, vae: MaskedConvVAE, rbm: GaussianBernoulliRBM, *, posterior: str = "decoder", cell_noise: float = 1e-3,
+        self, vae: MaskedConvVAE, rbm: GaussianBernoulliRBM, *, posterior: str = "likelihood",
+        cell_noise: float = 1e-3,
     ) -> None:
         if posterior not in POSTERIORS:
             raise MtrlxError(f"posterior must be one of {', '.join(POSTERIORS)}, got {posterior!r}")
@@ -62,27 +82,32 @@ class PosteriorSampler:
         self._cells: np.ndarray | None = None
 
     @classmethod
-    def load(cls, runs: Path, world_name: str, seed: int, **kwargs: object) -> PosteriorSampler:
-        """Load ``runs/<world>/vae_seed<k>.pt`` and ``rbm_seed<k>.pt``; a missing or bad file is a
-        DataError naming the command that makes it."""
+    def load(cls, runs: Path, world_name: str, seed: int, *, posterior: str = "likelihood",
+             **kwargs: object) -> PosteriorSampler:
+        """Load ``runs/<world>/rbm_seed<k>.pt`` with ``vae_seed<k>.pt`` (``"alg1"``) or
+        ``vae_tuned_seed<k>.pt`` (``"likelihood"``); a missing or bad file is a DataError naming the
+        command that makes it."""
         from ..collect import dataset_path
 
+        if posterior not in POSTERIORS:
+            raise MtrlxError(f"posterior must be one of {', '.join(POSTERIORS)}, got {posterior!r}")
         runs = Path(runs)
-        opts = f"--world {world_name} --seed {seed}" + ("" if runs == Path("runs") else f" --runs {runs}")
+        make = make_command(runs, world_name, seed)
+        refit = make.replace("train-vae", "train-rbm")
         vp, rp = vae_path(runs, world_name, seed), rbm_path(runs, world_name, seed)
         if not vp.exists() and not dataset_path(runs, world_name, seed).exists():
-            raise DataError(f"{vp}: VAE not found and no dataset to train it (run `mtrlx collect {opts}`, "
-                            f"`mtrlx train-vae {opts}`, `mtrlx train-rbm {opts}`)")
-        vae, vmeta = load_vae(vp, make_cmd=f"mtrlx train-vae {opts}")
-        rbm, rmeta = load_rbm(rp, make_cmd=f"mtrlx train-rbm {opts}")
+            raise DataError(f"{vp}: VAE not found and no dataset to train it (run `{make.replace('train-vae', 'collect')}`, "
+                            f"then `{make}`)")
+        vae, vmeta = load_vae(vp, make_cmd=make)
+        rbm, rmeta = load_rbm(rp, make_cmd=f"{make}` or `{refit}")
         if rmeta.get("vae_sha256") not in (None, vmeta.get("sha256")):
-            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `mtrlx train-rbm {opts}`)")
-        if rmeta.get("tuned_vae_sha256"):
+            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (refit it with `{refit}`)")
+        if posterior == "likelihood" and rmeta.get("tuned_vae_sha256"):
             tp = tuned_vae_path(runs, world_name, seed)
-            vae, tmeta = load_vae(tp, make_cmd=f"mtrlx train-rbm {opts}")
+            vae, tmeta = load_vae(tp, make_cmd=refit)
             if tmeta.get("sha256") != rmeta["tuned_vae_sha256"]:
-                raise DataError(f"{tp}: not the decoder tuned for {rp.name} (remake both with `mtrlx train-rbm {opts}`)")
-        return cls(vae, rbm, **kwargs)  # type: ignore[arg-type]
+                raise DataError(f"{tp}: not the decoder tuned for {rp.name} (remake both with `{refit}`)")
+        return cls(vae, rbm, posterior=posterior, **kwargs)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ helpers
     def _tensors(self, images: np.ndarray, masks: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -98,7 +123,8 @@ class PosteriorSampler:
         return torch.from_numpy(np.ascontiguousarray(img)), torch.from_numpy(msk.astype(np.float32))
 
     def state_maps(self) -> np.ndarray:
-        """``(S, 3, H, W)`` float32 decoded maps of every hidden state (``hidden_states`` order), cached."""
+        """``(S, 3, H, W)`` float32 decoded MAP latents ``b + W h`` of every hidden state
+        (``hidden_states`` order), decoded by this sampler's VAE; cached."""
         if self._maps is None:
             z = torch.from_numpy(self.rbm.state_means().astype(np.float32))
             with torch.no_grad():
@@ -114,17 +140,33 @@ class PosteriorSampler:
         assert self._cells is not None
         return self._cells
 
+    def state_log_prior(self) -> np.ndarray:
+        """``(S,)`` log prior over the hidden states that this posterior uses: the RBM's own
+        mixture weights ``p(h)`` for ``"alg1"``, ``rbm.log_prior`` for ``"likelihood"``."""
+        if self.posterior == "alg1":
+            return self.rbm.state_log_prior()
+        return np.asarray(self.rbm.log_prior.numpy(), dtype=np.float64)
+
+    def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
+        """The model's finite hypothesis set with its prior: ``cells (S, H, W)`` int palette codes of
+        every hidden state's decoded map (start as empty; ``state_cells``) and ``prior (S,)``
+        float64 summing to 1 (``exp(state_log_prior())``). Rows are in ``hidden_states`` order,
+        the columns of ``state_probs``."""
+        lp = self.state_log_prior()
+        p = np.exp(lp - lp.max())
+        return self.state_cells().copy(), p / p.sum()
+
     # ------------------------------------------------------------------ public API
     def encode(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """Encoder means ``(B, D)`` float32."""
         x, m = self._tensors(images, masks)
         with torch.no_grad():
             mu, _ = self.vae.encode(x, m)
-        return mu.numpy()
+        return np.asarray(mu.numpy())
 
     def state_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """``(B, S)`` posterior over the ``2^n_hidden`` hidden states (``hidden_states`` order)."""
-        if self.posterior == "rbm":
+        if self.posterior == "alg1":
             p = self.rbm.hidden_probs(self.encode(images, masks))  # (B, n)
             H = self._states
             return np.exp(np.log(p + 1e-300) @ H.T + np.log(1 - p + 1e-300) @ (1 - H).T)
@@ -140,22 +182,23 @@ class PosteriorSampler:
         logp = self.rbm.log_prior.numpy()[None] + mism * math.log(self.cell_noise)
         logp -= logp.max(1, keepdims=True)
         p = np.exp(logp)
-        return p / p.sum(1, keepdims=True)
+        return np.asarray(p / p.sum(1, keepdims=True))
 
     def hidden_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """``(B, n_hidden)`` marginal ``p(h_j = 1 | x)`` under the chosen posterior."""
-        if self.posterior == "rbm":
+        if self.posterior == "alg1":
             return self.rbm.hidden_probs(self.encode(images, masks))
-        return self.state_probs(images, masks) @ self._states
+        return np.asarray(self.state_probs(images, masks) @ self._states)
 
     def sample_states(self, images: np.ndarray, masks: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
         """``(B, k)`` indices of sampled hidden states (rows of ``hidden_states``)."""
         if k < 1:
             raise MtrlxError(f"k must be >= 1, got {k}")
-        if self.posterior == "rbm":
+        if self.posterior == "alg1":
+            # Algorithm 1: one encoder pass, then k independent Bernoulli draws per hidden unit.
             p = self.rbm.hidden_probs(self.encode(images, masks))  # (B, n)
             h = rng.random((p.shape[0], k, p.shape[1])) < p[:, None, :]
-            return (h * (1 << np.arange(self.n_hidden))).sum(-1).astype(np.int64)
+            return np.asarray((h * (1 << np.arange(self.n_hidden))).sum(-1), dtype=np.int64)
         p = self.state_probs(images, masks)
         cdf = np.cumsum(p, axis=1)
         u = rng.random((p.shape[0], k)) * cdf[:, -1:]
@@ -165,7 +208,7 @@ class PosteriorSampler:
         self, images: np.ndarray, masks: np.ndarray, k: int, rng: np.random.Generator, *, keep_seen: bool = False,
     ) -> np.ndarray:
         """``(B, k, 3, H, W)`` float32 decoded maps. ``keep_seen`` overwrites seen cells with their
-        observed colour (SPEC 4: samples only fill the unseen cells)."""
+        observed colour (the agents do this themselves: samples only fill the unseen cells)."""
         idx = self.sample_states(images, masks, k, rng)
         out = self.state_maps()[idx]
         if keep_seen:
@@ -180,7 +223,8 @@ class PosteriorSampler:
     def jacobian_norm(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """``(B, H, W)`` float32 ``||dz/dx_s||``: the Frobenius norm over the D latent means and the 3
         colour channels of cell ``s`` (mask channel held fixed). One backward pass per latent
-        dimension over the whole batch (samples are independent, so batch sums separate)."""
+        dimension over the whole batch (samples are independent, so batch sums separate). The
+        encoder is the one ``train-vae`` made under either posterior (tuning leaves it alone)."""
         x, m = self._tensors(images, masks)
         x = x.clone().requires_grad_(True)
         with torch.enable_grad():
@@ -190,4 +234,4 @@ class PosteriorSampler:
             for d in range(D):
                 (g,) = torch.autograd.grad(mu[:, d].sum(), x, retain_graph=d < D - 1)
                 sq += g.pow(2).sum(1)
-        return sq.sqrt().numpy().astype(np.float32)
+        return np.asarray(sq.sqrt().numpy(), dtype=np.float32)

@@ -1,12 +1,19 @@
 """Training pipeline: dataset -> VAE -> codes -> RBM, with checkpoints under ``runs/<world>/``.
 
-The RBM is fitted only to the codes of *informative* samples, found from the data alone: a cell is
-"variable" when samples that saw it saw it in different colours, and a sample is informative when
-it saw at least one variable cell. A map that saw nothing variable (SPEC 8: ~37% of BW-H samples)
-is not a map of any variant, only a blend; left in, those codes form a third cluster that drags the
-RBM's means off the variants and makes the uninformed split arbitrary. Their mean code is kept to
-calibrate the hidden biases (``rbm.calibrate_hidden_bias``) and the state prior is set to the
-frequencies of the informative codes.
+By default (``RBMConfig.fit_codes = "informative"``, a project fix; "all" is the paper's) the RBM is
+fitted only to the codes of *informative* samples, found from the data alone: a cell is "variable"
+when samples that saw it saw it in different colours, and a sample is informative when it saw at
+least one variable cell. A map that saw nothing variable (~37% of BW-H samples) is not a map of any
+variant, only a blend; left in, those codes form a third cluster that drags the RBM's means off the
+variants and makes the uninformed split arbitrary. Their mean code is kept to calibrate the hidden
+biases (``RBMConfig.calibrate``, a project fix; off is the paper's) and the state prior
+(``rbm.log_prior``, used by the "likelihood" posterior only) is set to the frequencies of the
+informative codes.
+
+``train_rbm_for`` also writes ``vae_tuned_seed<k>.pt``, a copy of the VAE whose decoder is fitted to
+the RBM's states (``tune_decoder_to_states``): the project's "likelihood" posterior decodes with
+it. ``vae_seed<k>.pt`` is never changed, so the paper's Algorithm 1 ("alg1") decodes with the VAE
+as ``train-vae`` made it; one trained model serves both posteriors.
 """
 
 from __future__ import annotations
@@ -205,19 +212,23 @@ def fit_rbm_to_dataset(
     vae: MaskedConvVAE, ds: Dataset, n_variants: int, config: RBMConfig | None = None, seed: int = 0,
     progress: ProgressFn | None = None, snapshot_epochs: tuple[int, ...] = (), *, tune_decoder: bool = True,
 ) -> tuple[GaussianBernoulliRBM, dict[str, Any]]:
-    """Encode, select the informative codes, fit the RBM, set its state prior and calibrate it;
-    with ``tune_decoder`` also fit ``vae``'s decoder to the state means (``tune_decoder_to_states``,
-    which modifies ``vae`` in place and resets the state prior to its assignment frequencies)."""
+    """Encode, select the codes to fit (``cfg.fit_codes``), fit the RBM, set its state prior and
+    (``cfg.calibrate``) calibrate its hidden biases; with ``tune_decoder`` also fit ``vae``'s decoder
+    to the state means (``tune_decoder_to_states``, which modifies ``vae`` in place and resets the
+    state prior to its assignment frequencies: pass a copy to keep the VAE as it was)."""
     cfg = config or RBMConfig()
+    cfg.validate()
     codes = encode_dataset(vae, ds)
     info = informative_mask(ds.images, ds.masks)
     if info.sum() < 2:
         raise DataError("fewer than 2 samples show anything that differs between maps: collect more episodes")
-    rbm, hist = train_rbm(codes[info], cfg, seed, progress, n_variants=n_variants, snapshot_epochs=snapshot_epochs)
+    fit = codes[info] if cfg.fit_codes == "informative" else codes
+    rbm, hist = train_rbm(fit, cfg, seed, progress, n_variants=n_variants, snapshot_epochs=snapshot_epochs)
     freq = rbm.set_state_prior(codes[info])
     calib: dict[str, Any] = {"informative": int(info.sum()), "uninformative": int((~info).sum()),
+                             "fit_codes": cfg.fit_codes, "calibrated": cfg.calibrate,
                              "state_frequencies": freq.tolist()}
-    if (~info).sum() >= 1:
+    if cfg.calibrate and (~info).sum() >= 1:
         z0 = codes[~info].mean(0)
         H = hidden_states(rbm.n_hidden)
         target = freq @ H  # marginal frequency of h_j = 1 among informative codes
