@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     results = a.results or (Path("results/quick") if a.quick else Path("results"))
     if a.run:
         from mtrlx.errors import MtrlxError
-        from mtrlx.reproduce import ReproduceConfig, reproduce
+        from mtrlx.experiments import ReproduceConfig, reproduce
 
         kw = {k: v for k, v in dict(seeds=a.seeds, episodes=a.episodes, threads=a.threads).items() if v is not None}
         kw.update(workers=a.workers, seed=a.seed, results=results,

@@ -13,10 +13,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import mtrlx.reproduce as rp
+import mtrlx.experiments as rp
+import mtrlx.experiments.runner as rp_runner
+import mtrlx.experiments.tasks as rp_tasks
 from mtrlx.errors import MtrlxError
 from mtrlx.io_utils import atomic_path, atomic_write_text
-from mtrlx.reproduce import ReproduceConfig, Task, reproduce
+from mtrlx.experiments import ReproduceConfig, Task, reproduce
 
 CALLS: Counter[str] = Counter()
 
@@ -85,7 +87,9 @@ def _reset(monkeypatch: pytest.MonkeyPatch) -> None:
     FAIL_ON.clear()
     # The git commit is part of provenance.json (so of the report's input): a commit landing
     # between two runs of a test would rightly redo the report. Pin it.
-    monkeypatch.setattr(rp, "provenance", lambda: {"git_commit": "pinned", "mtrlx": "test"})
+    pinned = lambda: {"git_commit": "pinned", "mtrlx": "test"}  # noqa: E731
+    monkeypatch.setattr(rp_tasks, "provenance", pinned)
+    monkeypatch.setattr(rp_runner, "provenance", pinned)
 
 
 def cfg(tmp_path: Path, **kw: Any) -> ReproduceConfig:
