@@ -17,8 +17,8 @@ import mtrlx.experiments as rp
 import mtrlx.experiments.runner as rp_runner
 import mtrlx.experiments.tasks as rp_tasks
 from mtrlx.errors import MtrlxError
-from mtrlx.io_utils import atomic_path, atomic_write_text
 from mtrlx.experiments import ReproduceConfig, Task, reproduce
+from mtrlx.io_utils import atomic_path, atomic_write_text
 
 CALLS: Counter[str] = Counter()
 
