@@ -318,7 +318,7 @@ def make_figures(
     panels: list[tuple[World, np.ndarray]] = []
     for name in worlds:
         w = get_world(name)
-        b = bonus_map(w, load_sampler(w, runs, seed, "model"), a)
+        b = bonus_map(w, load_sampler(w, runs, seed, "alg1"), a)
         panels.append((w, b))
         written.append(bonus_figure([(w, b)], out_dir / f"bonus_{w.name}.png", alpha=a))
     if len(panels) > 1:

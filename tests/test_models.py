@@ -66,6 +66,20 @@ def test_vae_shapes_any_size() -> None:
         assert m.decode(mu).shape == (3, 3, h, w)
 
 
+def test_paper_preset_is_the_papers_network() -> None:
+    cfg = VAEConfig.paper()
+    assert (cfg.lr, cfg.epochs, cfg.batch_size, cfg.latent_dim, cfg.recon_sigma) == (1e-4, 120, 128, 2, 0.1)
+    m = MaskedConvVAE(28, 28, cfg)
+    convs = [c for c in m.enc_conv if isinstance(c, torch.nn.Conv2d)]
+    assert [(c.out_channels, c.kernel_size, c.stride) for c in convs] == [(64, (5, 5), (1, 1)), (128, (5, 5), (1, 1))]
+    assert sum(isinstance(c, torch.nn.MaxPool2d) for c in m.enc_conv) == 2 and m.sizes[-1] == (7, 7)
+    assert m.enc_fc.out_features == 64 and m.enc_mu.out_features == 2
+    # the mirrored decoder: dense 64, dense 128 x 7 x 7, then 5x5 convs 128 -> 64 -> 3; no dense shortcut
+    assert m.dec_fc1.out_features == 64 and m.dec_fc2.out_features == 128 * 7 * 7 and not m.use_dense
+    assert [(c.in_channels, c.out_channels, c.kernel_size) for c in m.dec_convs] == [(128, 64, (5, 5)), (64, 3, (5, 5))]
+    assert VAEConfig.original().decoder == "dense"  # the original encoder only, as its docstring says
+
+
 def test_vae_separates_toy_variants(toy, toy_models) -> None:
     world, ds = toy
     vae, rbm, hist, _, _ = toy_models

@@ -82,7 +82,7 @@ def step_figures(task: Task, config: ReproduceConfig) -> dict[str, Any]:
         from ..agents.mtrl import MTRLAlphaAgent, load_sampler
 
         alpha = float(MTRLAlphaAgent.defaults["alpha"] if c.get("alpha") is None else c["alpha"])
-        b = render.bonus_map(w, load_sampler(w, Path(config.runs), int(c["seed"]), "model"), alpha)
+        b = render.bonus_map(w, load_sampler(w, Path(config.runs), int(c["seed"]), "alg1"), alpha)
         render.bonus_figure([(w, b)], task.output, alpha=alpha)
         return {"max_bonus": float(b.max())}
     trace = render.run_episode(w, str(c["agent"]), seed=int(c["seed"]), episode=int(c["episode"]),

@@ -44,7 +44,8 @@ class VAEConfig:
     - ``lr`` 3e-3, not 1e-4 (at 1e-4 the original had not converged in 120 epochs); the output bias
       starts at ``out_bias`` -4 so a high rate does not collapse the output to grey (SPEC 8).
     - ``epochs`` 40 of 2000 samples (the collector's default) instead of 120 of 400.
-    - ``VAEConfig.original()`` is the original code's shape, kept for the benchmark.
+    - ``VAEConfig.paper()`` is the paper's / original code's network and training as written;
+      ``VAEConfig.original()`` is only its encoder (with this dense decoder), kept for the benchmark.
     """
 
     latent_dim: int = 2
@@ -64,8 +65,22 @@ class VAEConfig:
     channels_last: bool = False
 
     @classmethod
+    def paper(cls, **overrides: Any) -> VAEConfig:
+        """The paper's / original code's VAE as written: encoder conv 5x5 (64) + 2x2 max-pool, conv
+        5x5 (128) + 2x2 max-pool, dense 64 tanh, latent 2 (mean and log-sigma heads); the mirrored
+        decoder (dense 64, dense 128 x 7 x 7, upsample + conv 5x5 (64), upsample + conv 5x5 (3),
+        sigmoid); Gaussian reconstruction with sigma 0.1; Adam lr 1e-4, minibatches of 128, 120
+        epochs. The output bias starts at 0 (the paper states no initialisation)."""
+        kw: dict[str, Any] = dict(latent_dim=2, enc_channels=(64, 128), enc_kernel=5, downsample="pool", hidden=64,
+                                  dec_kernel=5, decoder="conv", recon="gauss", recon_sigma=0.1, out_bias=0.0,
+                                  lr=1e-4, batch_size=128, epochs=120)
+        kw.update(overrides)
+        return cls(**kw)
+
+    @classmethod
     def original(cls, **overrides: Any) -> VAEConfig:
-        """The original code's shape (SPEC 3): 5x5 convs of 64 and 128 channels with max-pooling."""
+        """The original code's *encoder* (5x5 convs of 64 and 128 channels with max-pooling) with the
+        project's dense decoder; not the paper's network (that is ``paper()``)."""
         kw: dict[str, Any] = dict(enc_channels=(64, 128), enc_kernel=5, downsample="pool", epochs=120)
         kw.update(overrides)
         return cls(**kw)
