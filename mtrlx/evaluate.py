@@ -142,10 +142,19 @@ def write_csv(df: pd.DataFrame, path: Path) -> None:
 
 
 def read_csv(path: Path) -> pd.DataFrame:
-    from .errors import DataError
+    import io
 
+    from .errors import DataError
+    from .io_utils import csv_columns, read_bounded
+    from .limits import ENV_CSV_BYTES, max_csv_bytes
+
+    # Bounded: refused by its size alone over the cap, and a foreign file by its header alone.
+    raw = read_bounded(path, max_csv_bytes(), ENV_CSV_BYTES, what="episode CSV", error=DataError)
+    head = csv_columns(raw)
+    if head and not any(c in head for c in BASE_COLUMNS):
+        raise DataError(f"{path}: not an episode CSV (missing column {BASE_COLUMNS[0]!r})")
     try:
-        df = pd.read_csv(path)
+        df = pd.read_csv(io.BytesIO(raw))
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
         raise DataError(f"{path}: unreadable episode CSV ({e})") from None
     missing = [c for c in BASE_COLUMNS if c not in df.columns]

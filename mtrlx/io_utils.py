@@ -1,4 +1,5 @@
-"""Atomic writes and provenance: every output goes through a temp file and a rename."""
+"""Atomic writes, provenance, and bounded reading: every output goes through a temp file and a
+rename; every file a user hands over is read with a size cap (refused by its size alone)."""
 
 from __future__ import annotations
 
@@ -6,11 +7,20 @@ import contextlib
 import json
 import os
 import platform
+import stat
 import subprocess
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from .errors import MtrlxError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 
 @contextlib.contextmanager
@@ -82,3 +92,74 @@ def provenance() -> dict[str, str]:
 
     info["mtrlx"] = __version__
     return info
+
+
+# ----------------------------------------------------------------------------- bounded reading
+
+
+def read_bounded(
+    path: str | os.PathLike[str],
+    limit: int,
+    env: str,
+    *,
+    what: str = "file",
+    error: type[MtrlxError] = MtrlxError,
+) -> bytes:
+    """The bytes of ``path``, refused by its size alone when over ``limit`` (stat before read).
+
+    ``env`` names the variable that raises the limit (for the message). Only regular files are read
+    (a FIFO or a device would block or never end); the read itself stops at ``limit + 1`` bytes, so a
+    file that grows, or lies about its size (``/proc``), still costs no more than the limit.
+    """
+    from .limits import check_file_size
+
+    p = Path(path)
+    try:
+        st = os.stat(p)
+        if not stat.S_ISREG(st.st_mode):
+            raise error(f"{p}: not a regular file")
+        check_file_size(str(p), st.st_size, limit, env, what, error)
+        with open(p, "rb") as f:
+            data = f.read(limit + 1)
+    except OSError as e:
+        raise error(f"{p}: unreadable ({e.strerror or e})") from None
+    if len(data) > limit:
+        raise error(f"{p}: {what} is larger than the limit of {limit} bytes (set {env} to raise it)")
+    return data
+
+
+def read_toml_bounded(
+    path: str | os.PathLike[str],
+    *,
+    limit: int | None = None,
+    error: type[MtrlxError] = MtrlxError,
+) -> dict[str, Any]:
+    """Parse a TOML file read with :func:`read_bounded` (MTRLX_MAX_TOML_BYTES by default).
+
+    Every fault is one line naming the file: too large, not UTF-8, invalid TOML (with tomllib's line
+    and column), or nested too deeply for the parser (tomllib recurses per level).
+    """
+    from .limits import ENV_TOML_BYTES, max_toml_bytes
+
+    p = Path(path)
+    raw = read_bounded(p, max_toml_bytes() if limit is None else limit, ENV_TOML_BYTES, what="TOML file", error=error)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise error(f"{p}: line {line}: not UTF-8 text (byte {e.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{p}: invalid TOML ({e})") from None
+    except RecursionError:
+        raise error(f"{p}: invalid TOML (nested too deeply)") from None
+
+
+def csv_columns(raw: bytes, *, max_line: int = 64 * 1024) -> list[str]:
+    """The column names on the first line of a CSV's bytes, without parsing the rest, so that a
+    foreign file is refused by its header before a parser spends time and memory on its body."""
+    import csv
+
+    first = raw[:max_line].split(b"\n", 1)[0].rstrip(b"\r").decode("utf-8", errors="replace")
+    return next(csv.reader([first]), [])

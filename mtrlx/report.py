@@ -50,7 +50,8 @@ import numpy as np
 import pandas as pd
 
 from .errors import DataError
-from .io_utils import atomic_write_text
+from .io_utils import atomic_write_text, csv_columns, read_bounded
+from .limits import ENV_CSV_BYTES, max_csv_bytes
 
 REQUIRED_COLUMNS = ("world", "agent", "seed", "episode", "variant", "steps", "outcome", "final_reward", "return")
 INT_COLUMNS = ("seed", "episode", "variant", "steps")
@@ -95,10 +96,12 @@ def read_episode_csv(path: str | Path) -> pd.DataFrame:
     line number in the file, header = 1) for later messages.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise DataError(f"{path}: cannot read episode CSV ({e.strerror or e})") from None
+    # Bounded (mtrlx.limits): refused by its size alone over MTRLX_MAX_CSV_BYTES, a foreign file
+    # by its header alone, before pandas spends time and memory on the body.
+    raw = read_bounded(path, max_csv_bytes(), ENV_CSV_BYTES, what="episode CSV", error=DataError)
+    head = csv_columns(raw)
+    if raw.strip() and not any(c in head for c in REQUIRED_COLUMNS):
+        raise DataError(f"{path}: not an mtrlx episode CSV (missing columns {', '.join(REQUIRED_COLUMNS)})")
     if not raw.strip():
         raise DataError(f"{path}: empty file, not an episode CSV")
     try:

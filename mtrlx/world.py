@@ -1,55 +1,65 @@
-"""Cells, palette, world files and their validation.
+"""Worlds: a distribution over variants, loaded from a folder and validated.
 
 A world is a folder holding one file per variant (``*.txt`` ASCII or ``*.png`` one pixel per cell)
 and an optional ``world.toml``. All arrays are row-major ``(row, col)``; colour images are
-``(3, H, W)``.
+``(3, H, W)``. Every World, loaded or made in code, is within the limits of ``mtrlx.limits`` and
+has variants an agent can tell apart. The cell codes and palette live in ``mtrlx.cells`` and the
+file formats in ``mtrlx.world_files``; both are re-exported here, where the rest of the project
+imports them from.
 """
 
 from __future__ import annotations
 
-import math
+import hashlib
 import os
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import WorldError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-# Cell codes. The order is part of the file format of collected datasets: do not reorder.
-EMPTY, START, WALL, RED, BLUE, GREEN, YELLOW, CYAN, MAGENTA = range(9)
-CELL_NAMES = ("empty", "start", "wall", "red", "blue", "green", "yellow", "cyan", "magenta")
-CHARS = ".S#RBGYCM"
-PALETTE = np.array(
-    [
-        [0, 0, 0],
-        [255, 255, 255],
-        [128, 128, 128],
-        [255, 0, 0],
-        [0, 0, 255],
-        [0, 255, 0],
-        [255, 255, 0],
-        [0, 255, 255],
-        [255, 0, 255],
-    ],
-    dtype=np.uint8,
+from . import limits
+from .cells import (
+    _CHAR_TO_CODE,
+    _RGB_KEY,
+    BLUE,
+    CELL_NAMES,
+    CHARS,
+    CYAN,
+    EMPTY,
+    GREEN,
+    MAGENTA,
+    MARKERS,
+    PALETTE,
+    PALETTE_F,
+    RED,
+    START,
+    WALL,
+    YELLOW,
+    cells_to_rgb,
+    rgb_to_cells,
 )
-#: Palette as floats in [0, 1], the scale of observations.
-PALETTE_F = PALETTE.astype(np.float32) / 255.0
-MARKERS = (GREEN, YELLOW, CYAN, MAGENTA)
+from .errors import WorldError
+from .visibility import informative_cells
+from .world_files import (
+    PNG_SIGNATURE,
+    WORLD_TOML_KEYS,
+    parse_ascii,
+    parse_png,
+    png_header_size,
+    read_variant_bytes,
+    read_world_toml,
+    variant_files,
+    write_png,
+)
 
-_CHAR_TO_CODE = np.full(256, -1, dtype=np.int16)
-for _code, _ch in enumerate(CHARS):
-    _CHAR_TO_CODE[ord(_ch)] = _code
-_RGB_KEY = {int(r) << 16 | int(g) << 8 | int(b): code for code, (r, g, b) in enumerate(PALETTE)}
+__all__ = [
+    "BLUE", "CELL_NAMES", "CHARS", "CYAN", "DEFAULT_MAX_STEPS", "DEFAULT_VIEW_SIZE", "EMPTY", "GREEN",
+    "MAGENTA", "MARKERS", "PALETTE", "PALETTE_F", "PNG_SIGNATURE", "RED", "START", "WALL",
+    "WORLD_TOML_KEYS", "YELLOW", "World", "_CHAR_TO_CODE", "_RGB_KEY", "cells_to_rgb", "export_world",
+    "indistinguishable_pair", "load_world", "parse_ascii", "parse_png", "png_header_size",
+    "read_variant_bytes", "rgb_to_cells", "variant_files", "view_offsets", "write_png",
+]
 
-WORLD_TOML_KEYS = {"description", "weights", "max_steps", "view_size"}
 DEFAULT_MAX_STEPS = 200
 DEFAULT_VIEW_SIZE = 5
 
@@ -84,11 +94,37 @@ class World:
     view_size: int = DEFAULT_VIEW_SIZE
     description: str = ""
     path: Path | None = None
+    #: The file each variant came from (``a_green.txt``), for messages; empty for a world made in code.
+    files: tuple[str, ...] = ()
     offsets: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        # The limits and the distinct-variants rule hold for every World, loaded or made in code
+        # (a plugin, a generator), before anything sizes an array by them.
+        where = str(self.path) if self.path is not None else f"world {self.name}"
+        if self.variants.ndim != 3:
+            raise WorldError(f"{where}: variants must be a (V, H, W) array of cell codes")
+        h, w = self.shape
+        limits.check_size(where, h, w)
+        limits.check_variant_count(where, self.n_variants)
+        limits.check_view(where, self.view_size, h, w)
+        limits.check_max_steps(where, self.max_steps, h, w)
+        limits.check_weights(where, [float(x) for x in np.asarray(self.weights).ravel()])
         object.__setattr__(self, "offsets", view_offsets(self.view_size))
         self.variants.setflags(write=False)
+        pair = indistinguishable_pair(self.variants, self.start, self.view_size)
+        if pair is not None:
+            a, b, same = pair
+            if self.path is not None and len(self.files) == self.n_variants:
+                first, second = self.files[a], str(self.path / self.files[b])
+            else:
+                first, second = repr(self.variant_names[a]), f"{where}: variant {self.variant_names[b]!r}"
+            if same:
+                raise WorldError(f"{second}: identical to {first} (every variant must differ where an agent can see)")
+            raise WorldError(
+                f"{second}: cannot be told apart from {first} (they differ only in cells no reachable "
+                "position can see)"
+            )
 
     @property
     def n_variants(self) -> int:
@@ -118,120 +154,28 @@ class World:
         return np.any(v != v[:1], axis=0)
 
 
-def cells_to_rgb(cells: np.ndarray) -> np.ndarray:
-    """Cell codes ``(..., H, W)`` to float32 colours ``(..., 3, H, W)``."""
-    rgb = PALETTE_F[np.asarray(cells, dtype=np.int64)]  # (..., H, W, 3)
-    return np.moveaxis(rgb, -1, -3).copy()
-
-
-def rgb_to_cells(rgb: np.ndarray) -> np.ndarray:
-    """Nearest palette colour of every cell: float ``(..., 3, H, W)`` in [0, 1] to codes ``(..., H, W)``.
-
-    Start (white) is included in the palette; callers that plan treat it as empty.
-    """
-    x = np.moveaxis(np.asarray(rgb, dtype=np.float32), -3, -1)  # (..., H, W, 3)
-    d = ((x[..., None, :] - PALETTE_F) ** 2).sum(-1)  # (..., H, W, 9)
-    return d.argmin(-1).astype(np.int8)
-
-
-# ----------------------------------------------------------------------------- parsing
-
-
-def parse_ascii(text: str | bytes, source: str) -> np.ndarray:
-    """Parse one ASCII variant into an ``(H, W)`` int8 code array, or raise WorldError."""
-    if isinstance(text, bytes):
-        raw_bytes = text
-        try:
-            text = raw_bytes.decode("utf-8")
-        except UnicodeDecodeError as e:
-            # Say where, as line:column like the other text faults (column in bytes of that line).
-            lno = raw_bytes.count(b"\n", 0, e.start) + 1
-            col = e.start - (raw_bytes.rfind(b"\n", 0, e.start) + 1) + 1
-            raise WorldError(f"{source}:{lno}:{col}: not UTF-8 text (byte 0x{raw_bytes[e.start]:02x})") from None
-    # Split on "\n" only: str.splitlines() also breaks at \f, \x1c, \u2028 ..., which would shift
-    # the reported line numbers away from what an editor shows; such characters are reported as
-    # unknown cells at their line and column instead.
-    lines = text.split("\n")
-    while lines and lines[-1].strip() == "":
-        lines.pop()
-    if not lines:
-        raise WorldError(f"{source}: empty file, expected one line per row")
-    width = len(lines[0].rstrip("\r"))
-    if width == 0:
-        raise WorldError(f"{source}:1: empty first row")
-    rows = []
-    for i, raw in enumerate(lines, start=1):
-        line = raw.rstrip("\r")
-        if len(line) != width:
-            raise WorldError(f"{source}:{i}: row has {len(line)} cells, expected {width} (as in row 1)")
-        codes = np.frombuffer(line.encode("utf-32-le"), dtype=np.uint32)
-        bad = np.flatnonzero((codes > 255) | (_CHAR_TO_CODE[np.minimum(codes, 255)] < 0))
-        if bad.size:
-            j = int(bad[0])
-            raise WorldError(
-                f"{source}:{i}:{j + 1}: unknown cell character {line[j]!r} (known: {' '.join(CHARS)})"
-            )
-        rows.append(_CHAR_TO_CODE[codes].astype(np.int8))
-    return np.stack(rows)
-
-
-def parse_png(path: Path) -> np.ndarray:
-    """Parse a PNG variant (one RGB pixel per cell, exact palette colours)."""
-    from PIL import Image
-
-    try:
-        with Image.open(path) as im:
-            im.load()
-            if im.mode not in ("RGB", "RGBA", "P"):
-                raise WorldError(f"{path}: PNG mode {im.mode} is not RGB (save it as 8-bit RGB, one pixel per cell)")
-            if im.mode == "RGBA":
-                alpha = np.asarray(im.getchannel("A"))
-                if (alpha != 255).any():
-                    r, c = np.argwhere(alpha != 255)[0]
-                    raise WorldError(f"{path}: pixel (row {r}, col {c}) is transparent; cells must be opaque")
-            arr = np.asarray(im.convert("RGB"), dtype=np.uint8)
-    except WorldError:
-        raise
-    except Exception as e:  # PIL raises many types (OSError, SyntaxError, EOFError, DecompressionBombError...)
-        # PIL's messages repeat the file name; keep only what they add.
-        detail = str(e).replace(f"'{path}'", "").replace(str(path), "").strip(" :")
-        raise WorldError(f"{path}: not a readable PNG image ({type(e).__name__}{': ' + detail if detail else ''})") from None
-    if arr.ndim != 3 or arr.shape[0] == 0 or arr.shape[1] == 0:
-        raise WorldError(f"{path}: empty image")
-    key = (arr[..., 0].astype(np.int64) << 16) | (arr[..., 1].astype(np.int64) << 8) | arr[..., 2]
-    out = np.full(key.shape, -1, dtype=np.int8)
-    for k, code in _RGB_KEY.items():
-        out[key == k] = code
-    if (out < 0).any():
-        r, c = np.argwhere(out < 0)[0]
-        raise WorldError(
-            f"{path}: pixel (row {r}, col {c}) has colour {tuple(int(v) for v in arr[r, c])}, not a palette colour"
-        )
-    return out
-
-
-def _read_toml(path: Path) -> dict:
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise WorldError(f"{path}: invalid TOML ({e})") from None
-    except UnicodeDecodeError as e:
-        raise WorldError(f"{path}: not UTF-8 text (byte {e.start})") from None
-    except OSError as e:
-        raise WorldError(f"{path}: unreadable ({e.strerror})") from None
-    unknown = sorted(set(data) - WORLD_TOML_KEYS)
-    if unknown:
-        raise WorldError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(sorted(WORLD_TOML_KEYS))})")
-    return data
-
+def indistinguishable_pair(variants: np.ndarray, start: tuple[int, int], view_size: int) -> tuple[int, int, bool] | None:
+    """The first pair ``(a, b, identical)`` (a < b, file order) of variants that no agent can tell
+    apart: equal on every cell that can change an observation (``visibility.informative_cells``:
+    seen from a reachable position, or next to one). ``None`` when every pair can be told apart."""
+    v = np.asarray(variants)
+    flat = v.reshape(len(v), -1)
+    for a in range(len(v) - 1):
+        cells = v[a]
+        free = (cells != WALL) & (cells != RED) & (cells != BLUE)
+        seen = informative_cells(free, start, view_size).ravel()
+        same = (flat[a + 1 :, seen] == flat[a, seen]).all(axis=1)
+        if same.any():
+            b = a + 1 + int(np.argmax(same))
+            return a, b, bool(np.array_equal(flat[a], flat[b]))
+    return None
 
 def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
     """Load and validate a world folder. Every fault is a WorldError naming the file."""
     folder = Path(path)
     if not folder.is_dir():
         raise WorldError(f"{folder}: not a world folder")
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".txt", ".png") and p.is_file())
+    files = variant_files(folder)
     if not files:
         raise WorldError(f"{folder}: no variant files (*.txt or *.png)")
     stems: dict[str, Path] = {}
@@ -240,15 +184,16 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
             raise WorldError(f"{p}: variant {p.stem!r} exists as both {stems[p.stem].name} and {p.name}")
         stems[p.stem] = p
     grids = []
+    digests: dict[bytes, Path] = {}
     for p in files:
-        if p.suffix.lower() == ".png":
-            grids.append(parse_png(p))
-        else:
-            try:
-                raw = p.read_bytes()
-            except OSError as e:
-                raise WorldError(f"{p}: unreadable ({e.strerror})") from None
-            grids.append(parse_ascii(raw, str(p)))
+        raw = read_variant_bytes(p)
+        digest = hashlib.sha256(raw).digest()
+        if digest in digests:  # a copied file: refused before it is parsed
+            raise WorldError(
+                f"{p}: identical to {digests[digest].name} (every variant must differ where an agent can see)"
+            )
+        digests[digest] = p
+        grids.append(parse_png(p, raw) if p.suffix.lower() == ".png" else parse_ascii(raw, str(p)))
     shape0 = grids[0].shape
     start: tuple[int, int] | None = None
     for p, g in zip(files, grids, strict=True):
@@ -278,14 +223,11 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
     meta: dict = {}
     toml_path = folder / "world.toml"
     if toml_path.exists():
-        meta = _read_toml(toml_path)
+        meta = read_world_toml(toml_path)
     weights = _weights(meta.get("weights"), [p.stem for p in files], toml_path)
-    max_steps = meta.get("max_steps", DEFAULT_MAX_STEPS)
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise WorldError(f"{toml_path}: max_steps must be a positive integer, got {max_steps!r}")
-    view = meta.get("view_size", DEFAULT_VIEW_SIZE)
-    if isinstance(view, bool) or not isinstance(view, int) or view < 1 or view % 2 == 0:
-        raise WorldError(f"{toml_path}: view_size must be a positive odd integer, got {view!r}")
+    h, w = shape0
+    max_steps = limits.check_max_steps(str(toml_path), meta.get("max_steps", DEFAULT_MAX_STEPS), h, w)
+    view = limits.check_view(str(toml_path), meta.get("view_size", DEFAULT_VIEW_SIZE), h, w)
     desc = meta.get("description", "")
     if not isinstance(desc, str):
         raise WorldError(f"{toml_path}: description must be a string")
@@ -299,6 +241,7 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
         view_size=view,
         description=desc,
         path=folder.resolve(),
+        files=tuple(p.name for p in files),
     )
 
 
@@ -328,29 +271,8 @@ def _weights(raw: object, stems: list[str], toml_path: Path) -> np.ndarray:
         vals = raw
     else:
         raise WorldError(f"{toml_path}: weights must be a list or a table of numbers")
-    out = []
-    for v in vals:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-            raise WorldError(f"{toml_path}: weights must be finite non-negative numbers, got {v!r}")
-        out.append(float(v))
-    w = np.asarray(out)
-    if w.sum() <= 0:
-        raise WorldError(f"{toml_path}: weights sum to zero")
+    w = np.asarray(limits.check_weights(str(toml_path), list(vals)))
     return w / w.sum()
-
-
-def write_png(cells: np.ndarray, path: Path, *, scale: int = 1) -> None:
-    """Write a cell grid as a PNG, one pixel per cell (or ``scale`` x ``scale`` pixels), atomically."""
-    from PIL import Image
-
-    from .io_utils import atomic_path
-
-    img = PALETTE[np.asarray(cells, dtype=np.int64)]
-    if scale > 1:
-        img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
-    with atomic_path(path) as tmp:
-        Image.fromarray(img, mode="RGB").save(tmp, format="PNG")
-
 
 def export_world(world: World, dest: Path, fmt: str = "png") -> list[Path]:
     """Write every variant of ``world`` into ``dest`` as ``png`` or ``txt``, plus its world.toml."""

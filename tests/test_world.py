@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 from typer.testing import CliRunner
@@ -32,6 +32,7 @@ from mtrlx.world import (
     YELLOW,
     cells_to_rgb,
     export_world,
+    indistinguishable_pair,
     load_world,
     rgb_to_cells,
 )
@@ -197,7 +198,7 @@ def _png_of(text: str) -> bytes:
 
 
 def _huge_png() -> bytes:
-    """Just a PNG header claiming 100000 x 100000 pixels: PIL refuses it as a decompression bomb."""
+    """Just a PNG header claiming 100000 x 100000 pixels: refused by the size in its header."""
     import struct
     import zlib
 
@@ -213,6 +214,7 @@ _ODD[0, 1] = (1, 2, 3)
 _RGBA = np.concatenate([PALETTE[np.array([[START, 0, BLUE]])], np.full((1, 3, 1), 255, np.uint8)], axis=2)
 _RGBA[0, 2, 3] = 10
 OK = "S.B\n"
+OK2 = "SB.\n"  # a second variant an agent can tell from OK
 
 # name -> (files, the file the message must name, fragments the message must hold)
 BROKEN: dict[str, tuple[dict[str, str | bytes], str, tuple[str, ...]]] = {
@@ -234,15 +236,15 @@ BROKEN: dict[str, tuple[dict[str, str | bytes], str, tuple[str, ...]]] = {
     "only a toml": ({"world.toml": "max_steps = 3\n"}, "", ("no variant files",)),
     "greyscale png": ({"a.png": _png_bytes(np.zeros((2, 2)), "L")}, "a.png", ("mode L", "not RGB")),
     "random bytes png": ({"a.png": bytes(range(256)) * 3}, "a.png", ("not a readable PNG image",)),
-    "huge png header": ({"a.png": _huge_png()}, "a.png", ("not a readable PNG image", "DecompressionBomb")),
+    "huge png header": ({"a.png": _huge_png()}, "a.png", ("100000 x 100000 cells", "MTRLX_MAX_SIDE")),
     "truncated png": ({"a.png": _png_of("S.B")[:40]}, "a.png", ("not a readable PNG image",)),
     "stem twice": ({"a.txt": OK, "a.png": _png_of("S.B")}, "a.txt", ("'a'", "both a.png and a.txt")),
     "toml unknown key": ({"a.txt": OK, "world.toml": "max_step = 3\n"}, "world.toml", ("unknown key 'max_step'",)),
     "toml weights count": ({"a.txt": OK, "world.toml": "weights = [1, 2]\n"}, "world.toml",
                            ("2 entries for 1 variants",)),
-    "toml weights negative": ({"a.txt": OK, "b.txt": OK, "world.toml": "weights = [1, -1]\n"}, "world.toml",
+    "toml weights negative": ({"a.txt": OK, "b.txt": OK2, "world.toml": "weights = [1, -1]\n"}, "world.toml",
                               ("non-negative", "-1")),
-    "toml weights zero": ({"a.txt": OK, "b.txt": OK, "world.toml": "weights = [0, 0.0]\n"}, "world.toml",
+    "toml weights zero": ({"a.txt": OK, "b.txt": OK2, "world.toml": "weights = [0, 0.0]\n"}, "world.toml",
                           ("sum to zero",)),
     "toml weights text": ({"a.txt": OK, "world.toml": "weights = ['x']\n"}, "world.toml", ("'x'",)),
     "toml weights nan": ({"a.txt": OK, "world.toml": "weights = [nan]\n"}, "world.toml", ("finite",)),
@@ -349,6 +351,11 @@ def test_random_grids_load_or_world_error(rows: list[str], rows2: list[str]) -> 
     _load_or_world_error(files)
 
 
+def start_of(g: np.ndarray) -> tuple[int, int]:
+    r, c = np.argwhere(g == START)[0]
+    return int(r), int(c)
+
+
 @st.composite
 def valid_worlds(draw: st.DrawFn) -> list[np.ndarray]:
     """1-3 variants of one random size (any, non-square included) sharing a start, each with a goal."""
@@ -373,6 +380,8 @@ def test_valid_grids_round_trip_ascii_png(gs: list[np.ndarray]) -> None:
         src.mkdir()
         for i, g in enumerate(gs):
             (src / f"v{i}.txt").write_text("\n".join("".join(CHARS[c] for c in row) for row in g) + "\n")
+        # Random variants may be impossible to tell apart (refused, see tests/test_hostile.py).
+        assume(indistinguishable_pair(np.stack(gs), start_of(gs[0]), 5) is None)
         w = load_world(src)
         np.testing.assert_array_equal(w.variants, np.stack(gs))
         export_world(w, dst, "png")
