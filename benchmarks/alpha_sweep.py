@@ -57,13 +57,16 @@ def main(argv: list[str] | None = None) -> int:
     sweep = table[table.alpha > 0].groupby("alpha").agg(success=("success", "mean"), length=("length", "mean"))
     best_success = sweep["success"].max()
     best = float(sweep[sweep["success"] >= best_success - 0.005]["length"].idxmin())
+    from mtrlx.agents.mtrl import MTRLAlphaAgent
+
+    agent_opts = {k: v for k, v in {**MTRLAlphaAgent.defaults, **extra}.items() if k != "alpha"}
     cmd = "python benchmarks/alpha_sweep.py " + " ".join(sys.argv[1:] if argv is None else argv)
     md = [
         "# mtrl-alpha: alpha sweep",
         "",
         f"Command: `{cmd.strip()}` (models: `{args.runs}/<world>/*_seed<k>.pt`, k in {seeds}, "
         f"trained with the defaults and not used by the reproduction's seeds 0-4; {args.episodes} episodes per "
-        f"row and seed, pooled; alpha 0 = mtrl0).",
+        f"row and seed, pooled; alpha 0 = mtrl0). Agent options besides alpha: {agent_opts}.",
         "",
         "| world | alpha | success | failure | timeout | mean length (95% CI) | return |",
         "|---|---|---|---|---|---|---|",
