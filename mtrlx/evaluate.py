@@ -1,4 +1,4 @@
-"""Run an agent for many episodes, write the per-episode CSV and summarise it.
+"""Run an agent for many episodes, write the per-episode CSV and summarise it (the one summary).
 
 Reproducibility: episode ``i`` of a run with seed ``s`` uses the env seed ``episode_seed(s, i)``
 (so its variant is fixed by ``(s, i)`` alone), and the agent's randomness for the batch starting at
@@ -154,44 +154,178 @@ def read_csv(path: Path) -> pd.DataFrame:
     return df
 
 
-def _ci95(x: pd.Series) -> float:
-    n = len(x)
-    return float(1.96 * x.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+#: Per-episode quantities summarised, in report order.
+METRICS = ("success_rate", "failure_rate", "timeout_rate", "final_reward", "return", "length")
+RATES = ("success_rate", "failure_rate", "timeout_rate")
+#: Row order of every table (agents not listed follow, sorted).
+AGENT_ORDER = ("random", "strl", "mtrl0", "mtrl-alpha", "mtrl-info", "mtrl-bayes", "bayes", "oracle")
+WORLD_ORDER = ("bw-e", "bw-h")
+_BOUNDS = {"success_rate": (0.0, 1.0), "failure_rate": (0.0, 1.0), "timeout_rate": (0.0, 1.0),
+           "final_reward": (-1.0, 1.0)}
 
 
-def summarize(df: pd.DataFrame, by: tuple[str, ...] = ("world", "agent")) -> pd.DataFrame:
-    """One row per group: episodes, outcome rates, mean final reward and mean length (95% CIs), return."""
-    rows = []
-    for key, g in df.groupby(list(by), sort=True):
-        key = key if isinstance(key, tuple) else (key,)
-        oc = g["outcome"]
-        rows.append(
-            {
-                **dict(zip(by, key, strict=True)),
-                "episodes": len(g),
-                "success": float((oc == "success").mean()),
-                "failure": float((oc == "failure").mean()),
-                "timeout": float((oc == "timeout").mean()),
-                "reward": float(g["final_reward"].mean()),
-                "reward_ci95": _ci95(g["final_reward"]),
-                "length": float(g["steps"].mean()),
-                "length_ci95": _ci95(g["steps"]),
-                "return": float(g["return"].mean()),
+def _order(values: Any, preferred: tuple[str, ...]) -> list[str]:
+    vals = set(values)
+    return [v for v in preferred if v in vals] + sorted(vals - set(preferred))
+
+
+def _metric_frame(df: pd.DataFrame) -> pd.DataFrame:
+    o = df["outcome"].astype(str)
+    return pd.DataFrame({
+        "success_rate": (o == "success").astype(float), "failure_rate": (o == "failure").astype(float),
+        "timeout_rate": (o == "timeout").astype(float), "final_reward": df["final_reward"].astype(float),
+        "return": df["return"].astype(float), "length": df["steps"].astype(float),
+    }, index=df.index)
+
+
+def _specs(df: pd.DataFrame) -> pd.DataFrame:
+    from .episodes import with_specs
+
+    return df if "spec" in df.columns else with_specs(df)
+
+
+def seed_means(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per (world, agent spec, seed): episodes and the per-seed mean of every metric.
+
+    ``spec`` is the row key (``episodes.agent_specs``); ``agent`` stays the registered name.
+    """
+    d = _specs(df)  # a frame with "spec" already is used as it is
+    m = _metric_frame(d)
+    m[["world", "spec", "agent", "spec_options", "seed"]] = d[["world", "spec", "agent", "spec_options", "seed"]]
+    g = m.groupby(["world", "spec", "agent", "spec_options", "seed"], sort=True)
+    out = g[list(METRICS)].mean()
+    out.insert(0, "episodes", g.size())
+    return out.reset_index()
+
+
+def summarize(df: pd.DataFrame) -> pd.DataFrame:
+    """The one summary of episode data (``mtrlx evaluate`` prints it, ``mtrlx report`` writes it).
+
+    One row per (world, agent spec); ``agent`` is the spec label (``mtrl0 [posterior=likelihood]``),
+    ``agent_name`` the registered agent. The unit of replication is the seed (the trained model):
+    each metric is the mean over seeds of the per-seed means, and ``<metric>_lo`` / ``_hi`` is the
+    95% skewness-corrected t interval over those seed means (``stats.mean_interval``). With one seed
+    there is no interval over seeds: the columns then hold the episode-level interval (Clopper-Pearson
+    for the rates, the same t interval over episodes otherwise) and ``interval`` says so. For the three
+    rates ``<rate>_cp_lo`` / ``_cp_hi`` is the Clopper-Pearson interval over the pooled episodes
+    (within-model uncertainty only), the honest interval when every seed gave the same rate. Scores
+    put ``random`` at 0 and ``bayes`` (their default specs) at 1 in each world.
+    """
+    from .stats import clopper_pearson, mean_interval
+
+    d = _specs(df)
+    sm = seed_means(d)
+    counts = _metric_frame(d)[list(RATES)].groupby([d["world"], d["spec"]]).sum()
+    rows: list[dict[str, Any]] = []
+    for world in _order(sm["world"].unique(), WORLD_ORDER):
+        w = sm[sm["world"] == world]
+        names = _order(w["agent"].unique(), AGENT_ORDER)
+        specs = sorted(w["spec"].unique(), key=lambda s: (names.index(w.loc[w["spec"] == s, "agent"].iloc[0]),
+                                                          s != w.loc[w["spec"] == s, "agent"].iloc[0], s))
+        for spec in specs:
+            g = w[w["spec"] == spec]
+            n_ep = int(g["episodes"].sum())
+            x = g[list(METRICS)].to_numpy(float)
+            point = x.mean(0)
+            k = counts.loc[(world, spec)].to_numpy(float)
+            cp_lo, cp_hi = clopper_pearson(k, n_ep)
+            if len(g) >= 2:
+                _, lo, hi = mean_interval(x, axis=0)
+                how = f"t over {len(g)} seed means (skew-corrected)"
+            else:
+                ep = _metric_frame(d[(d["world"] == world) & (d["spec"] == spec)]).to_numpy(float)
+                if len(ep) >= 2:
+                    _, lo, hi = mean_interval(ep, axis=0)
+                    lo[:3], hi[:3] = cp_lo, cp_hi
+                    how = "episodes (1 seed): within-model only"
+                else:
+                    lo = hi = np.full(len(METRICS), np.nan)
+                    how = "none (1 episode)"
+            row: dict[str, Any] = {
+                "world": world, "agent": spec, "agent_name": g["agent"].iloc[0], "options": g["spec_options"].iloc[0],
+                "episodes": n_ep, "seeds": len(g), "seed_list": " ".join(str(int(s)) for s in g["seed"]),
+                "interval": how,
             }
-        )
-    return pd.DataFrame(rows)
+            for j, m in enumerate(METRICS):
+                b = _BOUNDS.get(m, (-np.inf, np.inf))
+                row[m], row[f"{m}_lo"], row[f"{m}_hi"] = point[j], np.clip(lo[j], *b), np.clip(hi[j], *b)
+            for j, m in enumerate(RATES):
+                row[f"{m}_cp_lo"], row[f"{m}_cp_hi"] = float(cp_lo[j]), float(cp_hi[j])
+            rows.append(row)
+    out = pd.DataFrame(rows)
+    out["score_reward"] = np.nan
+    out["score_length"] = np.nan
+    for world in out["world"].unique():
+        sel = out["world"] == world
+        ref = out[sel].set_index("agent")
+        if "random" in ref.index and "bayes" in ref.index:
+            r0, r1 = ref.at["random", "final_reward"], ref.at["bayes", "final_reward"]
+            l0, l1 = ref.at["random", "length"], ref.at["bayes", "length"]
+            if abs(r1 - r0) > 1e-12:
+                out.loc[sel, "score_reward"] = (out.loc[sel, "final_reward"] - r0) / (r1 - r0)
+            if abs(l0 - l1) > 1e-12:
+                out.loc[sel, "score_length"] = (l0 - out.loc[sel, "length"]) / (l0 - l1)
+    # Rounding to what the CSV shows, then + 0.0, keeps "-0.000000" (float noise) out of the output.
+    num = out.select_dtypes("float").columns
+    out[num] = out[num].round(9) + 0.0
+    return out
+
+
+def _num(x: float, nd: int, how: str = "round") -> str:
+    if x is None or not np.isfinite(x):
+        return "–"
+    f = {"round": round, "floor": lambda v, k: math.floor(v * 10**k) / 10**k,
+         "ceil": lambda v, k: math.ceil(v * 10**k) / 10**k}[how]
+    return f"{f(float(x), nd) + 0.0:.{nd}f}"
+
+
+def format_cell(row: Mapping[str, Any], metric: str, nd: int) -> str:
+    """A summary value with its interval, as both tables print it.
+
+    ``0.97 [0.95, 0.99]`` normally. Where the interval is a single point (every seed, or every
+    episode, gave the same value) there is no spread to build it from: rates and reward then show
+    the Clopper-Pearson bound over the pooled episodes, marked with a dagger, e.g.
+    ``1.00 (≥0.998†)`` (for reward at +1, 2 x the success bound - 1: as if every unseen
+    non-success were a failure); other metrics show ``(all equal†)``.
+    """
+    v, lo, hi = row[metric], row[f"{metric}_lo"], row[f"{metric}_hi"]
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return f"{_num(v, nd)} (n=1)"
+    if hi - lo > 1e-9:
+        return f"{_num(v, nd)} [{_num(lo, nd)}, {_num(hi, nd)}]"
+    rate = metric if metric in RATES else None
+    nd3 = max(nd, 3)
+    if metric == "final_reward":
+        if row["success_rate"] >= 1.0:
+            return f"{_num(v, nd)} (≥{_num(2 * row['success_rate_cp_lo'] - 1, nd3, 'floor')}†)"
+        if row["failure_rate"] >= 1.0:
+            return f"{_num(v, nd)} (≤{_num(1 - 2 * row['failure_rate_cp_lo'], nd3, 'ceil')}†)"
+    if rate is not None and v >= 1.0:
+        return f"{_num(v, nd)} (≥{_num(row[f'{rate}_cp_lo'], nd3, 'floor')}†)"
+    if rate is not None and v <= 0.0:
+        return f"{_num(v, nd)} (≤{_num(row[f'{rate}_cp_hi'], nd3, 'ceil')}†)"
+    return f"{_num(v, nd)} (all equal†)"
+
+
+CELL_LEGEND = (
+    "[lo, hi]: 95% interval of the mean over seeds (Student t with n-1 df, skewness-corrected; "
+    "the seed is the trained model); with one seed, over that seed's episodes (within-model only). "
+    "†: every seed gave the same value, so no interval over seeds exists; shown instead is the 95% "
+    "Clopper-Pearson bound over all pooled episodes (for reward: 2 x the success bound - 1), which "
+    "covers only the uncertainty within the trained models, not between trainings."
+)
 
 
 def summary_table(summary: pd.DataFrame) -> Any:
-    """A rich table of ``summarize``'s output."""
+    """A rich table of ``summarize``'s output (the cells of ``format_cell``), legend as caption."""
     from rich.table import Table
 
-    t = Table("world", "agent", "n", "success", "fail", "timeout", "reward ± 95%", "length ± 95%", "return")
+    t = Table("world", "agent", "episodes", "seeds", "success", "failure", "reward", "length", "return",
+              caption=CELL_LEGEND)
     for d in summary.to_dict("records"):
         t.add_row(
-            str(d["world"]), str(d["agent"]), str(d["episodes"]),
-            f"{d['success']:.3f}", f"{d['failure']:.3f}", f"{d['timeout']:.3f}",
-            f"{d['reward']:.3f}±{d['reward_ci95']:.3f}", f"{d['length']:.1f}±{d['length_ci95']:.1f}",
-            f"{d['return']:.2f}",
+            str(d["world"]), str(d["agent"]), str(d["episodes"]), str(d["seeds"]),
+            format_cell(d, "success_rate", 3), format_cell(d, "failure_rate", 3),
+            format_cell(d, "final_reward", 3), format_cell(d, "length", 1), format_cell(d, "return", 2),
         )
     return t

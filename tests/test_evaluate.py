@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from mtrlx.cli import app
 from mtrlx.errors import DataError, MtrlxError
-from mtrlx.evaluate import BASE_COLUMNS, episodes_path, evaluate, read_csv, summarize, write_csv
+from mtrlx.evaluate import BASE_COLUMNS, episodes_path, evaluate, format_cell, read_csv, summarize, write_csv
 
 
 def test_columns_and_options() -> None:
@@ -47,9 +47,12 @@ def test_variants_depend_on_seed_and_episode_only() -> None:
 
 
 def test_summarize_by_hand() -> None:
+    """One seed: the rates get Clopper-Pearson intervals over episodes, the rest a t interval over episodes."""
+    from scipy import stats as st
+
     df = pd.DataFrame(
         {
-            "world": "w", "agent": "x",
+            "world": "w", "agent": "x", "seed": 0, "episode": range(4),
             "outcome": ["success", "success", "failure", "timeout"],
             "final_reward": [1.0, 1.0, -1.0, 0.0],
             "steps": [10, 20, 5, 200],
@@ -57,12 +60,39 @@ def test_summarize_by_hand() -> None:
         }
     )
     s = summarize(df).iloc[0]
-    assert s["episodes"] == 4
-    assert (s["success"], s["failure"], s["timeout"]) == (0.5, 0.25, 0.25)
-    assert s["reward"] == pytest.approx(0.25)
-    assert s["reward_ci95"] == pytest.approx(1.96 * np.std([1, 1, -1, 0], ddof=1) / 2)
+    assert s["episodes"] == 4 and s["seeds"] == 1 and s["agent"] == "x" and "1 seed" in s["interval"]
+    assert (s["success_rate"], s["failure_rate"], s["timeout_rate"]) == (0.5, 0.25, 0.25)
+    cp = st.binomtest(2, 4).proportion_ci(method="exact")
+    assert (s["success_rate_lo"], s["success_rate_hi"]) == pytest.approx((cp.low, cp.high), abs=1e-9)
+    assert s["final_reward"] == pytest.approx(0.25)
     assert s["length"] == pytest.approx(58.75)
     assert s["return"] == pytest.approx(0.1)
+    assert s["length_lo"] < 58.75 < s["length_hi"]
+
+
+def test_summarize_over_seeds_and_specs() -> None:
+    """Seeds are the unit: t interval over seed means; runs with other options are their own rows."""
+    from scipy import stats as st
+
+    rows = []
+    for seed, steps in enumerate(([40, 42], [50, 52], [44, 46], [60, 62], [41, 43])):
+        for eps in (0.1, 0.2):
+            for i, n in enumerate(steps):
+                rows.append({"world": "bw-h", "agent": "mtrl0", "seed": seed, "episode": i, "outcome": "success",
+                             "final_reward": 1.0, "steps": n, "return": 1.0, "epsilon": eps})
+    s = summarize(pd.DataFrame(rows)).set_index("agent")
+    assert list(s.index) == ["mtrl0", "mtrl0 [epsilon=0.2]"]
+    r = s.loc["mtrl0"]
+    means = np.array([41.0, 51.0, 45.0, 61.0, 42.0])
+    assert r["seeds"] == 5 and r["episodes"] == 10 and r["length"] == pytest.approx(means.mean())
+    t = st.t.interval(0.95, 4, loc=means.mean(), scale=st.sem(means))
+    # skewed seed means: the corrected interval is longer on the long (upper) side than Student's
+    assert r["length_lo"] > t[0] - 2 and r["length_hi"] > t[1]
+    # every episode succeeded: no spread over seeds; the honest bound is over the pooled episodes
+    assert r["success_rate_lo"] == r["success_rate_hi"] == 1.0
+    assert r["success_rate_cp_lo"] == pytest.approx(0.025 ** (1 / 10))
+    assert format_cell(r.to_dict(), "success_rate", 2) == "1.00 (≥0.691†)"
+    assert format_cell(r.to_dict(), "length", 1).startswith("48.0 [")
 
 
 def test_paths_and_errors(tmp_path: Path) -> None:
