@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from mtrlx.evaluate import evaluate, parse_options, summarize
+from mtrlx.evaluate import evaluate, format_cell, parse_options, summarize
 from mtrlx.io_utils import atomic_write_text, provenance
 
 
@@ -45,13 +45,16 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             df = pd.concat([evaluate(w, agent, episodes=args.episodes, seed=k, runs=args.runs,
                                      batch_size=args.episodes, options=opts) for k in seeds], ignore_index=True)
-            s = summarize(df.assign(seed=0)).iloc[0].to_dict()
-            s.update(alpha=a, seconds=round(time.perf_counter() - t0, 1))
+            # one row over all seeds: the interval is over the seeds' means (evaluate.summarize)
+            r = summarize(df).iloc[0].to_dict()
+            s = {"world": w, "agent": agent, "alpha": a, "episodes": r["episodes"], "seeds": r["seeds"],
+                 "success": r["success_rate"], "failure": r["failure_rate"], "timeout": r["timeout_rate"],
+                 "reward": r["final_reward"], "length": r["length"], "length_cell": format_cell(r, "length", 2),
+                 "return": r["return"], "seconds": round(time.perf_counter() - t0, 1)}
             rows.append(s)
-            print(f"{w} {agent} alpha={a:g}: success {s['success']:.3f} length {s['length']:.2f} "
-                  f"± {s['length_ci95']:.2f} ({s['seconds']} s)", flush=True)
-    table = pd.DataFrame(rows)[["world", "agent", "alpha", "episodes", "success", "failure", "timeout", "reward",
-                                "length", "length_ci95", "return", "seconds"]]
+            print(f"{w} {agent} alpha={a:g}: success {s['success']:.3f} length {s['length_cell']} "
+                  f"({s['seconds']} s)", flush=True)
+    table = pd.DataFrame(rows)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out.with_suffix(".csv"), table.to_csv(index=False, float_format="%.4g", lineterminator="\n"))
     sweep = table[table.alpha > 0].groupby("alpha").agg(success=("success", "mean"), length=("length", "mean"))
@@ -63,14 +66,14 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Command: `{cmd.strip()}` (models: `{args.runs}/<world>/*_seed<k>.pt`, k in {seeds}, "
         f"trained with the defaults and not used by the reproduction's seeds 0-4; {args.episodes} episodes per "
-        f"row and seed, pooled; alpha 0 = mtrl0).",
+        f"row and seed; a row's interval is over the seeds' means, see README 'Statistics'; alpha 0 = mtrl0).",
         "",
-        "| world | alpha | success | failure | timeout | mean length (95% CI) | return |",
+        "| world | alpha | success | failure | timeout | mean length [95% interval over seeds] | return |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in table.to_dict("records"):
         md.append(f"| {r['world']} | {r['alpha']:g} | {r['success']:.3f} | {r['failure']:.3f} | {r['timeout']:.3f} | "
-                  f"{r['length']:.2f} ± {r['length_ci95']:.2f} | {r['return']:.3f} |")
+                  f"{r['length_cell']} | {r['return']:.3f} |")
     md += [
         "",
         "Rule (fixed before the sweep): highest mean success over the worlds, ties within 0.005 broken by",

@@ -147,18 +147,20 @@ def episode_files(episodes_dir: str | Path) -> list[Path]:
 
 
 def read_episodes(files: Iterable[str | Path]) -> pd.DataFrame:
-    """Concatenate checked episode CSVs; an episode present twice is refused, naming both places."""
+    """Concatenate checked episode CSVs, with their agent specs (``with_specs``); an episode of one
+    (world, spec, seed) present twice is refused, naming both places."""
     frames = [read_episode_csv(p) for p in files]
     if not frames:
         raise DataError("no episode CSV files given")
-    df = pd.concat(frames, ignore_index=True, sort=False)
-    key = ["world", "agent", "seed", "episode"]
+    # Specs first: runs of one agent with different options may share seeds and episode numbers.
+    df = with_specs(pd.concat(frames, ignore_index=True, sort=False))
+    key = ["world", "spec", "seed", "episode"]
     dup = df.duplicated(key, keep=False)
     if dup.any():
         rows = df[dup].sort_values(key + ["_file", "_line"])
         a, b = rows.iloc[0], rows.iloc[1]
         raise DataError(
-            f"{b['_file']}: line {b['_line']}: episode {b['episode']} of {b['world']}/{b['agent']} seed "
+            f"{b['_file']}: line {b['_line']}: episode {b['episode']} of {b['world']}/{b['spec']} seed "
             f"{b['seed']} also appears in {a['_file']} line {a['_line']}"
         )
     return df
@@ -193,7 +195,7 @@ def _text(v: Any) -> str:
     if isinstance(v, (bool, np.bool_)):
         return str(bool(v))
     if isinstance(v, (float, np.floating)):
-        return "%.6g" % float(v)
+        return f"{float(v):.6g}"
     return str(v).strip()
 
 

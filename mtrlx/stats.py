@@ -136,7 +136,9 @@ def paired_test(a: np.ndarray, b: np.ndarray, seeds: tuple[int, ...] | None = No
         p = 1.0 if abs(d[0]) < 1e-12 else 0.0
     else:
         p = float(st.ttest_rel(a, b).pvalue)
-    if np.all(d == 0):
+    if n < 2:
+        p_flip = float("nan")
+    elif np.all(d == 0):
         p_flip = 1.0
     else:
         res = st.permutation_test(

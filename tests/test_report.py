@@ -2,27 +2,30 @@
 
 from __future__ import annotations
 
-import itertools
+import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from mtrlx.episodes import read_episode_csv
 from mtrlx.errors import DataError
-from mtrlx.report import BOOTSTRAP_RESAMPLES, bootstrap_ci, read_episode_csv, report
+from mtrlx.report import report
+from mtrlx.stats import mean_interval
 
 HEADER = "world,agent,seed,episode,variant,variant_name,steps,outcome,final_reward,return,epsilon"
 
 
-def write_group(d: Path, world: str, agent: str, seed: int, outcomes: list[str], steps: list[int]) -> Path:
+def write_group(d: Path, world: str, agent: str, seed: int, outcomes: list[str], steps: list[int],
+                name: str | None = None, **options: object) -> Path:
     fr = [{"success": 1.0, "failure": -1.0, "timeout": 0.0}[o] for o in outcomes]
     df = pd.DataFrame({
         "world": world, "agent": agent, "seed": seed, "episode": range(len(outcomes)), "variant": 0,
         "variant_name": "A", "steps": steps, "outcome": outcomes, "final_reward": fr,
-        "return": [f - 0.2 for f in fr], "epsilon": 0.1,
+        "return": [f - 0.2 for f in fr], **({"epsilon": 0.1} if agent != "random" else {}), **options,
     })
-    p = d / f"{world}__{agent}__seed{seed}.csv"
+    p = d / (name or f"{world}__{agent}__seed{seed}.csv")
     d.mkdir(parents=True, exist_ok=True)
     df.to_csv(p, index=False)
     return p
@@ -48,19 +51,12 @@ def episodes(tmp_path: Path) -> Path:
     return d
 
 
-def exact_bootstrap_quantiles(x: np.ndarray, q: tuple[float, float]) -> tuple[float, float]:
-    """Quantiles of the exact bootstrap distribution of the mean (all n^n ordered resamples)."""
-    n = len(x)
-    means = np.sort([np.mean(c) for c in itertools.product(x, repeat=n)])
-    return tuple(float(np.quantile(means, qq, method="inverted_cdf")) for qq in q)  # type: ignore[return-value]
-
-
 def test_known_means_and_intervals(episodes: Path, tmp_path: Path) -> None:
     out = tmp_path / "res"
     r = report(episodes, out)
     s = pd.read_csv(out / "summary.csv").set_index(["world", "agent"])
     row = s.loc[("bw-h", "mtrl0")]
-    assert row["episodes"] == 12 and row["seeds"] == 3 and row["ci_method"] == "seeds (3)"
+    assert row["episodes"] == 12 and row["seeds"] == 3 and row["interval"].startswith("t over 3 seed means")
     seed_success = np.array([1.0, 0.5, 0.25])
     seed_reward = np.array([1.0, 0.25, -0.25])
     seed_len = np.array([40.0, 75.0, 70.0])
@@ -69,33 +65,26 @@ def test_known_means_and_intervals(episodes: Path, tmp_path: Path) -> None:
     assert row["length"] == pytest.approx(seed_len.mean(), abs=1e-6)
     assert row["return"] == pytest.approx(seed_reward.mean() - 0.2, abs=1e-6)
     assert row["failure_rate"] + row["success_rate"] + row["timeout_rate"] == pytest.approx(1.0)
-    # With 3 seeds, the all-minimum resample alone has probability 1/27 > 2.5%: the exact 95%
-    # percentile interval is [min, max] of the seed means.
-    for m, x in (("success_rate", seed_success), ("final_reward", seed_reward), ("length", seed_len)):
-        assert (row[f"{m}_lo"], row[f"{m}_hi"]) == pytest.approx((x.min(), x.max()), abs=1e-6)
-        assert exact_bootstrap_quantiles(x, (0.025, 0.975)) == pytest.approx((x.min(), x.max()))
-    # Tables: rows are worlds, columns are agents.
-    t = pd.read_csv(out / "table_reward.csv", index_col="world")
-    assert list(t.index) == ["bw-e", "bw-h"] and list(t.columns) == ["random", "mtrl0", "bayes"]
-    assert t.loc["bw-e", "mtrl0"] == pytest.approx(seed_reward.mean(), abs=1e-6)
-    tl = pd.read_csv(out / "table_length.csv", index_col="world")
-    assert tl.loc["bw-h", "random"] == 200 and tl.loc["bw-h", "bayes"] == 30
+    # The interval is over the three seed means (not the 12 episodes), clipped to the metric's range.
+    for m, x, bounds in (("success_rate", seed_success, (0, 1)), ("final_reward", seed_reward, (-1, 1)),
+                         ("length", seed_len, (-np.inf, np.inf))):
+        _, lo, hi = mean_interval(x)
+        assert (row[f"{m}_lo"], row[f"{m}_hi"]) == pytest.approx(tuple(np.clip([lo, hi], *bounds)), abs=1e-6)
+    # Tables: rows are agent specs, columns are worlds.
+    t = pd.read_csv(out / "table_reward.csv", index_col="agent")
+    assert list(t.columns) == ["bw-e", "bw-h"] and list(t.index) == ["random", "mtrl0", "bayes"]
+    assert t.loc["mtrl0", "bw-e"] == pytest.approx(seed_reward.mean(), abs=1e-6)
+    tl = pd.read_csv(out / "table_length.csv", index_col="agent")
+    assert tl.loc["random", "bw-h"] == 200 and tl.loc["bayes", "bw-h"] == 30
     # Scores: random 0, bayes 1, by definition.
     assert row["score_reward"] == pytest.approx((seed_reward.mean() - 0.0) / (1.0 - 0.0), abs=1e-6)
     assert row["score_length"] == pytest.approx((200 - seed_len.mean()) / (200 - 30), abs=1e-6)
     assert s.loc[("bw-e", "random"), "score_reward"] == 0 and s.loc[("bw-e", "bayes"), "score_length"] == 1
     assert r.summary.shape[0] == 6
-
-
-def test_bootstrap_matches_exact_distribution() -> None:
-    x = np.array([0.1, 0.9, 0.4, 0.7, 0.2])
-    lo, hi = bootstrap_ci(x[:, None], seed=0)
-    elo, ehi = exact_bootstrap_quantiles(x, (0.025, 0.975))
-    # 10 000 draws of a 3 125-point distribution: the percentiles land within a small tolerance.
-    assert lo[0] == pytest.approx(elo, abs=0.03) and hi[0] == pytest.approx(ehi, abs=0.03)
-    assert BOOTSTRAP_RESAMPLES == 10_000
-    # the same seed gives the same interval; another seed a (slightly) different one
-    assert bootstrap_ci(x[:, None], seed=0) == (lo, hi)
+    # bayes succeeded in all 12 episodes: no spread over seeds; the table says what the bound is over.
+    md = (out / "REPORT.md").read_text()
+    assert "1.00 [1.00, 1.00]" not in md and "1.000 [1.000, 1.000]" not in md
+    assert "1.00 (≥0.470†)" in md and "Clopper-Pearson" in md  # 2 * 0.025^(1/12) - 1 = 0.4707
 
 
 def test_byte_reproducible_and_independent_of_other_groups(episodes: Path, tmp_path: Path) -> None:
@@ -120,7 +109,7 @@ def test_one_seed_falls_back_to_episode_bootstrap(tmp_path: Path) -> None:
     write_group(d, "bw-h", "strl", 0, ["success", "failure", "timeout", "success"] * 5, [10, 20, 200, 30] * 5)
     r = report(d, tmp_path)
     row = r.summary.iloc[0]
-    assert row["seeds"] == 1 and row["ci_method"] == "episodes (1 seed)"
+    assert row["seeds"] == 1 and row["interval"] == "episodes (1 seed): within-model only"
     assert row["success_rate"] == pytest.approx(0.5)
     assert row["success_rate_lo"] < 0.5 < row["success_rate_hi"]
     text = (tmp_path / "REPORT.md").read_text()
@@ -135,7 +124,8 @@ def test_report_markdown_contents(episodes: Path, tmp_path: Path) -> None:
     (out / "provenance.json").write_text('{"seeds": [0, 1, 2], "software": {"git_commit": "abc123"}}')
     report(episodes, out)
     md = (out / "REPORT.md").read_text()
-    assert "paper 0.92" in md and "paper 54.00" in md and "paper 0.99" in md  # SPEC section 7 numbers
+    # the paper's Tables 1 and 2 beside the paper's agents; no SPEC in the report
+    assert "| `mtrl0` | " in md and " | 0.92 |" in md and " | 54.00 |" in md and "SPEC" not in md
     assert "![bw-h_variants](figures/bw-h_variants.png)" in md and "(figures/rollout.gif)" in md
     assert "abc123" in md and "epsilon=0.1" in md and "bw-h__mtrl0__seed2.csv" in md
     assert "score (reward)" in md and "bayes" in md
@@ -200,3 +190,111 @@ def test_binary_and_duplicate_files_refused(tmp_path: Path) -> None:
     (tmp_path / "none").mkdir()
     with pytest.raises(DataError, match="no episode CSV files"):
         report(tmp_path / "none", tmp_path / "out")
+
+
+def test_rows_are_agent_specs_from_columns_not_file_names(tmp_path: Path) -> None:
+    """Two runs of one agent with different options are two rows, whatever the files are called."""
+    d = tmp_path / "ep"
+    for s in range(3):
+        write_group(d, "bw-h", "mtrl0", s, ["success"] * 4, [40 + s] * 4, name=f"a{s}.csv")
+        # same file-name pattern an old run would use, but a non-default option in the columns
+        write_group(d, "bw-h", "mtrl0", s, ["success", "failure"] * 2, [60] * 4, name=f"bw-h__mtrl0__seed{s}.csv",
+                    epsilon=0.3)
+        write_group(d, "bw-h", "strl", s, ["timeout"] * 4, [200] * 4)
+    r = report(d, tmp_path / "out")
+    assert list(r.summary["agent"]) == ["strl", "mtrl0", "mtrl0 [epsilon=0.3]"]
+    s = r.summary.set_index("agent")
+    assert s.loc["mtrl0", "success_rate"] == 1.0 and s.loc["mtrl0 [epsilon=0.3]", "success_rate"] == 0.5
+    assert s.loc["mtrl0 [epsilon=0.3]", "agent_name"] == "mtrl0" and s.loc["mtrl0", "options"] != s.loc[
+        "mtrl0 [epsilon=0.3]", "options"]
+    md = (tmp_path / "out" / "REPORT.md").read_text()
+    # the paper's BW-H numbers (Tables 1, 2) only beside the paper's agent run as written
+    assert "| `mtrl0` | 1.00 (≥0.470†) | 0.92 |" in md  # 2 * 0.025^(1/12) - 1 over 12 episodes
+    assert "| `mtrl0 [epsilon=0.3]` | 0.00 (all equal†) | – |" in md
+
+
+def _stamp(csv: Path, code: str | None) -> None:
+    d = {"step": "evaluate"} if code is None else {"step": "evaluate", "code": code}
+    csv.with_name(csv.name + ".stamp.json").write_text(json.dumps(d))
+
+
+def test_warns_when_tables_mix_code_versions(episodes: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    files = sorted(episodes.glob("*.csv"))
+    report(episodes, tmp_path / "none")  # no stamps: nothing to warn
+    assert "warning" not in capsys.readouterr().err and "different versions" not in (
+        tmp_path / "none" / "REPORT.md").read_text()
+    for f in files:
+        _stamp(f, "c0ffee" * 4)
+    _stamp(files[0], None)  # a stamp without a code says nothing either way
+    r = report(episodes, tmp_path / "same")
+    assert r.warnings == [] and "warning" not in capsys.readouterr().err
+    _stamp(files[3], "deadbeef" * 3)
+    r = report(episodes, tmp_path / "mixed")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "2 different versions of the code" in err[0] and files[3].name in err[0]
+    md = (tmp_path / "mixed" / "REPORT.md").read_text()
+    assert err[0] in md and err[0] in (tmp_path / "mixed" / "claims.md").read_text()
+    files[5].with_name(files[5].name + ".stamp.json").write_text("{not json")
+    with pytest.raises(DataError, match=r"stamp.json: unreadable stamp"):
+        report(episodes, tmp_path / "bad")
+
+
+def _runs(d: Path, world: str, agent: str, per_seed_steps: list[int], outcomes: list[list[str]] | None = None,
+          episodes: int = 50) -> None:
+    for s, st in enumerate(per_seed_steps):
+        o = outcomes[s] if outcomes else ["success"] * episodes
+        write_group(d, world, agent, s, o, [st] * len(o))
+
+
+def test_claims_are_paired_over_seeds(tmp_path: Path) -> None:
+    """The issue's case: 4 of 5 seeds shorter, one longer. Pooled episodes would make it look certain;
+    over seeds it is p = 0.041 (holds at 5%) and the reward claim, not significant, fails."""
+    d = tmp_path / "ep"
+    base = [50, 50, 50, 50, 50]
+    alpha = [51.05, 45.59, 45.83, 46.25, 44.90]
+    alpha_steps = [round(x * 100) for x in alpha]  # integer steps: scale lengths by 100 to keep the decimals
+    _runs(d, "bw-h", "mtrl0", [b * 100 for b in base])
+    _runs(d, "bw-h", "mtrl-alpha", alpha_steps)
+    fails = [["success"] * 49 + ["failure"]] * 4 + [["success"] * 50]
+    _runs(d, "bw-h", "strl", [190] * 5, [["timeout"] * 40 + ["success"] * 10] * 5)
+    _runs(d, "bw-h", "bayes", [20] * 5, fails)  # bayes shorter than everyone: the floor holds
+    r = report(d, tmp_path / "out")
+    c = pd.read_csv(tmp_path / "out" / "claims.csv").set_index("claim")
+    short = c.loc["BW-H: mtrl-alpha shorter than mtrl0 (paper 45.8 vs 54.0)"]
+    assert short["verdict"] == "holds" and short["seeds"] == 5 and short["test"] == "paired t over seeds"
+    assert short["per_seed"] == "+105 -441 -417 -375 -510"
+    assert short["each_way"] == "1 longer, 4 shorter, 0 tied" and 0.03 < short["p"] < 0.05
+    assert short["p_signflip"] == pytest.approx(4 / 32)
+    reward = c.loc["BW-H: mtrl-alpha reward above mtrl0 (paper 0.99 vs 0.92)"]
+    assert reward["verdict"] == "fails" and "not significant" in reward["why"]  # all 1.00: no difference
+    far = c.loc["BW-H: strl reward below mtrl0 by more than 0.25 (paper: 0.21-0.23 vs 0.92-0.99)"]
+    assert far["verdict"] == "holds" and far["hi"] < -0.25
+    floor = c.loc["bw-h: no agent that is not told the variant is shorter than bayes"]
+    assert floor["verdict"] == "holds"
+    # the paper's length 54.0: 50 x 100 steps is far above it, and it says so
+    above = c.loc["BW-H: mtrl0 length not above the paper's 54.00"]
+    assert above["verdict"] == "fails" and "wholly above" in above["why"]
+    assert set(r.claims["verdict"]) <= {"holds", "fails", "untestable"}
+    md = (tmp_path / "out" / "claims.md").read_text()
+    assert "**fails**" in md and "**holds**" in md and "pooled" in md and "paired" in md
+
+
+def test_claims_with_one_seed_are_untestable(tmp_path: Path) -> None:
+    d = tmp_path / "ep"
+    _runs(d, "bw-h", "mtrl0", [50])
+    _runs(d, "bw-h", "mtrl-alpha", [45])
+    r = report(d, tmp_path / "out")
+    c = r.claims.set_index("claim")
+    assert c.loc["BW-H: mtrl-alpha shorter than mtrl0 (paper 45.8 vs 54.0)", "verdict"] == "untestable"
+
+
+def test_foreign_columns_refused(tmp_path: Path) -> None:
+    p = tmp_path / "foreign.csv"
+    p.write_text(HEADER + ",\n" + "bw-h,strl,0,0,0,A,12,success,1.0,0.8,0.1,7\n")
+    with pytest.raises(DataError, match=r"foreign.csv: line 1: column 12 has no name"):
+        read_episode_csv(p)
+    q = tmp_path / "other.csv"
+    q.write_text("name,score\nalice,3\n")
+    with pytest.raises(DataError) as ei:
+        report(tmp_path, tmp_path / "out")
+    assert "\n" not in str(ei.value) and ("foreign.csv" in str(ei.value) or "other.csv" in str(ei.value))
