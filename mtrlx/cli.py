@@ -133,6 +133,30 @@ def worlds_export(
         console.print(f"wrote {p}")
 
 
+@worlds_app.command("generate")
+@friendly
+def worlds_generate(
+    out: Path = typer.Option(..., "--out", "-o", help="World folder to write (refused if it holds world files, unless --force)."),
+    size: int = typer.Option(28, "--size", help="Height and width (28, 56, 112, ...); --height/--width override."),
+    height: int | None = typer.Option(None, "--height", help="Rows (default: --size)."),
+    width: int | None = typer.Option(None, "--width", help="Columns (default: --size)."),
+    variants: int = typer.Option(2, "--variants", "-V", help="Variants, 2..16 (one goal block per variant)."),
+    marker: str = typer.Option("on-the-way", "--marker", help="Marker placement: on-the-way, behind or side."),
+    walls: int = typer.Option(0, "--walls", help="Interior walls with doorways (0: none; -1: one per 28 rows)."),
+    goal_size: int | None = typer.Option(None, "--goal-size", help="Goal block side (default: 3 per 28 cells)."),
+    max_steps: int | None = typer.Option(None, "--max-steps", help="Episode limit (default: 200 x (H + W) / 56)."),
+    seed: int = SEED_OPT,
+    force: bool = typer.Option(False, "--force", help="Replace the world files already in --out."),
+) -> None:
+    """Generate a world of the marker-goals family (mtrlx.generate): checked, reproducible, any size."""
+    from .generate import FamilyParams, generate_world
+
+    p = FamilyParams(height=height or size, width=width or size, variants=variants, marker=marker, walls=walls,
+                     goal_size=goal_size, max_steps=max_steps, seed=seed)
+    files = generate_world(p, out, force=force)
+    console.print(f"wrote {out}: {p.height}x{p.width}, {p.variants} variants, {len(files)} files")
+
+
 # ============================================================================ agents
 
 

@@ -49,7 +49,8 @@ for _code, _ch in enumerate(CHARS):
     _CHAR_TO_CODE[ord(_ch)] = _code
 _RGB_KEY = {int(r) << 16 | int(g) << 8 | int(b): code for code, (r, g, b) in enumerate(PALETTE)}
 
-WORLD_TOML_KEYS = {"description", "weights", "max_steps", "view_size"}
+# "generated": the parameters of a generated world (mtrlx.generate), kept for provenance only.
+WORLD_TOML_KEYS = {"description", "weights", "max_steps", "view_size", "generated"}
 DEFAULT_MAX_STEPS = 200
 DEFAULT_VIEW_SIZE = 5
 
@@ -289,6 +290,8 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
     desc = meta.get("description", "")
     if not isinstance(desc, str):
         raise WorldError(f"{toml_path}: description must be a string")
+    if not isinstance(meta.get("generated", {}), dict):
+        raise WorldError(f"{toml_path}: generated must be a table ([generated])")
     return World(
         name=name or folder.name,
         variants=np.stack(grids).astype(np.int8),

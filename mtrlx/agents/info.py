@@ -30,7 +30,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..planning import GAMMA, ITERS, MDP, aggregate_q, mdp_from_cells, with_bonus
+from ..planning import GAMMA, MDP, aggregate_q, mdp_from_cells, with_bonus
 from ..world import EMPTY, START
 from .base import Info, Obs, probability
 from .bonus import maps_to_cells, overlay_seen, sample_disagreement, view_bonus
@@ -133,7 +133,7 @@ class MTRLInfoAgent(MTRL0Agent):
             cells[cells == START] = EMPTY
             self.plan_cells[idx[s]] = cells[:, 0]
             mdp = self.with_frontier(mdp_from_cells(cells), o["mask"].astype(bool))
-            table[s] = aggregate_q(*mdp, gamma=GAMMA, iters=ITERS)
+            table[s] = aggregate_q(*mdp, gamma=GAMMA, iters=self._options["iters"])
             mean[s] = maps[:, 0]
         if u.size:
             self.plan_cells[idx[u]] = -1
@@ -145,7 +145,7 @@ class MTRLInfoAgent(MTRL0Agent):
             b = view_bonus(sample_disagreement(codes), seen, self.world.offsets, self._options["alpha"])
             # Paid on non-terminal cells only: a goal is never worth entering "to look".
             mdp = with_bonus(mdp, b[:, None], combine="max", where=~mdp.terminal)
-            table[u] = aggregate_q(*mdp, gamma=GAMMA, iters=ITERS)
+            table[u] = aggregate_q(*mdp, gamma=GAMMA, iters=self._options["iters"])
             mean[u] = maps.mean(axis=1)
             bonus[u] = b
         if self.record_trace:

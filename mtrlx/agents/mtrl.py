@@ -64,7 +64,8 @@ class MTRL0Agent(PlanningAgent):
     """Paper's MTRL-0: value iteration over K maps sampled from the VAE + RBM posterior, no bonus."""
 
     name: ClassVar[str] = "mtrl0"
-    defaults: ClassVar[dict[str, Any]] = {**PlanningAgent.defaults, "samples": 10, "posterior": "model"}
+    # iters: value-iteration sweeps (the paper's 40 reach ~40 cells: raise it on larger worlds)
+    defaults: ClassVar[dict[str, Any]] = {**PlanningAgent.defaults, "samples": 10, "posterior": "model", "iters": ITERS}
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **PlanningAgent.checks,
         "samples": positive_int,
@@ -114,7 +115,7 @@ class MTRL0Agent(PlanningAgent):
         mdp, b = self.bonus(obs, maps, mdp)
         if self.record_trace:
             self._record(idx, maps.mean(axis=1), b)
-        return aggregate_q(*mdp, gamma=GAMMA, iters=ITERS)
+        return aggregate_q(*mdp, gamma=GAMMA, iters=self._options["iters"])
 
     def _record(self, idx: np.ndarray, mean: np.ndarray, bonus: np.ndarray | None) -> None:
         self.trace["replanned"][:] = False

@@ -31,12 +31,14 @@ class OracleAgent(PlanningAgent):
     """
 
     name: ClassVar[str] = "oracle"
+    # iters: value-iteration sweeps (the paper's 40 reach ~40 cells: raise it on larger worlds)
+    defaults: ClassVar[dict[str, Any]] = {**PlanningAgent.defaults, "iters": ITERS}
 
     def __init__(self, world: World | str, *, runs: Path = Path("runs"), seed: int = 0, **options: Any) -> None:
         super().__init__(world, runs=runs, seed=seed, **options)
         cells = np.stack([self.world.cells(v) for v in range(self.world.n_variants)])
         mdp = mdp_from_cells(cells)
-        V = value_iteration(*mdp, gamma=GAMMA, iters=ITERS)
+        V = value_iteration(*mdp, gamma=GAMMA, iters=self._options["iters"])
         self._tables = q_table(V, *mdp, gamma=GAMMA)  # (V, 4, H, W)
 
     def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:

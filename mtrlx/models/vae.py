@@ -4,8 +4,11 @@ Input: the seen map (RGB, unseen cells 0) plus the seen mask as a fourth channel
 and "seen empty" differ. Output: a full ``(3, H, W)`` map in [0, 1]. The loss weighs only seen
 cells, so the decoder fills unseen cells from what the other samples taught it.
 
-Any ``H x W`` works: the encoder records the grid size after every stride-2 layer and the decoder
-upsamples back to exactly those sizes (no 28 hard-coded).
+Any ``H x W`` works, and the architecture follows from it: the encoder adds stride-2 levels (each
+doubling the channels, at most 64) beyond ``enc_channels`` until the coarsest grid is at most
+``max_grid`` cells a side, so the dense layer after the convolutions sees about 7 x 7 cells at any
+size (28: the two levels of ``enc_channels``, 56: three, 112: four), and the decoder upsamples back
+to exactly the encoder's sizes. At 28 x 28 this is the network of a fixed two-level encoder.
 """
 
 from __future__ import annotations
@@ -62,6 +65,8 @@ class VAEConfig:
     batch_size: int = 128
     epochs: int = 40
     channels_last: bool = False
+    # Extra stride-2 levels until the coarsest grid is <= max_grid a side (None: exactly enc_channels).
+    max_grid: int | None = 8
 
     @classmethod
     def original(cls, **overrides: Any) -> VAEConfig:
@@ -97,6 +102,8 @@ class VAEConfig:
             raise MtrlxError(f"VAE recon must be 'gauss' or 'bce', got {self.recon!r}")
         if self.downsample not in ("stride", "pool"):
             raise MtrlxError(f"VAE downsample must be 'stride' or 'pool', got {self.downsample!r}")
+        if self.max_grid is not None and self.max_grid < 1:
+            raise MtrlxError(f"VAE max_grid must be positive or None, got {self.max_grid}")
         if self.recon_sigma <= 0 or self.lr <= 0 or self.batch_size < 1 or self.epochs < 0:
             raise MtrlxError("VAE recon_sigma, lr, batch_size must be positive and epochs >= 0")
 
@@ -104,6 +111,19 @@ class VAEConfig:
 def _down(n: int) -> int:
     # Both stride-2 conv (padding k//2) and ceil-mode 2x2 max-pool give ceil(n / 2).
     return (n + 1) // 2
+
+
+def level_channels(height: int, width: int, config: VAEConfig) -> tuple[int, ...]:
+    """Channels of every encoder level for an ``H x W`` map: ``enc_channels``, then doubling levels
+    (capped at 64) while the grid is still larger than ``max_grid`` (see the module docstring)."""
+    chans = list(config.enc_channels)
+    h, w = height, width
+    for _ in chans:
+        h, w = _down(h), _down(w)
+    while config.max_grid is not None and max(h, w) > config.max_grid:
+        chans.append(min(2 * chans[-1], max(64, chans[-1])))
+        h, w = _down(h), _down(w)
+    return tuple(chans)
 
 
 class MaskedConvVAE(nn.Module):
@@ -116,15 +136,16 @@ class MaskedConvVAE(nn.Module):
         cfg.validate()
         self.config = cfg
         self.height, self.width = int(height), int(width)
+        self.channels = level_channels(self.height, self.width, cfg)
         sizes = [(self.height, self.width)]
-        for _ in cfg.enc_channels:
+        for _ in self.channels:
             h, w = sizes[-1]
             sizes.append((_down(h), _down(w)))
         self.sizes = sizes
         ke, kd = cfg.enc_kernel, cfg.dec_kernel
         enc: list[nn.Module] = []
         cin = 4
-        for c in cfg.enc_channels:
+        for c in self.channels:
             if cfg.downsample == "stride":
                 enc += [nn.Conv2d(cin, c, ke, stride=2, padding=ke // 2), nn.ReLU()]
             else:
@@ -132,7 +153,7 @@ class MaskedConvVAE(nn.Module):
             cin = c
         self.enc_conv = nn.Sequential(*enc)
         hc, wc = sizes[-1]
-        flat = cfg.enc_channels[-1] * hc * wc
+        flat = self.channels[-1] * hc * wc
         self.enc_fc = nn.Linear(flat, cfg.hidden)
         self.enc_mu = nn.Linear(cfg.hidden, cfg.latent_dim)
         self.enc_logsig = nn.Linear(cfg.hidden, cfg.latent_dim)
@@ -141,8 +162,8 @@ class MaskedConvVAE(nn.Module):
         self.use_dense = cfg.decoder in ("dense", "hybrid")
         if self.use_conv:
             self.dec_fc2 = nn.Linear(cfg.hidden, flat)
-            dec_out = list(reversed(cfg.enc_channels[:-1])) + [3]
-            dec_in = list(reversed(cfg.enc_channels))
+            dec_out = list(reversed(self.channels[:-1])) + [3]
+            dec_in = list(reversed(self.channels))
             self.dec_convs = nn.ModuleList(nn.Conv2d(i, o, kd, padding=kd // 2) for i, o in zip(dec_in, dec_out, strict=True))
         if self.use_dense:
             self.dec_dense = nn.Linear(cfg.hidden, 3 * self.height * self.width)
@@ -179,7 +200,7 @@ class MaskedConvVAE(nn.Module):
         h0 = torch.relu(self.dec_fc1(z))
         logits = torch.zeros((), dtype=z.dtype)
         if self.use_conv:
-            h = torch.relu(self.dec_fc2(h0)).view(z.shape[0], self.config.enc_channels[-1], hc, wc)
+            h = torch.relu(self.dec_fc2(h0)).view(z.shape[0], self.channels[-1], hc, wc)
             n = len(self.dec_convs)
             for i, conv in enumerate(self.dec_convs):
                 h = F.interpolate(h, size=self.sizes[n - 1 - i], mode="nearest")
