@@ -14,7 +14,7 @@ from typing import Any
 import typer
 from rich.markup import escape
 
-from .cli_base import agents_app, app, console, err_console, friendly, worlds_app
+from .cli_base import SEED_OPT, agents_app, app, console, err_console, friendly, worlds_app
 from .errors import MtrlxError
 
 # ============================================================================ worlds

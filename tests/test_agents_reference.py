@@ -156,7 +156,7 @@ def test_options_are_checked() -> None:
     with pytest.raises(MtrlxError, match="no option 'epsilon'"):
         RandomAgent("bw-h", epsilon=0.5)
     a = STRLAgent("bw-h", epsilon=0.2, persist=1)
-    assert a.options() == {"epsilon": 0.2, "persist": 1, "eps0": 0.3, "kappa": 0.9, "pseudo": "terminal"}
+    assert a.options() == {"epsilon": 0.2, "persist": 1, "eps0": 0.3, "kappa": 0.9, "pseudo": "terminal", "iters": 40}
     assert BayesAgent("bw-h").options()["persist"] == 1
 
 

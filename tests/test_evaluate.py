@@ -16,7 +16,7 @@ from mtrlx.evaluate import BASE_COLUMNS, episodes_path, evaluate, read_csv, summ
 
 def test_columns_and_options() -> None:
     df = evaluate("bw-h", "oracle", episodes=7, seed=2, batch_size=3, options={"epsilon": 0.2})
-    assert tuple(df.columns) == (*BASE_COLUMNS, "epsilon", "persist")
+    assert tuple(df.columns) == (*BASE_COLUMNS, "epsilon", "persist", "iters")
     assert (df["epsilon"] == 0.2).all() and (df["persist"] == 3).all()
     assert set(df["world"]) == {"bw-h"} and set(df["agent"]) == {"oracle"} and set(df["seed"]) == {2}
     names = {0: "a_green", 1: "b_yellow"}
