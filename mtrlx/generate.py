@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import limits
 from .errors import WorldError
 from .world import (
     BLUE,
@@ -52,8 +53,7 @@ FAMILY = "marker-goals"
 VERSION = 1
 PLACEMENTS = ("on-the-way", "behind", "side")
 MIN_SIDE = 16
-MAX_SIDE = 256
-MAX_VARIANTS = 16
+MAX_PATTERNS = 16  # two marker halves of 4 colours each
 
 
 @dataclass(frozen=True)
@@ -71,18 +71,19 @@ class FamilyParams:
 
     def validate(self) -> None:
         for name, v in (("height", self.height), ("width", self.width)):
-            if not MIN_SIDE <= v <= MAX_SIDE:
-                raise WorldError(f"world {name} must be in {MIN_SIDE}..{MAX_SIDE}, got {v}")
-        if not 2 <= self.variants <= MAX_VARIANTS:
-            raise WorldError(f"variants must be in 2..{MAX_VARIANTS}, got {self.variants}")
+            if not MIN_SIDE <= v <= limits.max_side():  # mtrlx.limits: what every loader accepts
+                raise WorldError(f"world {name} must be in {MIN_SIDE}..{limits.max_side()}, got {v}")
+        most = min(MAX_PATTERNS, limits.max_variants())
+        if not 2 <= self.variants <= most:
+            raise WorldError(f"variants must be in 2..{most}, got {self.variants}")
         if self.marker not in PLACEMENTS:
             raise WorldError(f"unknown marker placement {self.marker!r} (known: {', '.join(PLACEMENTS)})")
         if self.walls < -1 or self.walls > 8:
             raise WorldError(f"walls must be -1 (one per 28 rows) or 0..8, got {self.walls}")
         if self.goal_size is not None and not 1 <= self.goal_size <= min(self.height, self.width) // 4:
             raise WorldError(f"goal_size must be in 1..{min(self.height, self.width) // 4}, got {self.goal_size}")
-        if self.max_steps is not None and self.max_steps < 1:
-            raise WorldError(f"max_steps must be positive, got {self.max_steps}")
+        if self.max_steps is not None:
+            limits.check_max_steps("--max-steps", self.max_steps, self.height, self.width)
         if self.seed < 0:
             raise WorldError(f"seed must be non-negative, got {self.seed}")
 

@@ -238,3 +238,14 @@ def test_56x56_world_through_the_whole_pipeline(runner, tmp_path: Path) -> None:
     df = pd.read_csv(tmp_path / "ep.csv")
     assert len(df) == 10 and (df["iters"] == 100).all()
     assert (df["outcome"] == "success").mean() >= 0.8
+
+
+def test_generation_respects_the_limits(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("MTRLX_MAX_SIDE", "40")
+    with pytest.raises(WorldError, match="height must be in 16..40"):
+        generate(FamilyParams(height=56, width=28))
+    monkeypatch.setenv("MTRLX_MAX_VARIANTS", "4")
+    with pytest.raises(WorldError, match="variants must be in 2..4"):
+        generate(FamilyParams(variants=5))
+    with pytest.raises(WorldError, match="max_steps"):
+        generate(FamilyParams(max_steps=10**6))
