@@ -111,7 +111,7 @@ class GaussianBernoulliRBM(nn.Module):
         self.register_buffer("W", torch.zeros(n_visible, n_hidden, dtype=torch.float64))
         self.register_buffer("b", torch.zeros(n_visible, dtype=torch.float64))
         self.register_buffer("c", torch.zeros(n_hidden, dtype=torch.float64))
-        # Prior over the 2^n hidden states used by the sampler's "decoder" posterior: the state
+        # Prior over the 2^n hidden states used by the sampler's "likelihood" posterior: the state
         # frequencies of the informative training codes (set by ``set_state_prior``); uniform until then.
         n_states = 2**n_hidden
         self.register_buffer("log_prior", torch.full((n_states,), -math.log(n_states), dtype=torch.float64))
