@@ -329,8 +329,9 @@ def summary_table(summary: pd.DataFrame) -> Any:
     """A rich table of ``summarize``'s output (the cells of ``format_cell``), legend as caption."""
     from rich.table import Table
 
-    t = Table("world", "agent", "episodes", "seeds", "success", "failure", "reward", "length", "return",
-              caption=CELL_LEGEND)
+    t = Table(caption=CELL_LEGEND)
+    for name in ("world", "agent", "episodes", "seeds", "success", "failure", "reward", "length", "return"):
+        t.add_column(name, overflow="fold")  # fold, never cut: a cut interval reads as another number
     for d in summary.to_dict("records"):
         t.add_row(
             str(d["world"]), str(d["agent"]), str(d["episodes"]), str(d["seeds"]),

@@ -10,7 +10,7 @@ seeds). With five seeds the choice of interval matters:
   because the plain t interval under-covers the skewed seed means we actually get (success rates
   near 1, lengths with an occasional bad seed): simulated 5-seed data sets with success rates near
   0.98 give the plain t 0.915 coverage, the corrected one 0.93-0.94 (tests/test_stats.py measures
-  both; a percentile bootstrap over 5 seed means gives about 0.87).
+  both; a percentile bootstrap over 5 normal seed means gives 0.84).
 - ``clopper_pearson``: the exact binomial interval of a rate, used where there is no spread to
   build an interval from (every seed at 1.00): over pooled episodes, so it says how sure we are of
   the models we trained, not of training.
