@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -167,7 +167,7 @@ def _floor_claim(d: _Data, world: str) -> Claim | None:
         r, _ = _pair(d, world, s, "bayes", "length")
         if r is not None and r.n >= 2:
             results.append((s, r))
-    text = f"{world}: no agent that is not told the variant is shorter than bayes"
+    text = f"{world.upper()}: no agent that is not told the variant is shorter than bayes"
     if not results:
         return Claim(text, "project", world, "*", "bayes", "length", "paired t over seeds", 0, "", "", math.nan,
                      math.nan, math.nan, math.nan, math.nan, "", 0.0, "untestable", "no other agent with 2+ seeds")
@@ -220,8 +220,10 @@ def decide(seed_means: pd.DataFrame, summary: pd.DataFrame) -> list[Claim]:
         for agent in ("mtrl-info", "mtrl-bayes"):
             if d.has(world, agent) and d.has(world, "bayes"):
                 lb = float(d.summary.loc[(world, "bayes"), "length"])
-                out.append(_paired_claim(d, f"{W}: {agent} length within {WITHIN:.0%} of bayes", "project", world,
-                                         agent, "bayes", "length", "diff_below", WITHIN * lb))
+                c = _paired_claim(d, f"{W}: {agent} length within {WITHIN:.0%} of bayes", "project", world,
+                                  agent, "bayes", "length", "diff_below", WITHIN * lb)
+                out.append(replace(c, why=c.why.replace(f"below {_fmt(WITHIN * lb)}", f"below {_fmt(WITHIN * lb, 2)} "
+                                                        f"steps ({WITHIN:.0%} of bayes' {lb:.2f})")))
                 out.append(_value_claim(d, f"{W}: {agent} success not below {NEAR_SUCCESS}", "project", world, agent,
                                         "success_rate", NEAR_SUCCESS, "higher"))
     return out

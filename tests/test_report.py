@@ -269,7 +269,7 @@ def test_claims_are_paired_over_seeds(tmp_path: Path) -> None:
     assert reward["verdict"] == "fails" and "not significant" in reward["why"]  # all 1.00: no difference
     far = c.loc["BW-H: strl reward below mtrl0 by more than 0.25 (paper: 0.21-0.23 vs 0.92-0.99)"]
     assert far["verdict"] == "holds" and far["hi"] < -0.25
-    floor = c.loc["bw-h: no agent that is not told the variant is shorter than bayes"]
+    floor = c.loc["BW-H: no agent that is not told the variant is shorter than bayes"]
     assert floor["verdict"] == "holds"
     # the paper's length 54.0: 50 x 100 steps is far above it, and it says so
     above = c.loc["BW-H: mtrl0 length not above the paper's 54.00"]
@@ -298,3 +298,21 @@ def test_foreign_columns_refused(tmp_path: Path) -> None:
     with pytest.raises(DataError) as ei:
         report(tmp_path, tmp_path / "out")
     assert "\n" not in str(ei.value) and ("foreign.csv" in str(ei.value) or "other.csv" in str(ei.value))
+
+
+def test_claims_per_option_set_and_unknown_agents(tmp_path: Path) -> None:
+    """A claim about mtrl-alpha vs mtrl0 is made for each option set both ran with; an agent this
+    installation does not know is labelled by the options that vary between its runs."""
+    d = tmp_path / "ep"
+    for eps in (0.1, 0.2):
+        for s in range(3):
+            for agent, steps in (("mtrl0", 50 + s), ("mtrl-alpha", 45 + s)):
+                write_group(d, "bw-h", agent, s, ["success"] * 4, [steps] * 4,
+                            name=f"{agent}_{eps}_{s}.csv", epsilon=eps)
+            write_group(d, "bw-h", "plug-in", s, ["success"] * 4, [60] * 4, name=f"p{eps}_{s}.csv", epsilon=eps)
+    r = report(d, tmp_path / "out")
+    claims = set(r.claims["claim"])
+    assert "BW-H: mtrl-alpha shorter than mtrl0 (paper 45.8 vs 54.0)" in claims
+    assert "BW-H: mtrl-alpha [epsilon=0.2] shorter than mtrl0 [epsilon=0.2] (paper 45.8 vs 54.0)" in claims
+    assert not any("mtrl-alpha [epsilon=0.2] shorter than mtrl0 (" in c for c in claims)
+    assert {"plug-in [epsilon=0.1]", "plug-in [epsilon=0.2]"} <= set(r.summary["agent"])
