@@ -319,7 +319,8 @@ def format_cell(row: Mapping[str, Any], metric: str, nd: int) -> str:
 CELL_LEGEND = (
     "[lo, hi]: 95% interval of the mean over seeds (Student t with n-1 df, skewness-corrected; "
     "the seed is the trained model); with one seed, over that seed's episodes (within-model only). "
-    "†: every seed gave the same value, so no interval over seeds exists; shown instead is the 95% "
+    "†: every seed (with one seed: every episode) gave the same value, so there is no spread to build an "
+    "interval from; shown instead is the 95% "
     "Clopper-Pearson bound over all pooled episodes (for reward: 2 x the success bound - 1), which "
     "covers only the uncertainty within the trained models, not between trainings."
 )
