@@ -259,7 +259,12 @@ def claims_markdown(claims: Sequence[Claim]) -> list[str]:
         L.append(f"| {c.claim} | {c.source} | {c.seeds} | {c.per_seed or '–'} | {est} | {_p(c.p)} | "
                  f"{_p(c.p_signflip)} | {c.each_way or '–'} | **{c.verdict}**: {c.why} |")
     held = sum(c.verdict == "holds" for c in claims)
-    L += ["", f"{held} of {len(claims)} claims hold.", ""]
+    L += ["", f"{held} of {len(claims)} claims hold."]
+    few = sorted({c.seeds for c in claims if 0 < c.seeds < 5})
+    if few:
+        L.append(f"**Note:** some claims rest on {' / '.join(map(str, few))} seeds; five or more are needed before a "
+                 "paired test over seeds can say much (with 5, the sign-flip test's smallest p is 0.0625).")
+    L.append("")
     return L
 
 

@@ -104,7 +104,7 @@ def test_byte_reproducible_and_independent_of_other_groups(episodes: Path, tmp_p
     assert len(part) == 3
 
 
-def test_one_seed_falls_back_to_episode_bootstrap(tmp_path: Path) -> None:
+def test_one_seed_falls_back_to_episode_interval(tmp_path: Path) -> None:
     d = tmp_path / "ep"
     write_group(d, "bw-h", "strl", 0, ["success", "failure", "timeout", "success"] * 5, [10, 20, 200, 30] * 5)
     r = report(d, tmp_path)
@@ -286,6 +286,7 @@ def test_claims_with_one_seed_are_untestable(tmp_path: Path) -> None:
     r = report(d, tmp_path / "out")
     c = r.claims.set_index("claim")
     assert c.loc["BW-H: mtrl-alpha shorter than mtrl0 (paper 45.8 vs 54.0)", "verdict"] == "untestable"
+    assert "rest on 1 seeds" in (tmp_path / "out" / "claims.md").read_text()
 
 
 def test_foreign_columns_refused(tmp_path: Path) -> None:
