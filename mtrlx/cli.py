@@ -140,6 +140,7 @@ def agents_list() -> None:
 # isort: off
 from . import cli_models  # noqa: E402, F401
 from . import cli_eval  # noqa: E402, F401
+from . import cli_plugins  # noqa: E402, F401
 # isort: on
 
 # ============================================================================ report / reproduce

@@ -9,11 +9,13 @@ A plugin package declares, in its ``pyproject.toml``::
     my-agent = "my_pkg.agents:MyAgent"   # a class or factory: MyAgent(world, **options)
 
     [project.entry-points."mtrlx.models"]
-    my-model = "my_pkg.models:train"     # a trainer callable
+    my-model = "my_pkg.models:PLUGIN"    # a mtrlx.models.plugin.ModelPlugin (or a factory of one)
 
 or a single ``mtrlx.plugins`` entry point whose target is a function ``register(registries)`` that
 calls ``registries.worlds.add(...)`` and friends. Entry points are only loaded when a name is not
-found among the built-ins, or when a listing is asked for.
+found among the built-ins, or when a listing is asked for. A plugin that fails to load is recorded
+(:func:`plugin_errors`): listings show it in a row of its own beside the others, and asking for a
+name it would have provided is one line naming the plugin and its entry point.
 """
 
 from __future__ import annotations
@@ -78,7 +80,8 @@ class Registry(Generic[T]):
                     obj = getattr(obj, part)
             except (ImportError, AttributeError) as e:
                 # A broken plugin (or a missing optional dependency) is the user's to fix: one line.
-                raise RegistryError(f"{self.kind} {name!r}: cannot load {target} ({type(e).__name__}: {e})") from None
+                raise RegistryError(f"{self.kind} {name!r}: cannot load {target} (entry point {self.group}; "
+                                    f"{type(e).__name__}: {e})") from None
             self._items[name] = obj
             return obj
         return None
@@ -90,8 +93,15 @@ class Registry(Generic[T]):
             obj = self._resolve(name)
         if obj is None:
             known = ", ".join(self.names()) or "none"
-            raise RegistryError(f"unknown {self.kind} {name!r} (known: {known})")
+            broken = "".join(f"; {e}" for e in _plugin_errors.values())
+            raise RegistryError(f"unknown {self.kind} {name!r} (known: {known}){broken}")
         return obj
+
+    def target(self, name: str) -> str:
+        """Where ``name`` comes from: its entry point ``group: name = module:attr``, or "built-in"."""
+        if name in self._lazy:
+            return f"entry point {self.group}: {name} = {self._lazy[name]}"
+        return "built-in"
 
     def names(self) -> list[str]:
         self._load_plugins()
@@ -105,6 +115,14 @@ class Registry(Generic[T]):
 
 
 _hooks_loaded = False
+#: ``mtrlx.plugins`` entry point name -> the one-line error it failed with.
+_plugin_errors: dict[str, str] = {}
+
+
+def plugin_errors() -> dict[str, str]:
+    """The ``mtrlx.plugins`` hooks that failed to load (after loading them), name -> one line."""
+    _load_plugin_hooks()
+    return dict(_plugin_errors)
 
 
 def _load_plugin_hooks() -> None:
@@ -114,12 +132,16 @@ def _load_plugin_hooks() -> None:
     if _hooks_loaded:
         return
     _hooks_loaded = True
+    _plugin_errors.clear()
     for ep in _entry_points("mtrlx.plugins"):
         try:
             ep.load()(REGISTRIES)
-        except Exception as e:  # a broken plugin must not break the tool
+        except Exception as e:  # a broken plugin must not break the tool, nor hide the others
             import warnings
 
+            msg = (f"plugin {ep.name!r} (entry point mtrlx.plugins: {ep.name} = {ep.value}) failed to load "
+                   f"({type(e).__name__}: {e})")
+            _plugin_errors[ep.name] = msg
             warnings.warn(f"mtrlx plugin {ep.name!r} failed to load: {e}", stacklevel=3)
 
 
@@ -210,9 +232,9 @@ _BUILTIN_AGENTS = {
 for _n, _t in _BUILTIN_AGENTS.items():
     agents.add_lazy(_n, _t)
 
+# Each entry is a mtrlx.models.plugin.ModelPlugin (the contract in that module).
 _BUILTIN_MODELS = {
-    "vae": "mtrlx.models.vae:train_vae",
-    "rbm": "mtrlx.models.rbm:train_rbm",
+    "vae-rbm": "mtrlx.models.builtin:PLUGIN",
 }
 for _n, _t in _BUILTIN_MODELS.items():
     models.add_lazy(_n, _t)

@@ -64,7 +64,7 @@ def plugin_module(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, make_world: C
 def test_builtin_worlds_and_agents() -> None:
     assert {"bw-e", "bw-h", "quad"} <= set(reg.worlds.names())
     assert BUILTIN_AGENTS <= set(reg.agents.names())
-    assert {"vae", "rbm"} <= set(reg.models.names())
+    assert "vae-rbm" in reg.models.names()
     assert "bw-h" in reg.worlds
     w = reg.get_world("bw-h")
     assert isinstance(w, World) and w.name == "bw-h"

@@ -58,6 +58,10 @@ class MTRLInfoAgent(MTRL0Agent):
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {**MTRL0Agent.checks, "settle": probability}
 
+    def capabilities_needed(self) -> tuple[str, ...]:
+        # the settle test reads the model's hidden probabilities; without it the agent needs none
+        return ("settle",) if self._options["settled_replan"] else ()
+
     def with_frontier(self, mdp: MDP, seen: np.ndarray) -> MDP:
         """Samples that promise no success anywhere get a reach-the-frontier pseudo-reward.
 

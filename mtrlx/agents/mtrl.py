@@ -10,8 +10,10 @@ epsilon-greedily on that table at its current position (:class:`~mtrlx.agents.ba
 through the encoder (the sampler's ``jacobian_norm``), recomputed at every replan and folded into
 every sample's reward as ``max(R, B)`` (default) or ``R + B`` on the unseen cells (default) or on all.
 
-The posterior comes from ``runs/<world>/*_seed<k>.pt`` (``seed`` names the models); option
-``posterior`` picks how (``mtrlx.models.sampler``):
+Option ``model`` names the generative model (a ``mtrlx.models.plugin.ModelPlugin`` from the
+``models`` registry; default the built-in ``vae-rbm``, whose posterior comes from
+``runs/<world>/*_seed<k>.pt``; ``seed`` names the trained models); option ``posterior`` picks how
+the built-in posterior is computed (``mtrlx.models.sampler``; ignored by a model with one posterior):
 
 - ``"alg1"`` (default of ``mtrl0`` and ``mtrl-alpha``): the paper's Algorithm 1 as written, encoder
   mean -> ``h ~ p(h | z)`` -> MAP ``z`` -> decode, with the VAE as ``train-vae`` made it;
@@ -64,14 +66,23 @@ class Sampler(Protocol):
 POSTERIOR_OPTIONS: tuple[str, ...] = ("alg1", "likelihood", "exact")
 
 
-def load_sampler(world: World, runs: Path, seed: int, posterior: str) -> Sampler:
-    """The trained posterior (``"alg1"`` or ``"likelihood"``) of ``runs/<world>/*_seed<k>.pt`` or,
-    for ``"exact"``, the test double."""
+def load_sampler(world: World, runs: Path, seed: int, posterior: str, model: str = "vae-rbm") -> Sampler:
+    """The trained posterior of model ``model`` (a ``mtrlx.models.plugin.ModelPlugin``; the built-in
+    ``vae-rbm`` reads ``runs/<world>/*_seed<k>.pt`` with ``posterior`` ``"alg1"`` or
+    ``"likelihood"``) or, for ``posterior="exact"``, the test double (whatever the model)."""
     if posterior == "exact":
         return ExactPosteriorSampler(world)
-    from ..models.sampler import PosteriorSampler  # torch is imported only by agents that need it
+    from ..models.plugin import load_model  # torch is imported only by agents that need it
 
-    return PosteriorSampler.load(runs, world.name, seed, posterior=posterior)  # type: ignore[no-any-return]
+    return load_model(model, world, runs, seed, posterior)  # type: ignore[return-value]
+
+
+def check_capabilities(agent: str, sampler: object, model: str, needs: tuple[str, ...]) -> None:
+    """One line naming agent, model and capability when the loaded model lacks one the agent needs."""
+    from ..models.plugin import require
+
+    for cap in needs:
+        require(sampler, cap, agent=agent, model=model)
 
 
 class MTRL0Agent(PlanningAgent):
@@ -81,13 +92,17 @@ class MTRL0Agent(PlanningAgent):
     # iters: value-iteration sweeps (the paper's 40 reach ~40 cells: raise it on larger worlds)
     defaults: ClassVar[dict[str, Any]] = {
         **PlanningAgent.defaults, **PlanningAgent.persist_option, "samples": 10, "posterior": "alg1", "iters": ITERS,
+        "model": "vae-rbm",
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **PlanningAgent.checks,
         **PlanningAgent.persist_check,
         "samples": positive_int,
         "posterior": choice(*POSTERIOR_OPTIONS),
+        "model": lambda n, v: str(v),  # checked against the registry when it is loaded
     }
+    #: Model capabilities (``mtrlx.models.plugin.CAPABILITIES``) this agent needs of its sampler.
+    needs: ClassVar[tuple[str, ...]] = ()
 
     def __init__(
         self,
@@ -101,10 +116,17 @@ class MTRL0Agent(PlanningAgent):
         super().__init__(world, runs=runs, seed=seed, **options)
         # An injected sampler (tests, figures) wins over loading one; loading here makes a missing
         # model a one-line DataError before any episode runs.
-        self.sampler: Sampler = sampler or load_sampler(self.world, self.runs, self.seed, self._options["posterior"])
+        o = self._options
+        self.sampler: Sampler = sampler or load_sampler(self.world, self.runs, self.seed, o["posterior"], o["model"])
+        check_capabilities(self.name, self.sampler, o["model"] if sampler is None else "(injected)",
+                           self.capabilities_needed())
         #: Set by render_episode: keep the last plan's sample mean and bonus per episode.
         self.record_trace = False
         self.trace: dict[str, np.ndarray] = {}
+
+    def capabilities_needed(self) -> tuple[str, ...]:
+        """The model capabilities this agent needs with its options (``needs`` by default)."""
+        return self.needs
 
     def reset(self, batch_size: int, rng: np.random.Generator) -> None:
         super().reset(batch_size, rng)
@@ -160,6 +182,7 @@ class MTRLAlphaAgent(MTRL0Agent):
         "bonus_mode": choice(*BONUS_MODES),
         "bonus_cells": choice(*BONUS_CELLS),
     }
+    needs: ClassVar[tuple[str, ...]] = ("jacobian",)
 
     def jacobian_bonus(self, obs: Obs) -> np.ndarray:
         """``(n, H, W)`` bonus of the current observations (one batched autograd pass)."""
@@ -176,4 +199,4 @@ class MTRLAlphaAgent(MTRL0Agent):
         return shaped, (np.where(seen, 0.0, b).astype(np.float32) if self._options["bonus_cells"] == "unseen" else b)
 
 
-__all__ = ["POSTERIOR_OPTIONS", "MTRL0Agent", "MTRLAlphaAgent", "Sampler", "load_sampler"]
+__all__ = ["POSTERIOR_OPTIONS", "MTRL0Agent", "MTRLAlphaAgent", "Sampler", "check_capabilities", "load_sampler"]

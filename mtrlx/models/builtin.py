@@ -1,0 +1,58 @@
+"""The built-in model ``vae-rbm``: the paper's masked VAE + Gaussian-Bernoulli RBM as a ModelPlugin.
+
+``train`` is ``train_models`` (VAE, then the RBM on its codes, then the decoder tuned to the RBM's
+states; ``mtrlx.models.train``) with ``config = {"vae": {VAEConfig fields}, "rbm": {RBMConfig
+fields}}``; ``load`` is ``PosteriorSampler.load`` with the agents' ``posterior`` (``alg1`` or
+``likelihood``). It has every capability: ``hypotheses`` (the decoded maps of the RBM's hidden
+states), ``settle`` (the RBM's hidden probabilities) and ``jacobian`` (the encoder's).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ..collect import Dataset
+from ..world import World
+from .plugin import MapSampler, ModelPlugin
+from .rbm import RBMConfig
+from .vae import VAEConfig
+
+
+def train(dataset: Dataset, config: dict[str, Any], seed: int, out_dir: Path, world: World) -> dict[str, Any]:
+    """``train_models`` on ``out_dir``'s dataset file (the one ``dataset`` was loaded from: the
+    checkpoints record its sha256, so they read it themselves)."""
+    from .train import train_models
+
+    unknown = sorted(set(config) - {"vae", "rbm"})
+    if unknown:
+        from ..errors import MtrlxError
+
+        raise MtrlxError(f"model vae-rbm: unknown config key {unknown[0]!r} (keys: vae, rbm)")
+    vcfg = VAEConfig.from_dict({**VAEConfig().to_dict(), **dict(config.get("vae") or {})})
+    rcfg = RBMConfig.from_dict({**RBMConfig().to_dict(), **dict(config.get("rbm") or {})})
+    vcfg.validate()
+    rcfg.validate()
+    out = train_models(Path(out_dir).parent, world, seed, vae_config=vcfg, rbm_config=rcfg)
+    from .checkpoint import tuned_vae_path
+
+    files = [out["vae"], tuned_vae_path(Path(out_dir).parent, world.name, seed), out["rbm"]]
+    return {"files": [str(f) for f in files], "vae_seconds": out["vae_seconds"], "rbm_seconds": out["rbm_seconds"],
+            "samples": len(dataset)}
+
+
+def load(out_dir: Path, world: World, seed: int, posterior: str | None) -> MapSampler:
+    from .sampler import PosteriorSampler
+
+    return PosteriorSampler.load(Path(out_dir).parent, world.name, seed, posterior=posterior or "likelihood")
+
+
+PLUGIN = ModelPlugin(
+    name="vae-rbm",
+    description="The paper's masked VAE + Gaussian-Bernoulli RBM (Algorithm 1); train-vae trains it too.",
+    train=train,
+    load=load,
+    defaults={"vae": VAEConfig().to_dict(), "rbm": RBMConfig().to_dict()},
+    capabilities=frozenset({"hypotheses", "settle", "jacobian"}),
+    posteriors=("alg1", "likelihood"),
+)
