@@ -88,8 +88,8 @@ def fit_templates(cells: np.ndarray, seen: np.ndarray, n: int, max_iter: int = 5
     counts = np.bincount(assign, minlength=len(templates))
     # cells a template's group never saw take the dataset's majority (they do not differ between maps)
     out = []
-    for g in np.flatnonzero(counts):
-        tmpl, saw = _majority(X[assign == g], S[assign == g])
+    for kept_group in np.flatnonzero(counts):
+        tmpl, saw = _majority(X[assign == kept_group], S[assign == kept_group])
         out.append(np.where(saw, tmpl, base))
     kept = counts[counts > 0]
     return np.stack(out).astype(np.int8), kept / kept.sum()
