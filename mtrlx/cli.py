@@ -118,14 +118,7 @@ from . import cli_models  # noqa: E402, F401
 from . import cli_eval  # noqa: E402, F401
 # isort: on
 
-# ============================================================================ report / reproduce
-
-
-def _names(values: list[str] | None) -> tuple[str, ...] | None:
-    """``--worlds a,b`` or ``--worlds a --worlds b`` -> ("a", "b")."""
-    if not values:
-        return None
-    return tuple(n.strip() for v in values for n in v.split(",") if n.strip())
+# ============================================================================ report
 
 
 @app.command("report")
@@ -144,40 +137,9 @@ def report_cmd(
         console.print(f"wrote {p}")
 
 
-@app.command("reproduce")
-@friendly
-def reproduce_cmd(
-    seeds: int | None = typer.Option(None, "--seeds", help="Independent seeds (collect + train + evaluate each); default 5."),
-    episodes: int | None = typer.Option(None, "--episodes", "-n", help="Evaluation episodes per seed and agent; default 500."),
-    worlds: list[str] | None = typer.Option(None, "--worlds", help="Worlds, comma-separated; default bw-e,bw-h."),
-    agents: list[str] | None = typer.Option(None, "--agents", help="Agents, comma-separated; default all seven."),
-    quick: bool = typer.Option(False, "--quick", help="Smoke run (1 seed, 10 episodes, 30 VAE epochs, well under a minute) into runs/quick and results/quick."),
-    workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes (joblib), one (world, seed) at a time each; 0: one per CPU core, 1: no subprocesses."),
-    runs: Path | None = typer.Option(None, "--runs", help="Datasets and models (default ./runs; --quick: ./runs/quick)."),
-    results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default ./results; --quick: ./results/quick)."),
-    seed: int = typer.Option(0, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1."),
-    collect_episodes: int | None = typer.Option(None, "--collect-episodes", help="Random episodes collected per seed (default: the collector's, CollectConfig.episodes)."),
-    vae_epochs: int | None = typer.Option(None, "--vae-epochs", help="VAE training epochs (default: the VAE config's)."),
-    threads: int | None = typer.Option(None, "--threads", help="Torch threads per process (default 1: more only spin at this network size)."),
-    figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures."),
-    force: list[str] | None = typer.Option(None, "--force", help="Redo these kinds of step even if fresh (e.g. evaluate; all)."),
-) -> None:
-    """Run the whole experiment (collect, train VAE and RBM, evaluate every agent, figures, report); resumable."""
-    from .reproduce import ReproduceConfig, reproduce
+# ``reproduce`` and ``sweep`` live in cli_experiments.py.
+from . import cli_experiments  # noqa: E402, F401
 
-    given: dict[str, Any] = {k: v for k, v in dict(
-        seeds=seeds, episodes=episodes, worlds=_names(worlds), agents=_names(agents),
-        collect_episodes=collect_episodes, vae_epochs=vae_epochs, threads=threads, force=_names(force),
-    ).items() if v is not None}
-    given.update(workers=workers, seed=seed, figures=figures)
-    # A smoke run goes to folders of its own so it never overwrites a full run's results.
-    given["runs"] = runs or (Path("runs/quick") if quick else Path("runs"))
-    given["results"] = results or (Path("results/quick") if quick else Path("results"))
-    cfg = ReproduceConfig.quick_preset(**given) if quick else ReproduceConfig(**given)
-    recs = reproduce(cfg, progress="rich")
-    done = sum(r["status"] == "done" for r in recs)
-    console.print(f"{done} steps done, {len(recs) - done} skipped; report: {cfg.results / 'REPORT.md'}, "
-                  f"timings: {cfg.results / 'timings.csv'}")
 
 def main() -> None:
     try:

@@ -15,9 +15,9 @@ import pytest
 
 import mtrlx.experiments as rp
 import mtrlx.experiments.runner as rp_runner
-import mtrlx.experiments.tasks as rp_tasks
 from mtrlx.errors import MtrlxError
 from mtrlx.experiments import ReproduceConfig, Task, reproduce
+from mtrlx.experiments import fingerprint as fp
 from mtrlx.io_utils import atomic_path, atomic_write_text
 
 CALLS: Counter[str] = Counter()
@@ -88,7 +88,6 @@ def _reset(monkeypatch: pytest.MonkeyPatch) -> None:
     # The git commit is part of provenance.json (so of the report's input): a commit landing
     # between two runs of a test would rightly redo the report. Pin it.
     pinned = lambda: {"git_commit": "pinned", "mtrlx": "test"}  # noqa: E731
-    monkeypatch.setattr(rp_tasks, "provenance", pinned)
     monkeypatch.setattr(rp_runner, "provenance", pinned)
 
 
@@ -195,7 +194,7 @@ def _changed(tmp_path: Path, **kw: Any) -> set[str]:
 
 
 def test_changed_vae_config_redoes_training_and_model_agents_only(tmp_path: Path) -> None:
-    redone = _changed(tmp_path, vae_epochs=7)
+    redone = _changed(tmp_path, vae={"epochs": 7})
     expect = {f"{s} {w} seed {k}" for s in ("train-vae", "train-rbm") for w in ("bw-e", "bw-h") for k in (0, 1)}
     expect |= {f"evaluate {w} seed {k} mtrl0" for w in ("bw-e", "bw-h") for k in (0, 1)}
     # and the model figures (drawn from the first seed's models)
@@ -210,8 +209,15 @@ def test_changed_episodes_redoes_evaluation_only(tmp_path: Path) -> None:
 
 
 def test_changed_agent_options_redo_that_agent_only(tmp_path: Path) -> None:
-    redone = _changed(tmp_path, agent_options={"strl": {"epsilon": 0.2}})
-    assert redone == {f"evaluate {w} seed {k} strl" for w in ("bw-e", "bw-h") for k in (0, 1)}
+    agents = tuple("strl[epsilon=0.2]" if a == "strl" else a for a in AGENTS)
+    redone = _changed(tmp_path, agents=agents)
+    # A row with options is its own file (and an option equal to the default is no option at all).
+    assert redone == {f"evaluate {w} seed {k} strl[epsilon=0.2]" for w in ("bw-e", "bw-h") for k in (0, 1)}
+    assert (tmp_path / "results" / "episodes" / "bw-e__strl[epsilon=0.2]__seed0.csv").exists()
+    CALLS.clear()
+    reproduce(cfg(tmp_path, agents=tuple("strl[epsilon=0.1]" if a == "strl" else a for a in AGENTS)),
+              progress=None, steps=FAKES)
+    assert not CALLS  # strl [epsilon=0.1] is strl
 
 
 def test_more_seeds_and_fewer_agents(tmp_path: Path) -> None:
@@ -235,7 +241,7 @@ def test_force_and_exact_posterior(tmp_path: Path) -> None:
     with pytest.raises(MtrlxError, match="unknown step"):
         reproduce(cfg(tmp_path, force=("trian",)), progress=None, steps=FAKES)
     # a model agent on the exact posterior needs no training
-    c = cfg(tmp_path, agents=("mtrl0",), agent_options={"mtrl0": {"posterior": "exact"}})
+    c = cfg(tmp_path, agents=("mtrl0[posterior=exact]",))
     assert {t.step for ch in rp.plan(c)[0] for t in ch} == {"evaluate"}
 
 

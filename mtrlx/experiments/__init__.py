@@ -1,17 +1,27 @@
-"""Experiments: an experiment's task graph (collect → train → evaluate → figures → report), its
-stamps, the executors that run it and the progress display. ``mtrlx reproduce`` runs it."""
+"""Experiments: experiment files, their task graph (collect → train → evaluate → figures → report, or
+the sweep's table and ablation figures), stamps, the executors that run it and the progress display.
+``mtrlx reproduce`` and ``mtrlx sweep`` run it (see ARCHITECTURE.md for each module's contract)."""
 
 from __future__ import annotations
 
+from .agents import AgentSpec
 from .graph import episodes_csv_path, needs_models, plan, world_digest
 from .progress import RichProgress, write_timings
-from .runner import reproduce, write_provenance
-from .spec import DEFAULT_AGENTS, DEFAULT_WORLDS, MODEL_AGENTS, ReproduceConfig
+from .runner import reproduce, run, sweep, write_provenance
+from .spec import (
+    DEFAULT_AGENTS,
+    DEFAULT_WORLDS,
+    MODEL_AGENTS,
+    Experiment,
+    ReproduceConfig,
+    load_experiment,
+)
 from .steps import STEPS
-from .tasks import STAMP_SUFFIX, STEP_VERSIONS, Task, is_fresh, read_stamp, run_task, stamp_path
+from .tasks import STAMP_SUFFIX, STEP_VERSIONS, Task, is_fresh, read_stamp, stamp_path
 
 __all__ = [
-    "DEFAULT_AGENTS", "DEFAULT_WORLDS", "MODEL_AGENTS", "STAMP_SUFFIX", "STEPS", "STEP_VERSIONS",
-    "ReproduceConfig", "RichProgress", "Task", "episodes_csv_path", "is_fresh", "needs_models", "plan",
-    "read_stamp", "reproduce", "run_task", "stamp_path", "world_digest", "write_provenance", "write_timings",
+    "DEFAULT_AGENTS", "DEFAULT_WORLDS", "MODEL_AGENTS", "STAMP_SUFFIX", "STEPS", "STEP_VERSIONS", "AgentSpec",
+    "Experiment", "ReproduceConfig", "RichProgress", "Task", "episodes_csv_path", "is_fresh", "load_experiment",
+    "needs_models", "plan", "read_stamp", "reproduce", "run", "stamp_path", "sweep", "world_digest",
+    "write_provenance", "write_timings",
 ]

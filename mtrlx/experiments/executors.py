@@ -1,66 +1,191 @@
-"""Where tasks run: in this process, or in joblib (loky) worker processes."""
+"""Where tasks run. One scheduling loop (``run_graph``) for every executor:
+
+- ``InlineExecutor``: this process, one task after another (``--workers 1``);
+- ``ProcessExecutor``: local worker processes (joblib's loky, ``--workers N``; 0 = one per core);
+- ``DaskExecutor``: an existing Dask distributed cluster (``--executor dask --scheduler
+  tcp://HOST:PORT``). Workers read inputs and write outputs through a file system they share with
+  this process (the runs and results folders); only tasks and small timing records travel.
+
+The loop walks the task graph in plan order. A task becomes ready when the tasks making its
+inputs have finished; the parent then checks its stamp: a fresh task is skipped on the spot (a
+finished experiment resumes without starting any worker), any other is submitted. A task's
+output is the same bytes whichever process runs it (its config fixes its seeds; one torch thread),
+so every executor gives the same CSVs. On a failure no new task is submitted, the running ones
+finish (their outputs and stamps are kept) and the first error is raised. On a Dask cluster a
+worker that dies mid-task loses only that task: the scheduler reruns it elsewhere (outputs are
+written atomically, so the dead attempt left nothing), and a task that raises is retried
+``DASK_RETRIES`` times.
+"""
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import os
-import threading
-from collections.abc import Mapping, Sequence
+import uuid
+from collections.abc import Callable, Sequence
 from typing import Any
 
-from .spec import ReproduceConfig
-from .tasks import Progress, StepFn, Task, _run_chain
+from ..errors import MtrlxError
+from .tasks import Progress, RunContext, Task, execute, skip_record, skippable
+
+DASK_RETRIES = 2
 
 
-def n_workers(config: ReproduceConfig, n_chains: int) -> int:
-    """Processes to use: ``config.workers`` (0: the CPU cores), never more than there are chains."""
-    w = config.workers or (os.cpu_count() or 1)
-    return max(1, min(w, n_chains))
+class InlineExecutor:
+    """Runs each task in this process when it is submitted."""
 
+    name = "inline"
 
-def _run_parallel(
-    chains: Sequence[Sequence[Task]], config: ReproduceConfig, table: Mapping[str, StepFn], prog: Progress | None,
-    workers: int, records: list[dict[str, Any]],
-) -> None:
-    """Chains in ``workers`` joblib (loky) processes; every finished step's record is appended to
-    ``records`` as it happens (so an interrupted run still times what it finished)."""
-    import multiprocessing
-    import queue as queue_mod
-
-    from joblib import Parallel, delayed
-
-    threads = config.threads
-
-    # The workers' step events come back through a manager queue: the parent shows them as they
-    # happen and keeps every finished step's record, also of a chain that is interrupted midway.
-    with multiprocessing.Manager() as mgr:
-        queue = mgr.Queue()
-        stop = threading.Event()
-
-        def drain() -> None:
-            while True:
-                try:
-                    ev = queue.get(timeout=0.1)
-                except queue_mod.Empty:
-                    if stop.is_set():
-                        return
-                    continue
-                except (OSError, EOFError):  # the manager went away (e.g. Ctrl-C reached it too)
-                    return
-                if ev.get("status") != "start":
-                    records.append(ev)
-                if prog is not None:
-                    prog(ev)
-
-        th = threading.Thread(target=drain, daemon=True)
-        th.start()
+    def submit(self, task: Task, ctx: RunContext) -> cf.Future[dict[str, Any]]:
+        f: cf.Future[dict[str, Any]] = cf.Future()
         try:
-            # Unordered: results are consumed as chains end (joblib >= 1.4; older: in order).
-            try:
-                par = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")
-            except ValueError:  # pragma: no cover - joblib 1.3
-                par = Parallel(n_jobs=workers, backend="loky", return_as="generator")
-            for _ in par(delayed(_run_chain)(c, config, table, queue.put, threads) for c in chains):
-                pass
-        finally:
-            stop.set()
-            th.join()
+            f.set_result(execute(task, ctx))
+        except Exception as e:  # KeyboardInterrupt and the like propagate at once
+            f.set_exception(e)
+        return f
+
+    def wait(self, futures: Sequence[Any]) -> list[Any]:
+        return [f for f in futures if f.done()]
+
+    def close(self, cancel: bool = False) -> None:
+        pass
+
+
+class ProcessExecutor:
+    """Tasks in ``workers`` local processes (loky: reused between runs, cloudpickle for functions)."""
+
+    name = "local"
+
+    def __init__(self, workers: int) -> None:
+        from joblib.externals.loky import get_reusable_executor
+
+        self.pool = get_reusable_executor(max_workers=workers, timeout=60)
+
+    def submit(self, task: Task, ctx: RunContext) -> cf.Future[dict[str, Any]]:
+        return self.pool.submit(execute, task, ctx)
+
+    def wait(self, futures: Sequence[Any]) -> list[Any]:
+        done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+        return list(done)
+
+    def close(self, cancel: bool = False) -> None:
+        if cancel:  # an interrupt: stop the workers too (their half-written temp files are removed)
+            self.pool.shutdown(wait=False, kill_workers=True)
+
+
+class DaskExecutor:
+    """Tasks on an existing Dask distributed cluster (``pip install -e ".[dask]"``)."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str, retries: int = DASK_RETRIES) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise MtrlxError('--executor dask needs Dask: pip install -e ".[dask]"') from None
+        try:
+            self.client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as e:
+            raise MtrlxError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})") from None
+        self.retries = retries
+        self.run_id = uuid.uuid4().hex[:8]
+
+    def submit(self, task: Task, ctx: RunContext) -> Any:
+        key = f"mtrlx-{task.step}-{self.run_id}-{uuid.uuid4().hex[:8]}"
+        return self.client.submit(execute, task, ctx, key=key, pure=False, retries=self.retries)
+
+    def wait(self, futures: Sequence[Any]) -> list[Any]:
+        from distributed import wait
+
+        done, _ = wait(list(futures), return_when="FIRST_COMPLETED")
+        return list(done)
+
+    def close(self, cancel: bool = False) -> None:
+        self.client.close()
+
+
+Executor = InlineExecutor | ProcessExecutor | DaskExecutor
+
+
+def make_executor(kind: str, workers: int, n_tasks: int, scheduler: str | None = None) -> Executor:
+    """``local`` with ``workers`` processes (0: one per core, never more than tasks; 1: inline), or ``dask``."""
+    if kind == "dask":
+        if not scheduler:
+            raise MtrlxError("--executor dask needs --scheduler tcp://HOST:PORT")
+        return DaskExecutor(scheduler)
+    if kind != "local":
+        raise MtrlxError(f"unknown executor {kind!r} (known: local, dask)")
+    w = max(1, min(workers or (os.cpu_count() or 1), n_tasks))
+    return InlineExecutor() if w <= 1 else ProcessExecutor(w)
+
+
+def run_graph(
+    tasks: Sequence[Task], ctx: RunContext, executor: Executor, progress: Progress | None,
+    records: list[dict[str, Any]], tracked: frozenset[Any] = frozenset(),
+    on_skip: Callable[[Task], None] | None = None,
+) -> None:
+    """Run (or skip) every task of ``tasks`` once its inputs are made; append records as they finish."""
+    producers = {t.output: i for i, t in enumerate(tasks)}
+    deps = [{producers[p] for p in t.inputs if p in producers} for t in tasks]
+    pending = list(range(len(tasks)))
+    finished: set[int] = set()
+    running: dict[Any, int] = {}
+    error: BaseException | None = None
+
+    def emit(rec: dict[str, Any]) -> None:
+        if progress is not None:
+            progress(rec)
+
+    def collect(f: Any) -> BaseException | None:
+        i = running.pop(f)
+        try:
+            rec = f.result()
+        except Exception as e:
+            return e
+        records.append(rec)
+        finished.add(i)
+        emit(rec)
+        return None
+
+    try:
+        while pending or running:
+            progressed = True
+            while error is None and progressed:
+                progressed = False
+                for i in [i for i in pending if deps[i] <= finished]:
+                    pending.remove(i)
+                    t = tasks[i]
+                    if skippable(t, ctx.config, tracked):
+                        rec = skip_record(t, ctx.code)
+                        records.append(rec)
+                        finished.add(i)
+                        if on_skip is not None:
+                            on_skip(t)
+                        emit(rec)
+                        progressed = True
+                    else:
+                        emit({"step": t.step, "world": t.world, "seed": t.seed, "agent": t.agent or "",
+                              "output": str(t.output), "status": "start"})
+                        f = executor.submit(t, ctx)
+                        running[f] = i
+                        if isinstance(executor, InlineExecutor):  # ran already: one task after another
+                            error = collect(f) or error
+                            progressed = True
+                            break
+            if not running:
+                break
+            for f in executor.wait(list(running)):
+                error = collect(f) or error
+    except BaseException:
+        # Keep the records of what finished (an inline task ran when it was submitted).
+        for f in list(running):
+            if f.done() and not f.cancelled() and f.exception() is None:
+                records.append(f.result())
+        executor.close(cancel=True)
+        raise
+    if error is not None:
+        raise error
+
+
+__all__ = ["DASK_RETRIES", "DaskExecutor", "Executor", "InlineExecutor", "ProcessExecutor", "make_executor",
+           "run_graph"]

@@ -1,19 +1,39 @@
-"""The task graph of an experiment: one chain per (world, seed), then figures and the report."""
+"""The task graph of an experiment: one chain per (world, seed), then the final tasks.
+
+``plan(exp, mode)`` returns ``(chains, finals)``. A chain is collect → train-vae → train-rbm (only
+when some agent plans with the models) → one evaluate per agent row, so each (world, seed) model is
+trained once and shared by every row, option cells of a sweep included. The finals of
+``mode="reproduce"`` are the figures and the report; of ``mode="sweep"`` the tidy per-seed table,
+one ablation figure per swept option and ``SWEEP.md``. Every task carries its ``code_deps``
+fingerprint and, where it reads a world, the digest of the world's cells in its config.
+"""
 
 from __future__ import annotations
 
 import hashlib
 import json
 from collections.abc import Mapping
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from ..collect import CollectConfig
-from .spec import MODEL_AGENTS, ReproduceConfig
-from .tasks import STEP_VERSIONS, Task
+from . import fingerprint as fp
+from .agents import AgentSpec, agent_class
+from .spec import MODEL_AGENTS, Experiment
+from .tasks import STEP_VERSIONS, StepFn, Task
 
-# ----------------------------------------------------------------------------- planning
+#: Modules each kind of step runs (besides the step function's own file); see fingerprint.py.
+STEP_MODULES: dict[str, tuple[str, ...]] = {
+    "collect": ("mtrlx.collect",),
+    "train-vae": ("mtrlx.models.train", "mtrlx.models.vae"),
+    "train-rbm": ("mtrlx.models.train", "mtrlx.models.rbm"),
+    "evaluate": ("mtrlx.evaluate",),
+    "figures": ("mtrlx.figures", "mtrlx.render"),
+    "report": ("mtrlx.report",),
+    "sweep-table": ("mtrlx.experiments.ablation",),
+    "ablation": ("mtrlx.experiments.ablation",),
+    "sweep-report": ("mtrlx.experiments.ablation",),
+}
 
 
 def world_digest(world: Any) -> str:
@@ -39,9 +59,7 @@ def needs_models(agent: str, options: Mapping[str, Any] | None = None) -> bool:
     if opts.get("posterior") == "exact":
         return False
     try:
-        from ..registry import agents
-
-        flag = getattr(agents.get(agent), "needs_models", None)
+        flag = getattr(agent_class(agent), "needs_models", None)
     except Exception:  # an agent that cannot be imported fails later, at its evaluate step, with its own error
         flag = None
     if callable(flag):
@@ -51,27 +69,13 @@ def needs_models(agent: str, options: Mapping[str, Any] | None = None) -> bool:
     return agent in MODEL_AGENTS
 
 
-def _model_configs(config: ReproduceConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+def _model_configs(exp: Experiment) -> tuple[dict[str, Any], dict[str, Any]]:
     """The VAE and RBM configs as plain dicts (the trainers' defaults with the overrides applied)."""
-    vae: dict[str, Any] = dict(config.vae)
-    if config.vae_epochs is not None:
-        vae["epochs"] = config.vae_epochs
-    rbm: dict[str, Any] = dict(config.rbm)
-    try:
-        from ..models.vae import VAEConfig
+    from ..models.rbm import RBMConfig
+    from ..models.vae import VAEConfig
 
-        vae = VAEConfig.from_dict({**VAEConfig().to_dict(), **vae}).to_dict()
-    except ImportError:  # models not built yet: hash the overrides alone
-        pass
-    try:
-        from ..models.rbm import RBMConfig
-
-        if hasattr(RBMConfig, "from_dict"):
-            rbm = RBMConfig.from_dict({**RBMConfig().to_dict(), **rbm}).to_dict()
-        else:
-            rbm = asdict(RBMConfig(**rbm))
-    except ImportError:
-        pass
+    vae = VAEConfig.from_dict({**VAEConfig().to_dict(), **exp.vae}).to_dict()
+    rbm = RBMConfig.from_dict({**RBMConfig().to_dict(), **exp.rbm}).to_dict()
     return vae, rbm
 
 
@@ -82,90 +86,142 @@ PATH_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info")
 GIF_AGENTS = ("mtrl-alpha", "mtrl-info")
 
 
-def _figure_tasks(
-    config: ReproduceConfig, wname: str, w: str, digest: str, models: Mapping[str, bool], runs: Path, results: Path,
-) -> list[Task]:
-    """The figure steps of one world; model figures use the models of the first seed."""
-    figs = results / "figures"
-    k = config.seed
-    mods = (runs / w / f"rbm_seed{k}.pt", runs / w / f"vae_seed{k}.pt")
-    base = {"v": STEP_VERSIONS["figures"], "world": w, "world_digest": digest}
-    out = [Task("figures", w, None, None, figs / f"{w}_variants.png", {**base, "kind": "variants"}, source=wname)]
-    if any(models.values()):
-        out.append(Task("figures", w, k, None, figs / f"bonus_{w}.png",
-                        {**base, "kind": "bonus", "seed": k, "alpha": _alpha(config)}, mods, wname))
-    path_world = PATH_WORLD if PATH_WORLD in config.worlds else config.worlds[-1]
-    if wname == path_world:
-        for kind, agents in (("path", PATH_AGENTS), ("gif", GIF_AGENTS)):
-            for a in agents:
-                if a not in config.agents:
-                    continue
-                name = f"path_{w}_{a}.png" if kind == "path" else f"episode_{w}_{a}.gif"
-                out.append(Task("figures", w, k, a, figs / name, {
-                    **base, "kind": kind, "agent": a, "seed": k, "episode": 0,
-                    "options": dict(config.agent_options.get(a, {}))}, mods if models.get(a) else (), wname))
-    return out
-
-
-def _alpha(config: ReproduceConfig) -> float | None:
-    a = config.agent_options.get("mtrl-alpha", {}).get("alpha")
-    return None if a is None else float(a)
-
-
 def episodes_csv_path(results: Path, world: str, agent: str, seed: int) -> Path:
+    """``<results>/episodes/<world>__<agent label>__seed<k>.csv``."""
     return Path(results) / "episodes" / f"{world}__{agent}__seed{seed}.csv"
 
 
-def plan(config: ReproduceConfig) -> tuple[list[list[Task]], list[Task]]:
-    """The per-(world, seed) chains and the final tasks (figures, report) of ``config``."""
-    from ..registry import get_world
+class _Planner:
+    def __init__(self, exp: Experiment, steps: Mapping[str, StepFn]) -> None:
+        self.exp = exp
+        self.steps = steps
+        self.base = str(Path.cwd())
+        self.runs = Path(exp.runs).absolute()
+        self.results = Path(exp.results).absolute()
+        self._deps: dict[Any, str] = {}
 
-    config.validate()
-    runs, results = Path(config.runs), Path(config.results)
-    vae_cfg, rbm_cfg = _model_configs(config)
-    if config.batch_size is None:
+    def deps(self, step: str, agent: str | None = None) -> str:
+        key = (step, agent)
+        if key not in self._deps:
+            extra = [agent_class(agent)] if agent else []
+            self._deps[key] = fp.step_deps(self.steps.get(step), STEP_MODULES.get(step, ()), extra)
+        return self._deps[key]
+
+    def task(self, step: str, world: str, seed: int | None, agent: AgentSpec | None, output: Path,
+             config: dict[str, Any], inputs: tuple[Path, ...] = (), source: str = "") -> Task:
+        return Task(step, world, seed, agent.label if agent else None, output,
+                    {"v": STEP_VERSIONS.get(step, 1), **config}, inputs, source,
+                    code_deps=self.deps(step, agent.name if agent else None), base=self.base)
+
+
+def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] | None = None,
+         ) -> tuple[list[list[Task]], list[Task]]:
+    """The per-(world, seed) chains and the final tasks of ``exp``."""
+    from ..registry import get_world
+    from .steps import STEPS
+
+    if mode not in ("reproduce", "sweep"):
+        raise ValueError(f"mode must be 'reproduce' or 'sweep', got {mode!r}")
+    exp.validate()
+    fp.clear_caches()  # sources may have changed since the last plan in this process
+    P = _Planner(exp, {**STEPS, **(steps or {})})
+    vae_cfg, rbm_cfg = _model_configs(exp)
+    if exp.batch_size is None:
         from ..evaluate import DEFAULT_BATCH_SIZE
 
         batch_size = DEFAULT_BATCH_SIZE
     else:
-        batch_size = config.batch_size
-    models = {a: needs_models(a, config.agent_options.get(a)) for a in config.agents}
+        batch_size = exp.batch_size
+    specs = exp.specs
+    models = {s: needs_models(s.name, s.opts) for s in specs}
     train = any(models.values())
     chains: list[list[Task]] = []
     finals: list[Task] = []
     eval_outputs: list[Path] = []
-    for wname in config.worlds:
+    for wname in exp.worlds:
         world = get_world(wname)
         w, digest = world.name, world_digest(world)
-        n_collect = config.collect_episodes or CollectConfig.episodes
-        for k in config.seed_list():
+        n_collect = exp.collect_episodes or CollectConfig.episodes
+        for k in exp.seed_list():
             chain: list[Task] = []
-            ds = runs / w / f"dataset_seed{k}.npz"
-            vae = runs / w / f"vae_seed{k}.pt"
-            rbm = runs / w / f"rbm_seed{k}.pt"
+            ds = P.runs / w / f"dataset_seed{k}.npz"
+            vae = P.runs / w / f"vae_seed{k}.pt"
+            rbm = P.runs / w / f"rbm_seed{k}.pt"
             if train:
-                chain.append(Task("collect", w, k, None, ds, {
-                    "v": STEP_VERSIONS["collect"], "world": w, "world_digest": digest, "episodes": n_collect,
+                chain.append(P.task("collect", w, k, None, ds, {
+                    "world": w, "world_digest": digest, "episodes": n_collect,
                     "persistence": CollectConfig.persistence, "seed": k}, source=wname))
-                chain.append(Task("train-vae", w, k, None, vae, {
-                    "v": STEP_VERSIONS["train-vae"], "world": w, "seed": k, "vae": vae_cfg}, (ds,), wname))
-                chain.append(Task("train-rbm", w, k, None, rbm, {
-                    "v": STEP_VERSIONS["train-rbm"], "world": w, "seed": k, "rbm": rbm_cfg}, (vae, ds), wname))
-            for a in config.agents:
-                out = episodes_csv_path(results, w, a, k)
+                chain.append(P.task("train-vae", w, k, None, vae, {
+                    "world": w, "seed": k, "vae": vae_cfg}, (ds,), wname))
+                chain.append(P.task("train-rbm", w, k, None, rbm, {
+                    "world": w, "seed": k, "rbm": rbm_cfg}, (vae, ds), wname))
+            for s in specs:
+                out = episodes_csv_path(P.results, w, s.label, k)
                 eval_outputs.append(out)
-                chain.append(Task("evaluate", w, k, a, out, {
-                    "v": STEP_VERSIONS["evaluate"], "world": w, "world_digest": digest, "agent": a, "seed": k,
-                    "episodes": config.episodes, "batch_size": batch_size,
-                    "options": dict(config.agent_options.get(a, {}))},
-                    (rbm, vae) if models[a] else (), wname))
+                chain.append(P.task("evaluate", w, k, s, out, {
+                    "world": w, "world_digest": digest, "agent": s.name, "seed": k,
+                    "episodes": exp.episodes, "batch_size": batch_size, "options": s.opts},
+                    (rbm, vae) if models[s] else (), wname))
             chains.append(chain)
-        if config.figures:
-            finals.extend(_figure_tasks(config, wname, w, digest, models, runs, results))
+        if exp.figures and mode == "reproduce":
+            finals.extend(_figure_tasks(P, wname, w, digest, models))
+    if mode == "sweep":
+        finals.extend(_sweep_tasks(P, eval_outputs))
+        return chains, finals
     fig_outputs = tuple(t.output for t in finals)
-    finals.append(Task("report", "all", None, None, results / "REPORT.md", {
-        "v": STEP_VERSIONS["report"], "files": [str(p) for p in eval_outputs]},
-        tuple(eval_outputs) + fig_outputs + (results / "provenance.json",)))
+    finals.append(P.task("report", "all", None, None, P.results / "REPORT.md", {
+        "files": [p.relative_to(P.results).as_posix() for p in eval_outputs]},
+        tuple(eval_outputs) + fig_outputs + (P.results / "provenance.json",)))
     return chains, finals
 
 
+def _figure_tasks(P: _Planner, wname: str, w: str, digest: str, models: Mapping[AgentSpec, bool]) -> list[Task]:
+    """The figure steps of one world; model figures use the models of the first seed."""
+    exp = P.exp
+    figs = P.results / "figures"
+    k = exp.seed
+    mods = (P.runs / w / f"rbm_seed{k}.pt", P.runs / w / f"vae_seed{k}.pt")
+    base = {"world": w, "world_digest": digest}
+    out = [P.task("figures", w, None, None, figs / f"{w}_variants.png", {**base, "kind": "variants"}, source=wname)]
+    plain = {s.name: s for s in exp.specs if not s.options}  # figures show each agent as it is by default
+    if any(models.values()):
+        alpha = plain["mtrl-alpha"].opts.get("alpha") if "mtrl-alpha" in plain else None
+        out.append(P.task("figures", w, k, None, figs / f"bonus_{w}.png",
+                          {**base, "kind": "bonus", "seed": k, "alpha": alpha}, mods, wname))
+    path_world = PATH_WORLD if PATH_WORLD in exp.worlds else exp.worlds[-1]
+    if wname == path_world:
+        for kind, agents in (("path", PATH_AGENTS), ("gif", GIF_AGENTS)):
+            for a in agents:
+                s = plain.get(a)
+                if s is None:
+                    continue
+                name = f"path_{w}_{a}.png" if kind == "path" else f"episode_{w}_{a}.gif"
+                out.append(P.task("figures", w, k, s, figs / name, {
+                    **base, "kind": kind, "agent": a, "seed": k, "episode": 0, "options": s.opts},
+                    mods if models.get(s) else (), wname))
+    return out
+
+
+def _sweep_tasks(P: _Planner, eval_outputs: list[Path]) -> list[Task]:
+    """The tidy table, one ablation figure per swept option, and SWEEP.md."""
+    exp = P.exp
+    rel = [p.relative_to(P.results).as_posix() for p in eval_outputs]
+    table = P.results / "sweep.csv"
+    out = [P.task("sweep-table", "all", None, None, table, {"files": rel}, tuple(eval_outputs))]
+    swept = sorted({k for s in exp.specs for k in s.swept})
+    rows = {s.label: {"agent": s.name, "options": s.opts, "swept": list(s.swept)} for s in exp.specs}
+    figs = []
+    for opt in swept:
+        if not exp.figures:
+            break
+        f = P.results / "figures" / f"ablation_{opt}.png"
+        figs.append(f)
+        out.append(P.task("ablation", "all", None, None, f, {"option": opt, "rows": rows}, (table,)))
+    out.append(P.task("sweep-report", "all", None, None, P.results / "SWEEP.md",
+                      {"swept": swept, "rows": rows, "name": exp.name, "figures": [f.name for f in figs]},
+                      (table, *figs)))
+    return out
+
+
+__all__ = ["GIF_AGENTS", "PATH_AGENTS", "PATH_WORLD", "STEP_MODULES", "episodes_csv_path", "needs_models", "plan",
+           "world_digest"]

@@ -19,12 +19,12 @@ class RichProgress:
     """Prints one line per finished step (name, world, seed, agent, done/skipped, seconds, memory)
     under a bar counting all steps. Used as a context manager; ``__call__`` takes step events."""
 
-    def __init__(self, total: int, console: Any = None) -> None:
+    def __init__(self, total: int, console: Any = None, title: str = "reproduce") -> None:
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
         self.console = console or Console(stderr=True)
-        self.bar = Progress(TextColumn("[bold]reproduce"), BarColumn(), MofNCompleteColumn(),
+        self.bar = Progress(TextColumn(f"[bold]{title}"), BarColumn(), MofNCompleteColumn(),
                             TextColumn("{task.fields[now]}"), TimeElapsedColumn(), console=self.console)
         self.task = self.bar.add_task("reproduce", total=total, now="")
         self._lock = threading.Lock()
@@ -38,8 +38,11 @@ class RichProgress:
 
     def __call__(self, ev: dict[str, Any]) -> None:
         with self._lock:
+            if ev.get("status") == "note":
+                self.bar.console.print(str(ev.get("message", "")), highlight=False, soft_wrap=True)
+                return
             seed = "" if ev.get("seed") is None else f"seed {ev['seed']}"
-            who = Path(ev["output"]).name if ev["step"] == "figures" else ev.get("agent") or ""
+            who = Path(ev["output"]).name if ev["step"] in ("figures", "ablation") else ev.get("agent") or ""
             what = f"{ev['step']:<9} {ev['world']:<6} {seed:<7} {who:<10}"
             if ev["status"] == "start":
                 self.bar.update(self.task, now=what.strip())
@@ -77,9 +80,10 @@ def write_timings(path: Path, records: Sequence[dict[str, Any]]) -> None:
 
 
 @contextlib.contextmanager
-def _progress_context(progress: Progress | str | None, total: int) -> Iterator[Progress | None]:
+def progress_context(progress: Progress | str | None, total: int, title: str = "reproduce",
+                     ) -> Iterator[Progress | None]:
     if progress == "rich":
-        with RichProgress(total) as p:
+        with RichProgress(total, title=title) as p:
             yield p
     elif progress is None or callable(progress):
         yield progress  # type: ignore[misc]

@@ -1,33 +1,45 @@
-"""The entry point: plan, run (or resume) the task graph, write provenance and timings."""
+"""The entry points: plan, run (or resume) the task graph on an executor, write provenance and timings.
+
+``reproduce(exp)`` and ``sweep(exp)`` are the same machinery (``run(exp, mode)``): the same chains
+of collect → train → evaluate, the same stamps, the same executors; they differ in the final tasks
+(``graph.plan``). Provenance (software versions, git commit) is read once, before anything is
+written, so the outputs a run rewrites cannot make the tree it runs from look modified.
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import resource
+import subprocess
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from ..io_utils import atomic_write_json, atomic_write_text, file_sha256, provenance
-from .executors import _run_parallel, n_workers
+from .executors import make_executor, run_graph
+from .fingerprint import tree_fingerprint
 from .graph import plan
-from .progress import _progress_context, write_timings
-from .spec import ReproduceConfig
+from .progress import progress_context, write_timings
+from .spec import Experiment
 from .steps import STEPS
-from .tasks import Progress, StepFn, Task, _skippable, _threads, read_stamp, run_task, stamp_path
+from .tasks import Progress, RunContext, StepFn, Task, read_stamp, stamp_path
 
 
-def write_provenance(config: ReproduceConfig, chains: Sequence[Sequence[Task]]) -> Path:
-    """``results/provenance.json``: the config, seeds, world digests, software, and the commits that
-    produced the outputs (steps skipped in this run were made earlier, maybe by other code)."""
+def write_provenance(config: Experiment, chains: Sequence[Sequence[Task]], software: Mapping[str, Any] | None = None,
+                     ) -> Path:
+    """``results/provenance.json``: the config, seeds, world digests, software, and the commits and
+    code fingerprints that produced the outputs (steps skipped in this run were made earlier)."""
     made_by: dict[str, set[str]] = {}
+    codes: set[str] = set()
     for chain in chains:
         for t in chain:
             st = read_stamp(t.output) or {}
             commit = str((st.get("provenance") or {}).get("git_commit", "unknown"))
             made_by.setdefault(t.step, set()).add(commit)
+            codes.add(str(st.get("code", "unknown")))
     worlds = {}
     for chain in chains:
         for t in chain:
@@ -35,8 +47,9 @@ def write_provenance(config: ReproduceConfig, chains: Sequence[Sequence[Task]]) 
                 worlds[t.world] = t.config["world_digest"]
     prov = {
         "config": config.to_dict(), "seeds": config.seed_list(), "world_digests": worlds,
-        "software": provenance(), "outputs_made_by_commit": {k: sorted(v) for k, v in sorted(made_by.items())},
-        "step_configs": _step_configs(chains),
+        "software": dict(software) if software is not None else provenance(),
+        "outputs_made_by_commit": {k: sorted(v) for k, v in sorted(made_by.items())},
+        "outputs_code": sorted(codes), "step_configs": _step_configs(chains),
     }
     path = Path(config.results) / "provenance.json"
     # Rewritten only when its content changes, so an unchanged rerun leaves the report's input as it was.
@@ -68,45 +81,81 @@ def _stamp_static(path: Path) -> None:
                                              "config_hash": "", "inputs": {}})
 
 
-def reproduce(
-    config: ReproduceConfig, progress: Progress | str | None = "rich", *, steps: Mapping[str, StepFn] | None = None,
-) -> list[dict[str, Any]]:
-    """Run (or resume) the whole experiment of ``config``; return the timing records of this run.
-
-    ``progress`` is ``"rich"`` (a bar and one line per step on stderr), ``None`` (silent) or a
-    callable receiving step events (dicts with ``step, world, seed, agent, status`` and, once
-    finished, ``seconds``, ``peak_rss_mb``). ``steps`` overrides entries of ``STEPS``.
-    Writes ``results/timings.csv`` (also when interrupted: the finished steps are in it) and
-    ``results/provenance.json``.
-    """
-    table: dict[str, StepFn] = {**STEPS, **(steps or {})}
-    chains, finals = plan(config)
-    results = Path(config.results)
-    results.mkdir(parents=True, exist_ok=True)
-    records: list[dict[str, Any]] = []
-    total = sum(len(c) for c in chains) + len(finals)
-    t0 = time.perf_counter()
+def tracked_files(paths: Sequence[Path]) -> frozenset[Path]:
+    """Which of ``paths`` git tracks (committed outputs); empty outside a git work tree."""
+    if not paths:
+        return frozenset()
+    top = Path(paths[0]).parent
+    while not top.exists():
+        top = top.parent
     try:
-        with _progress_context(progress, total) as prog:
-            # Chains with nothing to do are skipped here, so a finished run resumes without subprocesses.
-            todo = [c for c in chains if not all(_skippable(t, config) for t in c)]
-            with _threads(config.threads):
-                for chain in chains:
-                    if chain not in todo:
-                        records.extend(run_task(t, config, table, prog) for t in chain)
-            workers = n_workers(config, len(todo))
-            if workers <= 1:
-                with _threads(config.threads):
-                    for chain in todo:
-                        for t in chain:
-                            records.append(run_task(t, config, table, prog))
-            else:
-                _run_parallel(todo, config, table, prog, workers, records)
-            write_provenance(config, chains)
-            with _threads(config.threads):
-                for t in finals:
-                    records.append(run_task(t, config, table, prog))
+        root = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=top, capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        out = subprocess.run(["git", "ls-files", "-z", "--", *(str(p) for p in paths)], cwd=root,
+                             capture_output=True, text=True, timeout=30, check=True).stdout
+    except (OSError, subprocess.SubprocessError):
+        return frozenset()
+    return frozenset((Path(root) / f).absolute() for f in out.split("\0") if f)
+
+
+def _reuse_note(reused: Sequence[Task], tracked: frozenset[Path]) -> str | None:
+    """One line naming the committed outputs a run reuses (a fresh clone's reproduce relies on them)."""
+    mine = [t for t in reused if t.output in tracked]
+    if not mine:
+        return None
+    by_step: dict[str, int] = {}
+    for t in mine:
+        by_step[t.step] = by_step.get(t.step, 0) + 1
+    commits = sorted({str(((read_stamp(t.output) or {}).get("provenance") or {}).get("git_commit", "?"))[:12]
+                      for t in mine})
+    parts = ", ".join(f"{n} {step}" for step, n in sorted(by_step.items()))
+    folder = os.path.commonpath([str(t.output.parent) for t in mine])
+    return (f"reusing {len(mine)} committed outputs under {os.path.relpath(folder)} ({parts}; made by commit "
+            f"{', '.join(commits)}); --fresh recomputes them")
+
+
+def run(
+    exp: Experiment, mode: str = "reproduce", progress: Progress | str | None = "rich", *,
+    steps: Mapping[str, StepFn] | None = None,
+) -> list[dict[str, Any]]:
+    """Run (or resume) ``exp``; return the timing records of this run.
+
+    ``mode`` ``reproduce`` ends with figures and the report, ``sweep`` with the sweep table,
+    ablation figures and ``SWEEP.md``. ``progress`` is ``"rich"`` (a bar and one line per step on
+    stderr), ``None`` (silent) or a callable receiving step events (dicts with ``step, world, seed,
+    agent, status`` and, once finished, ``seconds``, ``peak_rss_mb``; ``status`` ``note`` carries a
+    ``message``). ``steps`` overrides entries of ``STEPS``. Writes ``timings.csv`` (also when
+    interrupted: the finished steps are in it) and ``provenance.json`` into the results folder.
+    """
+    software = provenance()  # before any output is (re)written: see the module docstring
+    table: dict[str, StepFn] = {**STEPS, **(steps or {})}
+    chains, finals = plan(exp, mode, table)
+    results = Path(exp.results)
+    results.mkdir(parents=True, exist_ok=True)
+    # Workers may run elsewhere: every path they see is absolute (the tasks' already are).
+    ctx = RunContext(replace(exp, runs=Path(exp.runs).absolute(), results=results.absolute()), table,
+                     exp.threads, software, tree_fingerprint())
+    graph = [t for c in chains for t in c]
+    last = [t for t in finals if t.step in ("report", "sweep-report")]
+    first = [t for t in finals if t not in last]
+    tracked = tracked_files([t.output for t in graph + finals])
+    records: list[dict[str, Any]] = []
+    reused: list[Task] = []
+    total = len(graph) + len(finals)
+    t0 = time.perf_counter()
+    executor = None
+    try:
+        with progress_context(progress, total, mode) as prog:
+            executor = make_executor(exp.executor, exp.workers, total, exp.scheduler)
+            run_graph(graph + first, ctx, executor, prog, records, tracked, reused.append)
+            write_provenance(exp, chains, software)
+            run_graph(last, ctx, executor, prog, records, tracked, reused.append)
+            note = _reuse_note(reused, tracked)
+            if note and prog is not None:
+                prog({"status": "note", "message": note})
     finally:
+        if executor is not None:
+            executor.close()
         wall = time.perf_counter() - t0
         peak = max([r["peak_rss_mb"] for r in records if r.get("peak_rss_mb") == r.get("peak_rss_mb")]
                    + [resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024])
@@ -119,4 +168,13 @@ def reproduce(
     return records
 
 
+def reproduce(exp: Experiment, progress: Progress | str | None = "rich", *,
+              steps: Mapping[str, StepFn] | None = None) -> list[dict[str, Any]]:
+    """``run(exp, "reproduce", ...)``: the experiment with its figures and report."""
+    return run(exp, "reproduce", progress, steps=steps)
 
+
+def sweep(exp: Experiment, progress: Progress | str | None = "rich", *,
+          steps: Mapping[str, StepFn] | None = None) -> list[dict[str, Any]]:
+    """``run(exp, "sweep", ...)``: every cell of the grid, the tidy table and the ablation figures."""
+    return run(exp, "sweep", progress, steps=steps)

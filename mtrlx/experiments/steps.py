@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import MtrlxError
-from .spec import ReproduceConfig
+from .spec import Experiment
 from .tasks import StepFn, Task
 
 # ----------------------------------------------------------------------------- the real steps
@@ -22,7 +22,7 @@ def _world(task: Task) -> Any:
     return get_world(task.source or task.world)
 
 
-def step_collect(task: Task, config: ReproduceConfig) -> dict[str, Any]:
+def step_collect(task: Task, config: Experiment) -> dict[str, Any]:
     from ..collect import collect, save_dataset
 
     ds = collect(_world(task), int(task.config["episodes"]), int(task.seed or 0))
@@ -30,7 +30,7 @@ def step_collect(task: Task, config: ReproduceConfig) -> dict[str, Any]:
     return {"episodes": len(ds), "mean_length": float(ds.lengths.mean())}
 
 
-def step_train_vae(task: Task, config: ReproduceConfig) -> dict[str, Any]:
+def step_train_vae(task: Task, config: Experiment) -> dict[str, Any]:
     from ..models.train import train_vae_for
     from ..models.vae import VAEConfig
 
@@ -40,7 +40,7 @@ def step_train_vae(task: Task, config: ReproduceConfig) -> dict[str, Any]:
     return {"train_seconds": hist.get("seconds"), "final_loss": (hist.get("loss") or [None])[-1]}
 
 
-def step_train_rbm(task: Task, config: ReproduceConfig) -> dict[str, Any]:
+def step_train_rbm(task: Task, config: Experiment) -> dict[str, Any]:
     from ..models.rbm import RBMConfig
     from ..models.train import train_rbm_for
 
@@ -56,18 +56,18 @@ def _same_path(out: Path, task: Task) -> None:
         raise MtrlxError(f"{out}: trainer wrote a different file than planned ({task.output})")
 
 
-def step_evaluate(task: Task, config: ReproduceConfig) -> dict[str, Any]:
+def step_evaluate(task: Task, config: Experiment) -> dict[str, Any]:
     from ..evaluate import evaluate, write_csv
 
     c = task.config
-    df = evaluate(_world(task), str(task.agent), episodes=int(c["episodes"]), seed=int(task.seed or 0),
+    df = evaluate(_world(task), str(c["agent"]), episodes=int(c["episodes"]), seed=int(task.seed or 0),
                   runs=Path(config.runs), batch_size=int(c["batch_size"]), options=dict(c["options"]))
     write_csv(df, task.output)
     o = df["outcome"]
     return {"success_rate": float((o == "success").mean()), "mean_steps": float(df["steps"].mean())}
 
 
-def step_figures(task: Task, config: ReproduceConfig) -> dict[str, Any]:
+def step_figures(task: Task, config: Experiment) -> dict[str, Any]:
     c = task.config
     w = _world(task)
     kind = c.get("kind", "variants")
@@ -96,18 +96,41 @@ def step_figures(task: Task, config: ReproduceConfig) -> dict[str, Any]:
     return dict(trace.summary())
 
 
-def step_report(task: Task, config: ReproduceConfig) -> dict[str, Any]:
+def step_report(task: Task, config: Experiment) -> dict[str, Any]:
     from ..report import report
 
-    files = [Path(p) for p in task.config["files"]]
+    files = [Path(config.results) / p for p in task.config["files"]]
     r = report(Path(config.results) / "episodes", Path(config.results), files=files,
                provenance_path=Path(config.results) / "provenance.json")
     return {"rows": len(r.summary)}
+
+
+def step_sweep_table(task: Task, config: Experiment) -> dict[str, Any]:
+    from .ablation import write_sweep_table
+
+    df = write_sweep_table([Path(config.results) / p for p in task.config["files"]], task.output)
+    return {"rows": len(df)}
+
+
+def step_ablation(task: Task, config: Experiment) -> dict[str, Any]:
+    from .ablation import ablation_figure
+
+    return ablation_figure(task.inputs[0], str(task.config["option"]), dict(task.config["rows"]), task.output)
+
+
+def step_sweep_report(task: Task, config: Experiment) -> dict[str, Any]:
+    from .ablation import write_sweep_report
+
+    c = task.config
+    write_sweep_report(task.inputs[0], task.output, name=str(c["name"]), swept=list(c["swept"]),
+                       rows=dict(c["rows"]), figures=list(c["figures"]))
+    return {}
 
 
 #: Step name -> function; ``reproduce(steps=...)`` replaces entries (tests inject fast fakes).
 STEPS: dict[str, StepFn] = {
     "collect": step_collect, "train-vae": step_train_vae, "train-rbm": step_train_rbm,
     "evaluate": step_evaluate, "figures": step_figures, "report": step_report,
+    "sweep-table": step_sweep_table, "ablation": step_ablation, "sweep-report": step_sweep_report,
 }
 
