@@ -51,7 +51,6 @@ MODEL_AGENTS: frozenset[str] = frozenset({"mtrl0", "mtrl-alpha", "mtrl-info"})
 EXECUTORS = ("local", "dask")
 #: Committed experiment files live here (``mtrlx reproduce`` runs ``reproduce.toml``).
 EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent.parent / "experiments"
-MAX_FILE_BYTES = 1 << 20
 _TOP_KEYS = {
     "name", "description", "extends", "worlds", "seeds", "seed", "episodes", "epsilon", "agents", "batch_size",
     "runs", "results", "figures", "threads", "workers", "quick", "executor", "scheduler", "collect", "vae", "rbm",
@@ -217,26 +216,14 @@ def find_experiment(name: str | os.PathLike[str]) -> Path:
 
 
 def read_toml(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """The file's table with its ``extends`` chain merged in (tables merge, other values replace)."""
-    try:
-        import tomllib
-    except ImportError:  # pragma: no cover - Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
+    """The file's table with its ``extends`` chain merged in (tables merge, other values replace).
+    Read with ``io_utils.read_toml_bounded`` (size-checked before reading; one-line errors)."""
+    from ..io_utils import read_toml_bounded
 
     path = Path(path)
     if path.resolve() in _seen:
         raise MtrlxError(f"{path}: extends itself (through {', '.join(str(s) for s in _seen)})")
-    try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise MtrlxError(f"{path}: {size} bytes, more than an experiment file may hold ({MAX_FILE_BYTES})")
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise MtrlxError(f"{path}: cannot read ({e.strerror or e})") from None
-    except UnicodeDecodeError:
-        raise MtrlxError(f"{path}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as e:
-        raise MtrlxError(f"{path}: {e}") from None
+    data = read_toml_bounded(path)
     base = data.pop("extends", None)
     if base is None:
         return data
