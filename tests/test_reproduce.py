@@ -343,6 +343,94 @@ def test_cli_reproduce_with_fake_steps(tmp_path: Path, runner: Any, monkeypatch:
     assert res.exit_code == 2 and "nope" in res.output
 
 
+def test_edited_agent_source_redoes_its_evaluations_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import shutil
+
+    # The stamps hash the package's sources: point the fingerprints at a copy we may edit.
+    pkg = tmp_path / "src" / "mtrlx"
+    shutil.copytree(fp.PACKAGE_DIR, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(fp, "PACKAGE_DIR", pkg)
+    c = cfg(tmp_path, agents=("random", "strl", "mtrl0", "mtrl-alpha", "bayes"))
+    reproduce(c, progress=None, steps=FAKES)
+    CALLS.clear()
+    reproduce(c, progress=None, steps=FAKES)
+    assert not CALLS
+    with (pkg / "agents" / "strl.py").open("a") as f:
+        f.write("\n# an edit\n")
+    reproduce(c, progress=None, steps=FAKES)
+    assert set(CALLS) == {f"evaluate {w} seed {k} strl" for w in ("bw-e", "bw-h") for k in (0, 1)}
+    CALLS.clear()
+    with (pkg / "agents" / "mtrl.py").open("a") as f:  # mtrl-alpha subclasses mtrl0: both, nothing else
+        f.write("\n# an edit\n")
+    reproduce(c, progress=None, steps=FAKES)
+    # (and the model figures: render draws the bonus with mtrl's code; the variant figures stay)
+    assert {k for k in CALLS if not k.startswith("figures")} == {
+        f"evaluate {w} seed {k} {a}" for w in ("bw-e", "bw-h") for k in (0, 1) for a in ("mtrl0", "mtrl-alpha")}
+    assert not any(k.endswith("_variants.png") for k in CALLS)
+    CALLS.clear()
+    with (pkg / "models" / "rbm.py").open("a") as f:  # the RBM's trainer and what samples from it
+        f.write("\n# an edit\n")
+    reproduce(c, progress=None, steps=FAKES)
+    assert {k.rsplit(" seed", 1)[0] for k in CALLS if not k.startswith("figures")} == {
+        f"{s} {w}" for w in ("bw-e", "bw-h") for s in ("train-vae", "train-rbm", "evaluate")}
+    assert not any(k.endswith((" strl", " random", " bayes")) for k in CALLS)
+    st = json.loads(rp.stamp_path(rp.episodes_csv_path(c.results, "bw-e", "strl", 0)).read_text())
+    assert st["code"] == fp.tree_fingerprint() and st["code_deps"].startswith("mtrlx-")
+    assert st["world_digest"] and st["worker"]["pid"] > 0
+
+
+def test_edited_world_cell_redoes_that_world_only(tmp_path: Path) -> None:
+    import shutil
+
+    wdir = tmp_path / "mine"
+    shutil.copytree(Path(__file__).resolve().parent.parent / "worlds" / "bw-e", wdir)
+    c = cfg(tmp_path, worlds=(str(wdir), "bw-h"), seeds=1, agents=("random", "mtrl0"), figures=False)
+    reproduce(c, progress=None, steps=FAKES)
+    CALLS.clear()
+    f = sorted(wdir.glob("*.txt"))[0]
+    lines = f.read_text().splitlines()
+    lines[10] = "#" + lines[10][1:]  # one cell becomes a wall
+    f.write_text("\n".join(lines) + "\n")
+    reproduce(c, progress=None, steps=FAKES)
+    # The dataset changes, so training and both evaluations follow; bw-h is untouched.
+    assert set(CALLS) == {"collect mine seed 0", "train-vae mine seed 0", "train-rbm mine seed 0",
+                          "evaluate mine seed 0 random", "evaluate mine seed 0 mtrl0"}
+
+
+def test_committed_outputs_are_named_and_fresh_ignores_them(tmp_path: Path) -> None:
+    import subprocess
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    c = cfg(tmp_path, worlds=("bw-e",), seeds=1, agents=("random", "bayes"), figures=False)
+    reproduce(c, progress=None, steps=FAKES)
+    git("add", "results")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "results")
+    events: list[dict[str, Any]] = []
+    CALLS.clear()
+    reproduce(c, progress=events.append, steps=FAKES)
+    notes = [e["message"] for e in events if e["status"] == "note"]
+    assert len(notes) == 1 and "reusing" in notes[0] and "2 evaluate" in notes[0] and "--fresh" in notes[0]
+    assert not CALLS
+    reproduce(cfg(tmp_path, worlds=("bw-e",), seeds=1, agents=("random", "bayes"), figures=False, fresh=True),
+              progress=None, steps=FAKES)
+    assert set(CALLS) == {"evaluate bw-e seed 0 random", "evaluate bw-e seed 0 bayes"}
+
+
+def test_provenance_is_read_before_outputs_are_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[int] = []
+
+    def counting() -> dict[str, str]:
+        calls.append(len(list((tmp_path / "results").rglob("*.csv"))) if (tmp_path / "results").exists() else 0)
+        return {"git_commit": "pinned", "mtrlx": "test"}
+
+    monkeypatch.setattr(rp_runner, "provenance", counting)
+    reproduce(cfg(tmp_path, worlds=("bw-e",), seeds=1, agents=("random",)), progress=None, steps=FAKES)
+    assert calls == [0]  # once, before the first output
+
+
 def _real_modules_available() -> bool:
     import importlib
 

@@ -203,6 +203,8 @@ def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str
         for w in sorted(s["world"].unique()):
             for fam, labels in sorted(fams.items()) + [(f"{FLOOR_AGENT} (reference)", floor)]:
                 g = s[(s["world"] == w) & s["row"].isin(labels)]
+                if g.empty:
+                    continue
                 if opt in g:
                     g = g.assign(_x=_x_positions(list(g[opt]))[0]).sort_values("_x")
                 for r in g.to_dict("records"):

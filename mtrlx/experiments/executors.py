@@ -57,11 +57,14 @@ class ProcessExecutor:
     name = "local"
 
     def __init__(self, workers: int) -> None:
-        from joblib.externals.loky import get_reusable_executor
-
-        self.pool = get_reusable_executor(max_workers=workers, timeout=60)
+        self.workers = workers
+        self.pool: Any = None  # started on the first task that is not fresh
 
     def submit(self, task: Task, ctx: RunContext) -> cf.Future[dict[str, Any]]:
+        if self.pool is None:
+            from joblib.externals.loky import get_reusable_executor
+
+            self.pool = get_reusable_executor(max_workers=self.workers, timeout=60)
         return self.pool.submit(execute, task, ctx)
 
     def wait(self, futures: Sequence[Any]) -> list[Any]:
@@ -69,7 +72,7 @@ class ProcessExecutor:
         return list(done)
 
     def close(self, cancel: bool = False) -> None:
-        if cancel:  # an interrupt: stop the workers too (their half-written temp files are removed)
+        if cancel and self.pool is not None:  # an interrupt: stop the workers too (temp files are removed)
             self.pool.shutdown(wait=False, kill_workers=True)
 
 
@@ -91,7 +94,8 @@ class DaskExecutor:
         self.run_id = uuid.uuid4().hex[:8]
 
     def submit(self, task: Task, ctx: RunContext) -> Any:
-        key = f"mtrlx-{task.step}-{self.run_id}-{uuid.uuid4().hex[:8]}"
+        # Readable on the dashboard: the task's label, then what makes the key unique.
+        key = f"mtrlx {task.label()} ({self.run_id}-{uuid.uuid4().hex[:8]})"
         return self.client.submit(execute, task, ctx, key=key, pure=False, retries=self.retries)
 
     def wait(self, futures: Sequence[Any]) -> list[Any]:

@@ -28,7 +28,8 @@ STEP_MODULES: dict[str, tuple[str, ...]] = {
     "train-vae": ("mtrlx.models.train", "mtrlx.models.vae"),
     "train-rbm": ("mtrlx.models.train", "mtrlx.models.rbm"),
     "evaluate": ("mtrlx.evaluate",),
-    "figures": ("mtrlx.figures", "mtrlx.render"),
+    "figures": ("mtrlx.render",),  # bonus, path and gif figures (render draws them)
+    "figures variants": ("mtrlx.figures",),
     "report": ("mtrlx.report",),
     "sweep-table": ("mtrlx.experiments.ablation",),
     "ablation": ("mtrlx.experiments.ablation",),
@@ -100,18 +101,20 @@ class _Planner:
         self.results = Path(exp.results).absolute()
         self._deps: dict[Any, str] = {}
 
-    def deps(self, step: str, agent: str | None = None) -> str:
-        key = (step, agent)
+    def deps(self, step: str, agent: str | None = None, kind: str = "") -> str:
+        key = (step, agent, kind)
         if key not in self._deps:
             extra = [agent_class(agent)] if agent else []
-            self._deps[key] = fp.step_deps(self.steps.get(step), STEP_MODULES.get(step, ()), extra)
+            roots = STEP_MODULES.get(f"{step} {kind}", STEP_MODULES.get(step, ()))
+            self._deps[key] = fp.step_deps(self.steps.get(step), roots, extra)
         return self._deps[key]
 
     def task(self, step: str, world: str, seed: int | None, agent: AgentSpec | None, output: Path,
              config: dict[str, Any], inputs: tuple[Path, ...] = (), source: str = "") -> Task:
         return Task(step, world, seed, agent.label if agent else None, output,
                     {"v": STEP_VERSIONS.get(step, 1), **config}, inputs, source,
-                    code_deps=self.deps(step, agent.name if agent else None), base=self.base)
+                    code_deps=self.deps(step, agent.name if agent else None, str(config.get("kind", ""))),
+                    base=self.base)
 
 
 def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] | None = None,

@@ -45,8 +45,13 @@ class RichProgress:
             who = Path(ev["output"]).name if ev["step"] in ("figures", "ablation") else ev.get("agent") or ""
             what = f"{ev['step']:<9} {ev['world']:<6} {seed:<7} {who:<10}"
             if ev["status"] == "start":
-                self.bar.update(self.task, now=what.strip())
+                from rich.markup import escape
+
+                self.bar.update(self.task, now=escape(what.strip()))
                 return
+            from rich.markup import escape
+
+            what = escape(what)  # agent labels hold "[...]"
             style = "green" if ev["status"] == "done" else "dim"
             mem = "" if ev.get("peak_rss_mb") != ev.get("peak_rss_mb") else f"  {ev['peak_rss_mb']:.0f} MiB"
             self.bar.console.print(f"[{style}]{what} {ev['status']:<7} {ev['seconds']:7.1f} s{mem}[/]",
