@@ -448,7 +448,7 @@ def test_quick_end_to_end(tmp_path: Path) -> None:
     # The real steps, every agent, on one world (the CLI's --quick does both worlds).
     agents = rp.DEFAULT_AGENTS
     c = ReproduceConfig.quick_preset(runs=tmp_path / "runs", results=tmp_path / "results", episodes=4,
-                                     worlds=("bw-h",), vae_epochs=10, workers=1)
+                                     worlds=("bw-h",), vae={"epochs": 10}, workers=1)
     recs = reproduce(c, progress=None)
     assert statuses(recs) == {"done": n_tasks(c)}
     res = tmp_path / "results"

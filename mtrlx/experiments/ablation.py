@@ -5,14 +5,12 @@ success, failure, timeout, reward, length, return`` and then every agent option 
 (the value the agent ran with, read from the episode CSV; empty where an agent lacks the option).
 
 Intervals: the 95% interval of a cell is over the seed means (each seed is its own collect, train
-and evaluate), Student's t with n - 1 degrees of freedom (``scipy.stats.t``). This is a stand-in
-until the project's one summary function (issue 8, item 4) is on main; with one seed there is no
-interval (NaN).
+and evaluate), the project's table interval ``mtrlx.stats.mean_interval`` (Student's t with n - 1
+degrees of freedom, skewness-corrected; see that module); with one seed there is none (NaN).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -72,25 +70,21 @@ def write_sweep_table(files: Sequence[Path], out: Path) -> pd.DataFrame:
     return df
 
 
-def t_interval(x: Sequence[float], level: float = 0.95) -> tuple[float, float]:
-    """Mean and half-width of the Student-t interval over ``x`` (seed means); NaN half-width for n < 2."""
-    from scipy import stats
+def interval(x: Sequence[float]) -> tuple[float, float, float]:
+    """``(mean, low, high)`` of the 95% interval over ``x`` (seed means): ``stats.mean_interval``."""
+    from ..stats import mean_interval
 
-    a = np.asarray(x, dtype=np.float64)
-    m = float(a.mean())
-    if len(a) < 2:
-        return m, float("nan")
-    half = float(stats.t.ppf(0.5 + level / 2, len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a)))
-    return m, half
+    m, lo, hi = mean_interval(np.asarray(x, dtype=np.float64))
+    return float(m), float(lo), float(hi)
 
 
 def over_seeds(df: pd.DataFrame, metrics: Sequence[str] = ("success", "length")) -> pd.DataFrame:
-    """Per (world, row): seeds, and each metric's mean and 95% half-width over seeds."""
+    """Per (world, row): seeds, and each metric's mean and 95% interval (``_lo``, ``_hi``) over seeds."""
     rows = []
     for (w, r), g in df.groupby(["world", "row"], sort=True):
         d: dict[str, Any] = {"world": w, "row": r, "agent": g["agent"].iloc[0], "seeds": len(g)}
         for m in metrics:
-            d[m], d[f"{m}_ci95"] = t_interval(g[m])
+            d[m], d[f"{m}_lo"], d[f"{m}_hi"] = interval(g[m])
         for c in df.columns:
             if c not in ("world", "row", "agent", "seed", "episodes", *METRICS):
                 d[c] = g[c].iloc[0]
@@ -146,8 +140,8 @@ def ablation_figure(table: Path, option: str, rows: Mapping[str, Mapping[str, An
                 g["_x"] = xs
                 g = g.sort_values("_x")
                 cats = names or cats
-                ax.errorbar(g["_x"], g[metric], yerr=g[f"{metric}_ci95"].fillna(0), marker="o", capsize=3,
-                            label=fam)
+                err = np.vstack([(g[metric] - g[f"{metric}_lo"]).fillna(0), (g[f"{metric}_hi"] - g[metric]).fillna(0)])
+                ax.errorbar(g["_x"], g[metric], yerr=np.clip(err, 0, None), marker="o", capsize=3, label=fam)
                 if log:
                     ax.set_xscale("log")
             _floor(ax, sw, rows, option, metric)
@@ -159,7 +153,7 @@ def ablation_figure(table: Path, option: str, rows: Mapping[str, Mapping[str, An
             if metric == "success":
                 ax.set_ylim(-0.02, 1.02)
     axes[0][0].legend(fontsize=8, loc="lower left")
-    fig.suptitle(f"{option}: mean over seeds, 95% Student-t interval")
+    fig.suptitle(f"{option}: mean over seeds, 95% interval over seeds")
     fig.tight_layout()
     with atomic_path(out) as tmp:
         fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
@@ -180,8 +174,9 @@ def _floor(ax: Any, sw: pd.DataFrame, rows: Mapping[str, Mapping[str, Any]], opt
         ax.axhline(float(plain[metric].iloc[0]), color="k", ls="--", lw=1, label=f"{FLOOR_AGENT} (floor)")
 
 
-def _cell(m: float, h: float, digits: int) -> str:
-    return f"{m:.{digits}f}" if h != h else f"{m:.{digits}f} ± {h:.{digits}f}"
+def _cell(r: Mapping[str, Any], metric: str, digits: int) -> str:
+    m, lo, hi = r[metric], r[f"{metric}_lo"], r[f"{metric}_hi"]
+    return f"{m:.{digits}f}" if lo != lo else f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
 def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str],
@@ -191,7 +186,8 @@ def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str
     s = over_seeds(pd.read_csv(table))
     L = [f"# Sweep: {name}", "",
          "Rows: each agent with one option changed (the others at the agent's defaults). Cells: mean over "
-         "seeds ± the half-width of a 95% Student-t interval over the seed means (n − 1 degrees of freedom). "
+         "seeds [95% interval over the seed means: `mtrlx.stats.mean_interval`, Student t with n − 1 degrees "
+         "of freedom, skewness-corrected]. "
          f"`{FLOOR_AGENT}` is the reference. Per-seed numbers: `sweep.csv`.", ""]
     for opt in swept:
         L += [f"## {opt}", ""]
@@ -209,11 +205,11 @@ def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str
                     g = g.assign(_x=_x_positions(list(g[opt]))[0]).sort_values("_x")
                 for r in g.to_dict("records"):
                     val = r.get(opt, "")
-                    L.append(f"| {w} | {fam} | {val} | {r['seeds']} | {_cell(r['success'], r['success_ci95'], 3)} "
-                             f"| {_cell(r['length'], r['length_ci95'], 1)} |")
+                    L.append(f"| {w} | {fam} | {val} | {r['seeds']} | {_cell(r, 'success', 3)} "
+                             f"| {_cell(r, 'length', 1)} |")
         L.append("")
     atomic_write_text(out, "\n".join(L) + "\n")
 
 
-__all__ = ["FLOOR_AGENT", "ablation_figure", "over_seeds", "per_seed", "row_label", "t_interval",
+__all__ = ["FLOOR_AGENT", "ablation_figure", "interval", "over_seeds", "per_seed", "row_label",
            "write_sweep_report", "write_sweep_table"]
