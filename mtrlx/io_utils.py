@@ -64,14 +64,20 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
 
 
 def git_commit() -> str:
-    """The current commit of the source tree (with ``-dirty`` if modified), or ``unknown``."""
+    """The current commit of the source tree (with ``-dirty`` if modified), or ``unknown``.
+
+    Outputs (``results/``, ``runs/``) do not count as modifications: a reproduce rewrites committed
+    results (stamps, tables), which said nothing about the code that made them (``reproduce`` also
+    reads this once, before writing anything).
+    """
     root = Path(__file__).resolve().parent.parent
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True, timeout=5
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)results", ":(exclude)runs"],
+            cwd=root, capture_output=True, text=True, timeout=5,
         ).stdout.strip()
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
