@@ -4,6 +4,7 @@
     python benchmarks/reproduce_timing.py --timings results/quick/timings.csv
     python benchmarks/reproduce_timing.py --run --quick        # run a config first, then print
     python benchmarks/reproduce_timing.py --run --seeds 5 --workers 2 --results /tmp/bench
+    python benchmarks/reproduce_timing.py --run --experiment experiments/ablations.toml --set episodes=20
 
 The timings come from ``reproduce`` itself (``results/timings.csv``): per step its wall seconds
 and the process's peak resident memory during the step. A step skipped by the resume logic shows
@@ -66,32 +67,37 @@ def print_timings(path: Path, console: Console, *, per_step: bool = True) -> Non
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--timings", type=Path, default=None, help="timings.csv to print (default RESULTS/timings.csv)")
-    ap.add_argument("--run", action="store_true", help="run reproduce with the options below first")
+    ap.add_argument("--run", action="store_true", help="run the experiment with the options below first")
+    ap.add_argument("--experiment", default=None, help="experiment file or name (default: reproduce; --quick: quick)")
+    ap.add_argument("--set", action="append", default=[], help="KEY=VALUE override of the experiment file")
+    ap.add_argument("--sweep", action="store_true", help="run it as `mtrlx sweep` (sweep table and figures)")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seeds", type=int)
     ap.add_argument("--episodes", type=int)
     ap.add_argument("--workers", type=int, default=0, help="0: one per CPU core (reproduce's default)")
     ap.add_argument("--threads", type=int)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int)
     ap.add_argument("--runs", type=Path)
     ap.add_argument("--results", type=Path)
     ap.add_argument("--summary-only", action="store_true", help="only the per-kind table")
     a = ap.parse_args(argv)
     console = Console()
-    results = a.results or (Path("results/quick") if a.quick else Path("results"))
+    results = a.results
     if a.run:
         from mtrlx.errors import MtrlxError
-        from mtrlx.experiments import ReproduceConfig, reproduce
+        from mtrlx.experiments import load_experiment, run
 
-        kw = {k: v for k, v in dict(seeds=a.seeds, episodes=a.episodes, threads=a.threads).items() if v is not None}
-        kw.update(workers=a.workers, seed=a.seed, results=results,
-                  runs=a.runs or (Path("runs/quick") if a.quick else Path("runs")))
-        cfg = ReproduceConfig.quick_preset(**kw) if a.quick else ReproduceConfig(**kw)
+        values = {k: v for k, v in dict(seeds=a.seeds, episodes=a.episodes, threads=a.threads, seed=a.seed,
+                                        workers=a.workers, runs=a.runs and str(a.runs),
+                                        results=a.results and str(a.results)).items() if v is not None}
         try:
-            reproduce(cfg, progress="rich")
+            exp = load_experiment(a.experiment or ("quick" if a.quick else "reproduce"), a.set, values)
+            run(exp, "sweep" if a.sweep else "reproduce", progress="rich")
         except MtrlxError as e:
             console.print(f"[red]error:[/] {e}")
             sys.exit(2)
+        results = exp.results
+    results = results or (Path("results/quick") if a.quick else Path("results"))
     print_timings(a.timings or results / "timings.csv", console, per_step=not a.summary_only)
 
 
