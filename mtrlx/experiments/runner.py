@@ -114,6 +114,13 @@ def _reuse_note(reused: Sequence[Task], tracked: frozenset[Path]) -> str | None:
             f"{', '.join(commits)}); --fresh recomputes them")
 
 
+def _torch_threads() -> int:
+    import sys
+
+    torch = sys.modules.get("torch")
+    return int(torch.get_num_threads()) if torch is not None else 0
+
+
 def run(
     exp: Experiment, mode: str = "reproduce", progress: Progress | str | None = "rich", *,
     steps: Mapping[str, StepFn] | None = None,
@@ -144,6 +151,7 @@ def run(
     total = len(graph) + len(finals)
     t0 = time.perf_counter()
     executor = None
+    torch_threads = _torch_threads()  # inline tasks set one thread; the caller's count comes back after
     try:
         with progress_context(progress, total, mode) as prog:
             executor = make_executor(exp.executor, exp.workers, total, exp.scheduler)
@@ -156,6 +164,10 @@ def run(
     finally:
         if executor is not None:
             executor.close()
+        if torch_threads:
+            import torch
+
+            torch.set_num_threads(torch_threads)
         wall = time.perf_counter() - t0
         peak = max([r["peak_rss_mb"] for r in records if r.get("peak_rss_mb") == r.get("peak_rss_mb")]
                    + [resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024])

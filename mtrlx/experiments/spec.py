@@ -54,6 +54,8 @@ _TOP_KEYS = {
     "name", "description", "extends", "worlds", "seeds", "seed", "episodes", "epsilon", "agents", "batch_size",
     "runs", "results", "figures", "threads", "workers", "quick", "executor", "scheduler", "collect", "vae", "rbm",
 }
+#: Fields of ``Experiment`` that change how a run goes, never what it computes.
+_RUN_ONLY = frozenset({"workers", "executor", "scheduler", "fresh", "force"})
 _AGENT_KEYS = {"name", "options", "vary", "grid"}
 _LIST_KEYS = {"worlds", "agents"}
 _INT_RANGES = {"seeds": (1, 10_000), "seed": (0, 2**31 - 1), "episodes": (1, 10_000_000), "batch_size": (1, 1_000_000),
@@ -153,9 +155,10 @@ class Experiment:
         self.agents = tuple(_merge_duplicates(specs))
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self)}
+        """The settings that decide the results (not how or where they ran: workers, executor, ...)."""
+        d: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in _RUN_ONLY}
         d["runs"], d["results"] = str(self.runs), str(self.results)
-        d["worlds"], d["force"] = list(self.worlds), list(self.force)
+        d["worlds"] = list(self.worlds)
         d["agents"] = [s.display for s in self.specs]
         return d
 
@@ -385,7 +388,10 @@ def load_experiment(name: str | os.PathLike[str] = "reproduce", sets: Sequence[s
     data = read_toml(path)
     if sets or values:
         data = apply_sets(data, sets, values)
-    source = str(path)
+    try:  # errors and provenance name the file as the user would type it
+        source = Path(path).resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        source = str(path)
     exp = from_dict(data, source)
     if "name" not in data:
         exp.name = path.stem
