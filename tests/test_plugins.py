@@ -139,3 +139,20 @@ def test_broken_plugins_are_one_line_and_listings_survive(
     assert res.exit_code == 2
     err = res.stderr.strip()
     assert "\n" not in err and "notaplugin" in err and "mtrlx_bad_sig:MODEL" in err and "ModelPlugin" in err
+
+
+def test_reproduce_trains_the_model_an_agent_names(demo: None, tmp_path: Path) -> None:
+    import mtrlx.experiments as ex
+
+    c = ex.ReproduceConfig(worlds=("demo-cross",), agents=("mtrl0[model=demo-templates]", "random"), seeds=1,
+                           episodes=5, collect_episodes=300, workers=1, figures=False,
+                           runs=tmp_path / "runs", results=tmp_path / "results")
+    chains, _ = ex.plan(c)
+    steps = [t.step for t in chains[0]]
+    assert steps == ["collect", "train-model", "evaluate", "evaluate"]  # no VAE or RBM to train
+    train, ev = chains[0][1], chains[0][2]
+    assert train.config["model"] == "demo-templates" and train.config["config"] == {"templates": None, "cell_noise": 1e-3}
+    assert ev.inputs == (train.output,) and ev.config["options"] == {"model": "demo-templates"}
+    recs = ex.reproduce(c)
+    assert {r["step"] for r in recs if r["status"] == "done"} >= {"collect", "train-model", "evaluate"}
+    assert train.output.exists()

@@ -27,6 +27,7 @@ STEP_MODULES: dict[str, tuple[str, ...]] = {
     "collect": ("mtrlx.collect",),
     "train-vae": ("mtrlx.models.train", "mtrlx.models.vae"),
     "train-rbm": ("mtrlx.models.train", "mtrlx.models.rbm"),
+    "train-model": ("mtrlx.models.plugin",),  # + the plugin's train and load (see _Planner.deps)
     "evaluate": ("mtrlx.evaluate",),
     "figures": ("mtrlx.render",),  # bonus, path and gif figures (render draws them)
     "figures variants": ("mtrlx.figures",),
@@ -104,7 +105,11 @@ class _Planner:
     def deps(self, step: str, agent: str | None = None, kind: str = "") -> str:
         key = (step, agent, kind)
         if key not in self._deps:
-            extra = [agent_class(agent)] if agent else []
+            extra: list[Any] = [agent_class(agent)] if agent else []
+            if step == "train-model":  # kind is the model's name
+                from ..models.plugin import get_model
+
+                extra = [get_model(kind).train, get_model(kind).load]
             roots = STEP_MODULES.get(f"{step} {kind}", STEP_MODULES.get(step, ()))
             self._deps[key] = fp.step_deps(self.steps.get(step), roots, extra)
         return self._deps[key]
@@ -120,6 +125,7 @@ class _Planner:
 def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] | None = None,
          ) -> tuple[list[list[Task]], list[Task]]:
     """The per-(world, seed) chains and the final tasks of ``exp``."""
+    from ..models.plugin import DEFAULT_MODEL, get_model, recipe_path
     from ..registry import get_world
     from .steps import STEPS
 
@@ -137,7 +143,12 @@ def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] |
         batch_size = exp.batch_size
     specs = exp.specs
     models = {s: needs_models(s.name, s.opts) for s in specs}
-    train = any(models.values())
+    # Model agents train the model their ``model`` option names: the built-in VAE + RBM as the two
+    # steps train-vae and train-rbm, a plugin model as one train-model step (mtrlx.models.plugin).
+    model_of = {s: str(s.opts.get("model", DEFAULT_MODEL)) for s in specs if models[s]}
+    builtin = {s: models[s] and model_of[s] == DEFAULT_MODEL for s in specs}
+    plugins = sorted({m for m in model_of.values() if m != DEFAULT_MODEL})
+    train = any(builtin.values())
     chains: list[list[Task]] = []
     finals: list[Task] = []
     eval_outputs: list[Path] = []
@@ -150,10 +161,15 @@ def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] |
             ds = P.runs / w / f"dataset_seed{k}.npz"
             vae = P.runs / w / f"vae_seed{k}.pt"
             rbm = P.runs / w / f"rbm_seed{k}.pt"
-            if train:
+            if train or plugins:
                 chain.append(P.task("collect", w, k, None, ds, {
                     "world": w, "world_digest": digest, "episodes": n_collect,
                     "persistence": CollectConfig.persistence, "seed": k}, source=wname))
+            recipes = {m: recipe_path(P.runs, w, m, k) for m in plugins}
+            for m in plugins:  # the stamp covers the model's name and config
+                chain.append(P.task("train-model", w, k, None, recipes[m], {
+                    "world": w, "seed": k, "model": m, "config": dict(get_model(m).defaults), "kind": m}, (ds,), wname))
+            if train:
                 chain.append(P.task("train-vae", w, k, None, vae, {
                     "world": w, "seed": k, "vae": vae_cfg}, (ds,), wname))
                 chain.append(P.task("train-rbm", w, k, None, rbm, {
@@ -164,10 +180,10 @@ def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] |
                 chain.append(P.task("evaluate", w, k, s, out, {
                     "world": w, "world_digest": digest, "agent": s.name, "seed": k,
                     "episodes": exp.episodes, "batch_size": batch_size, "options": s.opts},
-                    (rbm, vae) if models[s] else (), wname))
+                    (rbm, vae) if builtin[s] else (recipes[model_of[s]],) if models[s] else (), wname))
             chains.append(chain)
         if exp.figures and mode == "reproduce":
-            finals.extend(_figure_tasks(P, wname, w, digest, models))
+            finals.extend(_figure_tasks(P, wname, w, digest, builtin))
     if mode == "sweep":
         finals.extend(_sweep_tasks(P, eval_outputs))
         return chains, finals

@@ -1,4 +1,4 @@
-"""The real steps: collect, train-vae, train-rbm, evaluate, figures, report.
+"""The real steps: collect, train-vae, train-rbm, train-model (plugin models), evaluate, figures, report.
 
 A step function is ``fn(task, config) -> dict | None``; it must write ``task.output`` atomically
 (the returned dict is stored in the stamp as ``info``).
@@ -48,6 +48,16 @@ def step_train_rbm(task: Task, config: Experiment) -> dict[str, Any]:
                                  RBMConfig.from_dict(dict(task.config["rbm"])))
     _same_path(out, task)
     return {"train_seconds": hist.get("seconds"), "calibration": hist.get("calibration")}
+
+
+def step_train_model(task: Task, config: Experiment) -> dict[str, Any]:
+    """A plugin model (``mtrlx.models.plugin``): its trainer, then its recipe JSON (``task.output``)."""
+    from ..models.plugin import train_model
+
+    c = task.config
+    r = train_model(str(c["model"]), _world(task), int(task.seed or 0), Path(config.runs), dict(c["config"]))
+    _same_path(Path(r["recipe"]), task)
+    return {"files": r["files"], "info": r["info"]}
 
 
 def _same_path(out: Path, task: Task) -> None:
@@ -130,6 +140,7 @@ def step_sweep_report(task: Task, config: Experiment) -> dict[str, Any]:
 #: Step name -> function; ``reproduce(steps=...)`` replaces entries (tests inject fast fakes).
 STEPS: dict[str, StepFn] = {
     "collect": step_collect, "train-vae": step_train_vae, "train-rbm": step_train_rbm,
+    "train-model": step_train_model,
     "evaluate": step_evaluate, "figures": step_figures, "report": step_report,
     "sweep-table": step_sweep_table, "ablation": step_ablation, "sweep-report": step_sweep_report,
 }

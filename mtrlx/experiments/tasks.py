@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 
 STAMP_SUFFIX = ".stamp.json"
 #: Bump to force every step of that kind to be redone after a change of its output format.
-STEP_VERSIONS: dict[str, int] = {"collect": 1, "train-vae": 1, "train-rbm": 1, "evaluate": 1, "figures": 1,
+STEP_VERSIONS: dict[str, int] = {"collect": 1, "train-vae": 1, "train-rbm": 1, "train-model": 1, "evaluate": 1, "figures": 1,
                                  "report": 1, "sweep-table": 1, "ablation": 1, "sweep-report": 1}
 
 
