@@ -123,6 +123,15 @@ def get_model(name: str) -> ModelPlugin:
     return obj
 
 
+def merge_config(defaults: Mapping[str, Any], given: Mapping[str, Any]) -> dict[str, Any]:
+    """``given`` over ``defaults``, one level deep for dict values (``vae={"epochs": 3}`` keeps the
+    other VAE defaults), so the recipe records the whole config the model trained with."""
+    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in defaults.items()}
+    for k, v in given.items():
+        out[k] = {**out[k], **v} if isinstance(out.get(k), dict) and isinstance(v, Mapping) else v
+    return out
+
+
 def recipe_path(runs: Path, world: str, model: str, seed: int) -> Path:
     return Path(runs) / world / f"model_{model}_seed{seed}.json"
 
@@ -147,7 +156,7 @@ def train_model(
         raise DataError(f"{dpath}: dataset not found (run `mtrlx collect --world {w.name} --seed {seed}`"
                         f"{'' if Path(runs) == Path('runs') else f' --runs {runs}'} first)")
     ds = load_dataset(dpath, w)
-    cfg = {**dict(plugin.defaults), **dict(config or {})}
+    cfg = merge_config(plugin.defaults, config or {})
     out_dir = Path(runs) / w.name
     out_dir.mkdir(parents=True, exist_ok=True)
     info = plugin.train(ds, cfg, int(seed), out_dir, w)
@@ -193,5 +202,5 @@ def require(sampler: object, capability: str, *, agent: str, model: str) -> None
 
 __all__ = [
     "CAPABILITIES", "DEFAULT_MODEL", "Differentiable", "Enumerable", "MapSampler", "ModelPlugin", "Settling",
-    "get_model", "has", "load_model", "recipe_path", "require", "train_command", "train_model",
+    "get_model", "has", "load_model", "merge_config", "recipe_path", "require", "train_command", "train_model",
 ]
