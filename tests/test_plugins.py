@@ -3,6 +3,7 @@ tests/test_registry.py does, with the package on sys.path), trained and evaluate
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Iterator
 from importlib import metadata
@@ -61,7 +62,7 @@ def test_collect_train_evaluate_with_the_demo_model(demo: None, runner: CliRunne
     res = runner.invoke(app, ["train", "--model", "demo-templates", *base])
     _ok(res)
     assert (runs / "demo-cross" / "templates_seed0.npz").exists()
-    recipe = pd.read_json(runs / "demo-cross" / "model_demo-templates_seed0.json", typ="series")
+    recipe = json.loads((runs / "demo-cross" / "model_demo-templates_seed0.json").read_text())
     assert recipe["model"] == "demo-templates" and recipe["config"]["cell_noise"] == 1e-3
 
     # The fitted templates are the world's variants (start as empty), with a prior near uniform.
@@ -156,3 +157,29 @@ def test_reproduce_trains_the_model_an_agent_names(demo: None, tmp_path: Path) -
     recs = ex.reproduce(c)
     assert {r["step"] for r in recs if r["status"] == "done"} >= {"collect", "train-model", "evaluate"}
     assert train.output.exists()
+
+
+def test_builtin_trains_and_loads_through_the_contract(tmp_path: Path, runner: CliRunner) -> None:
+    from mtrlx.models.plugin import get_model, has, load_model
+    from mtrlx.models.sampler import PosteriorSampler
+
+    runs = tmp_path / "runs"
+    base = ["--world", "bw-e", "--seed", "1", "--runs", str(runs)]
+    _ok(runner.invoke(app, ["collect", *base, "--episodes", "120"]))
+    res = runner.invoke(app, ["train", *base, "--config", 'vae={"epochs": 2}', "--config", 'rbm={"epochs": 3, "restarts": 1}'])
+    _ok(res)
+    recipe = json.loads((runs / "bw-e" / "model_vae-rbm_seed1.json").read_text())
+    plugin = get_model("vae-rbm")
+    # overrides go over the defaults one level deep: the recipe holds the whole config trained with
+    assert recipe["config"]["vae"] == {**plugin.defaults["vae"], "epochs": 2}
+    assert recipe["config"]["rbm"]["restarts"] == 1 and recipe["config"]["rbm"]["sigma"] == plugin.defaults["rbm"]["sigma"]
+    assert [Path(f).name for f in recipe["files"]] == ["vae_seed1.pt", "vae_tuned_seed1.pt", "rbm_seed1.pt"]
+    w = reg.get_world("bw-e")
+    for post in ("alg1", "likelihood"):
+        s = load_model("vae-rbm", w, runs, 1, post)
+        assert isinstance(s, PosteriorSampler) and s.posterior == post
+        assert all(has(s, c) for c in ("hypotheses", "settle", "jacobian"))
+    with pytest.raises(MtrlxError, match="model vae-rbm has no posterior 'exact'"):
+        load_model("vae-rbm", w, runs, 1, "exact")
+    res = runner.invoke(app, ["train", *base, "--config", "nope=1"])
+    assert res.exit_code == 2 and "unknown config key 'nope'" in res.stderr
