@@ -195,7 +195,9 @@ def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str
             L += [f"![{opt}](figures/ablation_{opt}.png)", ""]
         L += ["| world | agent | " + opt + " | seeds | success | length |", "|---|---|---|---|---|---|"]
         fams = _families(rows, opt)
-        floor = [lab for lab, r in rows.items() if r.get("agent") == FLOOR_AGENT]
+        # The reference: bayes swept the same way where it is, else bayes at its defaults.
+        floor = [lab for lab, r in rows.items() if r.get("agent") == FLOOR_AGENT and opt in r.get("swept", ())]
+        floor = floor or [lab for lab in rows if lab == FLOOR_AGENT]
         for w in sorted(s["world"].unique()):
             for fam, labels in sorted(fams.items()) + [(f"{FLOOR_AGENT} (reference)", floor)]:
                 g = s[(s["world"] == w) & s["row"].isin(labels)]
@@ -205,6 +207,7 @@ def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str
                     g = g.assign(_x=_x_positions(list(g[opt]))[0]).sort_values("_x")
                 for r in g.to_dict("records"):
                     val = r.get(opt, "")
+                    val = "–" if val != val else val  # an agent without the option (the reference)
                     L.append(f"| {w} | {fam} | {val} | {r['seeds']} | {_cell(r, 'success', 3)} "
                              f"| {_cell(r, 'length', 1)} |")
         L.append("")
