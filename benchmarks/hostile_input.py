@@ -3,8 +3,11 @@
 Builds every case of the issue as real files in a temporary folder (an 87 MB, 3,000,000-row ASCII
 variant is 87 MB on disk here; the tests use sparse files instead), runs ``mtrlx worlds show`` and
 ``mtrlx evaluate --agent bayes --episodes 5`` on each as a user would (``python -m mtrlx.cli``), and
-prints a markdown table of exit code, wall seconds, peak resident memory (the child's own
+prints a markdown table of exit code, wall and CPU seconds (CPU time is what the refusal costs;
+wall time adds whatever else loads the machine), peak resident memory (the child's own
 ``ru_maxrss`` from ``os.wait4``, interpreter and imports included) and the first line of stderr.
+A third row per case, ``get_world in-process``, times the refusal alone after the imports: its
+seconds and the growth of the process's peak resident memory.
 
     python benchmarks/hostile_input.py                         # this tree
     python benchmarks/hostile_input.py --baseline /tmp/old     # also an older source tree, same run
@@ -110,6 +113,8 @@ def _toml_100(d: Path) -> Path:
 
 
 CASES: dict[str, Callable[[Path], Path]] = {
+    # Control: a valid world, accepted (exit 0); its time is the interpreter's start and imports.
+    "bw-h as shipped (control, accepted)": lambda d: bw_h(d),
     "PNG 12000 x 12000 black (420 KB)": _png_12000,
     "ASCII 3,000,000 rows (87 MB)": _ascii_3m,
     "3,000 identical variant files": _identical,
@@ -122,12 +127,33 @@ CASES: dict[str, Callable[[Path], Path]] = {
 }
 
 
-def run(cmd: list[str], src: Path, cwd: Path, timeout: float) -> tuple[int | str, float, float, str]:
-    """(exit code or 'timeout', wall s, peak RSS MB, first stderr line) of one child process."""
+# The refusal alone, after the imports: seconds and resident-memory growth of get_world in one process.
+IN_PROCESS = """
+import resource, sys, time
+from mtrlx.errors import MtrlxError
+from mtrlx.registry import get_world
+import mtrlx.evaluate  # what `evaluate` has imported by then
+rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t0 = time.perf_counter()
+try:
+    get_world(sys.argv[1])
+    code = 0
+except MtrlxError as e:
+    print("error:", e, file=sys.stderr)
+    code = 2
+t = time.perf_counter() - t0
+print("IN_PROCESS", t, (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024)
+sys.exit(code)
+"""
+
+
+def run(cmd: list[str], src: Path, cwd: Path, timeout: float) -> tuple[int | str, float, float, float, str, str]:
+    """(exit code or 'timeout', wall s, CPU s, peak RSS MB, first stderr line, last stdout line) of
+    one child process."""
     env = {**os.environ, "PYTHONPATH": str(src), "COLUMNS": "200"}
     t0 = time.perf_counter()
-    with tempfile.TemporaryFile() as err:
-        p = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=err)
+    with tempfile.TemporaryFile() as err, tempfile.TemporaryFile() as out:
+        p = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=err)
         deadline = t0 + timeout
         while True:
             pid, status, ru = os.wait4(p.pid, os.WNOHANG)
@@ -142,11 +168,13 @@ def run(cmd: list[str], src: Path, cwd: Path, timeout: float) -> tuple[int | str
         p.returncode = os.waitstatus_to_exitcode(status)  # so Popen does not wait again
         err.seek(0)
         lines = err.read().decode("utf-8", "replace").strip().splitlines()
+        out.seek(0)
+        last = (out.read().decode("utf-8", "replace").strip().splitlines() or [""])[-1]
     code: int | str = "timeout" if wall > timeout else p.returncode
     first = (lines[0] if lines else "")[:110]
     if len(lines) > 1:
         first += f" (+{len(lines) - 1} lines)"
-    return code, wall, ru.ru_maxrss / 1024, first  # ru_maxrss is in KiB on Linux
+    return code, wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024, first, last  # ru_maxrss: KiB
 
 
 def main() -> None:
@@ -157,24 +185,31 @@ def main() -> None:
     args = ap.parse_args()
     trees = [("new", ROOT)] + ([("baseline", args.baseline.resolve())] if args.baseline else [])
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
-    print("| case | command | tree | exit | s | peak MB | stderr (first line) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| case | command | tree | exit | wall s | CPU s | peak MB | stderr (first line) |")
+    print("|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp)
         for name, build in CASES.items():
             if args.only and args.only not in name:
                 continue
             folder = build(base / f"case{len(list(base.iterdir()))}")
+            cli = [sys.executable, "-m", "mtrlx.cli"]
             commands = {
-                "worlds show": ["worlds", "show", str(folder)],
-                "evaluate bayes -n 5": ["evaluate", "--agent", "bayes", "--episodes", "5", "--world", str(folder),
-                                        "--out", str(base / "ep.csv"), "--runs", str(base / "runs")],
+                "worlds show": [*cli, "worlds", "show", str(folder)],
+                "evaluate bayes -n 5": [*cli, "evaluate", "--agent", "bayes", "--episodes", "5", "--world",
+                                        str(folder), "--out", str(base / "ep.csv"), "--runs", str(base / "runs")],
+                "get_world in-process": [sys.executable, "-c", IN_PROCESS, str(folder)],
             }
-            for cname, cargs in commands.items():
+            for cname, cmd in commands.items():
                 for tname, src in trees:
-                    code, wall, mem, first = run([sys.executable, "-m", "mtrlx.cli", *cargs], src, base, args.timeout)
+                    code, wall, cpu, mem, first, last = run(cmd, src, base, args.timeout)
                     first = first.replace(str(base), "<tmp>").replace("|", "/")
-                    print(f"| {name} | {cname} | {tname} | {code} | {wall:.2f} | {mem:.0f} | {first} |", flush=True)
+                    if last.startswith("IN_PROCESS "):  # the refusal alone: its seconds and RSS growth
+                        _, secs, grew = last.split()
+                        row = f"{float(secs):.3f} | - | +{float(grew):.0f}"
+                    else:
+                        row = f"{wall:.2f} | {cpu:.2f} | {mem:.0f}"
+                    print(f"| {name} | {cname} | {tname} | {code} | {row} | {first} |", flush=True)
             shutil.rmtree(folder)
 
 

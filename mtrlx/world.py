@@ -106,10 +106,14 @@ class World:
             raise WorldError(f"{where}: variants must be a (V, H, W) array of cell codes")
         h, w = self.shape
         limits.check_size(where, h, w)
+        if not (0 <= self.start[0] < h and 0 <= self.start[1] < w):
+            raise WorldError(f"{where}: start {self.start} is outside the {h} x {w} grid")
         limits.check_variant_count(where, self.n_variants)
         limits.check_view(where, self.view_size, h, w)
         limits.check_max_steps(where, self.max_steps, h, w)
-        limits.check_weights(where, [float(x) for x in np.asarray(self.weights).ravel()])
+        if np.asarray(self.weights).shape != (self.n_variants,):
+            raise WorldError(f"{where}: {np.asarray(self.weights).size} weights for {self.n_variants} variants")
+        limits.check_weights(where, [float(x) for x in np.asarray(self.weights)])
         object.__setattr__(self, "offsets", view_offsets(self.view_size))
         self.variants.setflags(write=False)
         pair = indistinguishable_pair(self.variants, self.start, self.view_size)
@@ -160,15 +164,20 @@ def indistinguishable_pair(variants: np.ndarray, start: tuple[int, int], view_si
     seen from a reachable position, or next to one). ``None`` when every pair can be told apart."""
     v = np.asarray(variants)
     flat = v.reshape(len(v), -1)
+    known: dict[bytes, np.ndarray] = {}  # variants usually share their layout: one search per layout
     for a in range(len(v) - 1):
         cells = v[a]
         free = (cells != WALL) & (cells != RED) & (cells != BLUE)
-        seen = informative_cells(free, start, view_size).ravel()
+        key = np.packbits(free).tobytes()
+        if key not in known:
+            known[key] = informative_cells(free, start, view_size).ravel()
+        seen = known[key]
         same = (flat[a + 1 :, seen] == flat[a, seen]).all(axis=1)
         if same.any():
             b = a + 1 + int(np.argmax(same))
             return a, b, bool(np.array_equal(flat[a], flat[b]))
     return None
+
 
 def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
     """Load and validate a world folder. Every fault is a WorldError naming the file."""
