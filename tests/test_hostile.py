@@ -172,7 +172,7 @@ HIDDEN_B = "S.B#R\n...#.\n"
     ({"a.txt": HIDDEN_A, "b.txt": HIDDEN_B, "world.toml": "view_size = 3\n"}, ("b.txt", "cannot be told apart from a.txt")),
     # Behind the goal: the episode ends on entering B, so column 5 is never seen.
     ({"a.txt": "S.B...\n", "b.txt": "S.B..G\n", "world.toml": "view_size = 3\n"}, ("b.txt", "from a.txt")),
-    # Differing only in the start's label is no difference: the start is shown as an empty cell.
+    # Other bytes, same cells (CRLF, a trailing blank line): compared as cells, not as bytes.
     ({"a.txt": "S.B\n", "b.txt": "S.B\r\n\n"}, ("b.txt", "identical to a.txt")),
 ])
 def test_variants_no_agent_can_tell_apart_refused(
@@ -195,8 +195,9 @@ def test_variants_an_agent_can_tell_apart_load(files: dict[str, str], make_world
     assert w.n_variants == 2
 
 
-@pytest.mark.parametrize("name", ["bw-e", "bw-h", "quad"])
+@pytest.mark.parametrize("name", sorted(p.name for p in WORLDS.iterdir() if p.is_dir()))
 def test_shipped_worlds_within_limits_and_distinct(name: str) -> None:
+    # Every world in worlds/ (BW-E, BW-H, quad and any added later) loads under the default limits.
     w = load_world(WORLDS / name)
     assert indistinguishable_pair(w.variants, w.start, w.view_size) is None
     assert w.view_size <= limits.max_view(*w.shape) and w.max_steps <= limits.max_steps_bound(*w.shape)
