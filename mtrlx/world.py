@@ -240,6 +240,8 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
     desc = meta.get("description", "")
     if not isinstance(desc, str):
         raise WorldError(f"{toml_path}: description must be a string")
+    if not isinstance(meta.get("generated", {}), dict):
+        raise WorldError(f"{toml_path}: generated must be a table ([generated])")
     return World(
         name=name or folder.name,
         variants=np.stack(grids).astype(np.int8),

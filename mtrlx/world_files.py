@@ -17,7 +17,8 @@ from . import limits
 from .cells import _CHAR_TO_CODE, _RGB_KEY, CHARS, PALETTE
 from .errors import WorldError
 
-WORLD_TOML_KEYS = {"description", "weights", "max_steps", "view_size"}
+# "generated": the parameters of a generated world (mtrlx.generate), kept for provenance only.
+WORLD_TOML_KEYS = {"description", "weights", "max_steps", "view_size", "generated"}
 VARIANT_SUFFIXES = (".txt", ".png")
 
 
