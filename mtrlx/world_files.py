@@ -80,13 +80,12 @@ def parse_png(path: Path, data: bytes | None = None) -> np.ndarray:
     is tried (Pillow would otherwise open any format it knows, whatever the suffix), and Pillow's own
     decompression-bomb warning is an error here rather than a line on stderr.
     """
-    from PIL import Image
-
     if data is None:
         data = read_variant_bytes(path)
     size = png_header_size(data)
     if size is not None:
         limits.check_size(str(path), *size)
+    from PIL import Image  # only now: a refusal by the header costs no import
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
