@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parent.parent
 def test_agent_specs_and_labels() -> None:
     s = AgentSpec.parse("mtrl0 [posterior=likelihood, samples=3]")
     assert s.name == "mtrl0" and s.opts == {"posterior": "likelihood", "samples": 3}
-    assert s.label == "mtrl0[posterior=likelihood,samples=3]" and s.display == "mtrl0 [posterior=likelihood,samples=3]"
+    assert s.label == "mtrl0[posterior=likelihood,samples=3]" and s.display == "mtrl0 [posterior=likelihood, samples=3]"
     assert AgentSpec.parse("mtrl0[samples=3,posterior=likelihood]") == s  # order does not matter
     odd = AgentSpec.make("strl", {"note": "a b/c"})
     assert odd.label.startswith("strl[h") and "/" not in odd.label and " " not in odd.label

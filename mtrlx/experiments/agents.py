@@ -86,8 +86,9 @@ class AgentSpec:
 
     @property
     def display(self) -> str:
-        """``mtrl0 [posterior=likelihood]`` (as tables print it)."""
-        return f"{self.name} [{self._body()}]" if self.options else self.name
+        """``mtrl0 [posterior=likelihood, samples=3]`` (as the report's tables print it)."""
+        body = ", ".join(f"{k}={format_value(v)}" for k, v in self.options)
+        return f"{self.name} [{body}]" if self.options else self.name
 
     @property
     def label(self) -> str:
