@@ -34,6 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/sweep_alpha"))
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
+    # Before anything is written: the sweep's own outputs are tracked files, and writing them
+    # first would make every run look like one from a modified tree.
+    prov = provenance()
     torch.set_num_threads(args.threads)
     extra = parse_options(args.option)
     worlds = [w for w in args.worlds.split(",") if w]
@@ -82,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         "Rule (fixed before the sweep): highest mean success over the worlds, ties within 0.005 broken by",
         f"the shortest mean length over the worlds. **Chosen: alpha = {best:g}.**",
         "",
-        f"Provenance: {provenance()}",
+        f"Provenance: {prov}",
         "",
     ]
     atomic_write_text(args.out.with_suffix(".md"), "\n".join(md))

@@ -145,12 +145,14 @@ class MTRLAlphaAgent(MTRL0Agent):
     """Paper's MTRL-alpha: MTRL-0 plus the Jacobian bonus alpha * tanh(eps + ||dz/dx_s||)."""
 
     name: ClassVar[str] = "mtrl-alpha"
-    #: alpha's default is the best of the sweep in results/sweep_alpha.md (benchmarks/alpha_sweep.py,
-    #: models of seeds 5-7, held out from the reproduction's seeds 0-4): 0.03. Larger alphas make
-    #: episodes longer on both worlds (bonus-driven wandering), as SPEC 8's prototype found.
+    #: alpha's default is the choice of the sweep in results/sweep_alpha.md (benchmarks/alpha_sweep.py
+    #: with the default posterior alg1, models of seeds 5-7, held out from the reproduction's seeds
+    #: 0-4; rule: highest mean success over the worlds, ties within 0.005 by the shortest length): 0.1.
+    #: (Under the earlier likelihood default the same rule chose 0.03.) Larger alphas make episodes
+    #: longer on both worlds (bonus-driven wandering).
     defaults: ClassVar[dict[str, Any]] = {
         **MTRL0Agent.defaults,
-        "alpha": 0.03,
+        "alpha": 0.1,
         "bonus_mode": "max",
         "bonus_cells": "unseen",
     }
