@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pandas as pd
@@ -33,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--option", "-o", action="append", default=[], help="extra agent option KEY=VALUE")
     ap.add_argument("--out", type=Path, default=Path("results/sweep_alpha"))
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=1, help="evaluations run in this many processes (same numbers)")
     args = ap.parse_args(argv)
     # Before anything is written: the sweep's own outputs are tracked files, and writing them
     # first would make every run look like one from a modified tree.
@@ -43,21 +44,29 @@ def main(argv: list[str] | None = None) -> int:
     alphas = [float(a) for a in args.alphas.split(",") if a]
     seeds = [int(k) for k in str(args.seed).split(",") if k]
     rows = []
+    jobs = [(w, a, k) for w in worlds for a in [0.0, *alphas] for k in seeds]
+
+    def spec(a: float) -> tuple[str, dict[str, object]]:
+        return ("mtrl0", {}) if a == 0 else ("mtrl-alpha", {"alpha": a, **extra})
+
+    # Every evaluation is seeded on its own, so running them in worker processes changes no number.
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        futures = {job: pool.submit(evaluate, job[0], spec(job[1])[0], episodes=args.episodes, seed=job[2],
+                                    runs=args.runs, batch_size=args.episodes, options=spec(job[1])[1])
+                   for job in jobs}
+        done = {job: f.result() for job, f in futures.items()}
     for w in worlds:
         for a in [0.0, *alphas]:
-            agent, opts = ("mtrl0", {}) if a == 0 else ("mtrl-alpha", {"alpha": a, **extra})
-            t0 = time.perf_counter()
-            df = pd.concat([evaluate(w, agent, episodes=args.episodes, seed=k, runs=args.runs,
-                                     batch_size=args.episodes, options=opts) for k in seeds], ignore_index=True)
+            agent, opts = spec(a)
+            df = pd.concat([done[(w, a, k)] for k in seeds], ignore_index=True)
             # one row over all seeds: the interval is over the seeds' means (evaluate.summarize)
             r = summarize(df).iloc[0].to_dict()
             s = {"world": w, "agent": agent, "alpha": a, "episodes": r["episodes"], "seeds": r["seeds"],
                  "success": r["success_rate"], "failure": r["failure_rate"], "timeout": r["timeout_rate"],
                  "reward": r["final_reward"], "length": r["length"], "length_cell": format_cell(r, "length", 2),
-                 "return": r["return"], "seconds": round(time.perf_counter() - t0, 1)}
+                 "return": r["return"]}
             rows.append(s)
-            print(f"{w} {agent} alpha={a:g}: success {s['success']:.3f} length {s['length_cell']} "
-                  f"({s['seconds']} s)", flush=True)
+            print(f"{w} {agent} alpha={a:g}: success {s['success']:.3f} length {s['length_cell']}", flush=True)
     table = pd.DataFrame(rows)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out.with_suffix(".csv"), table.to_csv(index=False, float_format="%.4g", lineterminator="\n"))
