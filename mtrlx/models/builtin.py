@@ -41,6 +41,18 @@ def train(dataset: Dataset, config: dict[str, Any], seed: int, out_dir: Path, wo
             "samples": len(dataset)}
 
 
+def write_train_vae_recipe(runs: Path, world: World, seed: int, vae: VAEConfig, rbm: RBMConfig) -> Path:
+    """The recipe ``train`` writes, for ``mtrlx train-vae`` (the design card's command for this model,
+    which trains through the same ``train_models`` steps with a progress bar each)."""
+    from .checkpoint import rbm_path, tuned_vae_path, vae_path
+    from .plugin import write_recipe
+
+    files = [vae_path(runs, world.name, seed), tuned_vae_path(runs, world.name, seed), rbm_path(runs, world.name, seed)]
+    r = write_recipe("vae-rbm", world, seed, runs, {"vae": vae.to_dict(), "rbm": rbm.to_dict()},
+                     {"files": [str(f) for f in files], "command": "train-vae"})
+    return Path(r["recipe"])
+
+
 def load(out_dir: Path, world: World, seed: int, posterior: str | None) -> MapSampler:
     from .sampler import PosteriorSampler
 

@@ -147,7 +147,6 @@ def train_model(
     """Train model ``name`` on ``runs/<world>/dataset_seed<k>.npz`` and write its recipe; returns it."""
     from ..collect import dataset_path, load_dataset
     from ..env import resolve_world
-    from ..io_utils import atomic_write_json
 
     plugin = get_model(name)
     w = resolve_world(world)
@@ -162,13 +161,24 @@ def train_model(
     info = plugin.train(ds, cfg, int(seed), out_dir, w)
     if not isinstance(info, dict):
         raise MtrlxError(f"model {name}: train returned {type(info).__name__}, not a dict")
-    recipe = {
-        "model": name, "world": w.name, "seed": int(seed), "config": cfg, "dataset": str(dpath),
+    return write_recipe(name, w, int(seed), Path(runs), cfg, info)
+
+
+def write_recipe(name: str, world: World, seed: int, runs: Path, config: Mapping[str, Any],
+                 info: Mapping[str, Any]) -> dict[str, Any]:
+    """Write ``runs/<world>/model_<name>_seed<k>.json`` for artifacts just trained from
+    ``runs/<world>/dataset_seed<k>.npz``; returns the recipe with its own path under ``"recipe"``."""
+    from ..collect import dataset_path
+    from ..io_utils import atomic_write_json
+
+    dpath = dataset_path(runs, world.name, seed)
+    recipe: dict[str, Any] = {
+        "model": name, "world": world.name, "seed": int(seed), "config": dict(config), "dataset": str(dpath),
         "dataset_sha256": hashlib.sha256(dpath.read_bytes()).hexdigest(),
         "files": [str(f) for f in info.get("files", [])],
         "info": {k: v for k, v in info.items() if k != "files"},
     }
-    path = recipe_path(runs, w.name, name, seed)
+    path = recipe_path(runs, world.name, name, seed)
     atomic_write_json(path, recipe)
     recipe["recipe"] = str(path)
     return recipe
@@ -202,5 +212,5 @@ def require(sampler: object, capability: str, *, agent: str, model: str) -> None
 
 __all__ = [
     "CAPABILITIES", "DEFAULT_MODEL", "Differentiable", "Enumerable", "MapSampler", "ModelPlugin", "Settling",
-    "get_model", "has", "load_model", "merge_config", "recipe_path", "require", "train_command", "train_model",
+    "get_model", "has", "load_model", "merge_config", "recipe_path", "require", "train_command", "train_model", "write_recipe",
 ]
