@@ -290,6 +290,21 @@ def test_save_load_round_trip_and_faults(toy, tmp_path: Path) -> None:
             PosteriorSampler.load(runs, world.name, 0, posterior=post)
 
 
+def test_quality_rows_report_the_three_posteriors_side_by_side(toy, tmp_path: Path) -> None:
+    from mtrlx.models.quality import quality_rows
+
+    world, ds = toy
+    runs = tmp_path / "runs"
+    save_dataset(ds, dataset_path(runs, world.name, 0))
+    train_models(runs, world, 0, vae_config=TOY_CFG, rbm_config=RBMConfig(restarts=1))
+    rows = quality_rows(runs, world, [0], train=False, episodes=200)
+    assert [r["posterior"] for r in rows] == ["alg1", "likelihood", "exact"]
+    exact = rows[2]
+    assert exact["informed_right"] == 1.0 and exact["map_acc_min"] == 1.0  # the ceiling, and a check of measure
+    assert rows[1]["informed_right"] > 0.97  # the likelihood posterior with its tuned decoder
+    assert rows[0]["informed_right"] != rows[1]["informed_right"]  # alg1 is measured on its own maps
+
+
 def test_cli_train_commands(toy, tmp_path: Path) -> None:
     from typer.testing import CliRunner
 

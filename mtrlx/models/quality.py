@@ -178,9 +178,10 @@ def ensure_models(runs: Path, world: World, seed: int, *, episodes: int | None =
 
 def quality_rows(
     runs: Path, world: World, seeds: list[int], *, posteriors: tuple[str, ...] = QUALITY_POSTERIORS,
-    train: bool = True,
+    train: bool = True, episodes: int = 1000,
 ) -> list[dict[str, Any]]:
-    """Measure every seed (training missing models when ``train``) under each posterior."""
+    """Measure every seed (training missing models when ``train``) under each posterior, on
+    ``episodes`` held-out random maps."""
     from ..agents.bonus import ExactPosteriorSampler
     from .checkpoint import rbm_path, vae_path
 
@@ -195,7 +196,7 @@ def quality_rows(
         for post in posteriors:
             s: Any = ExactPosteriorSampler(world) if post == "exact" else PosteriorSampler.load(
                 runs, world.name, seed, posterior=post)
-            rows.append({**measure(s, world, seed, posterior=post).to_dict(), **times})
+            rows.append({**measure(s, world, seed, episodes=episodes, posterior=post).to_dict(), **times})
     return rows
 
 
