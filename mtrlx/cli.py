@@ -14,7 +14,8 @@ from typing import Any
 import typer
 from rich.markup import escape
 
-from .cli_base import agents_app, app, console, err_console, friendly, worlds_app
+from . import cli_checks as chk
+from .cli_base import agents_app, app, console, err_console, friendly, print_table, worlds_app, wrote
 from .errors import MtrlxError
 
 # ============================================================================ worlds
@@ -34,8 +35,8 @@ def worlds_list() -> None:
             w = get_world(name)
             t.add_row(name, f"{w.shape[0]}x{w.shape[1]}", ", ".join(w.variant_names), str(w.start), w.description)
         except MtrlxError as e:
-            t.add_row(name, "-", "-", "-", f"[red]{e}[/]")
-    console.print(t)
+            t.add_row(name, "-", "-", "-", f"[red]{escape(str(e))}[/]")
+    print_table(t)
 
 
 @worlds_app.command("show")
@@ -50,6 +51,8 @@ def worlds_show(
     from .figures import draw_world_terminal, world_figure
     from .registry import get_world
 
+    chk.at_least("--scale", scale, 1)
+    chk.out_file("--png", png, (".png",))
     w = get_world(name)
     vs = _variant_indices(w, variant)
     for v in vs:
@@ -57,7 +60,7 @@ def worlds_show(
         console.print(draw_world_terminal(w.variants[v]))
     if png is not None:
         world_figure(w, vs, png, scale=scale)
-        console.print(f"wrote {png}")
+        wrote([png])
 
 
 def _variant_indices(w: Any, variant: str | None) -> list[int]:
@@ -81,12 +84,16 @@ def worlds_export(
     from .registry import get_world
     from .world import export_world
 
+    if fmt not in ("png", "txt", "ascii"):
+        raise MtrlxError(f"--format must be png or txt, got {fmt!r}")
+    chk.out_dir("--out", out)
     w = get_world(name)
     dest = out or Path(f"{w.name}-{fmt}")
+    chk.out_dir("--out", dest)
     if w.path is not None and dest.resolve() == w.path:
         raise MtrlxError(f"{dest}: refusing to export into the world's own folder (one stem in both forms is refused)")
-    for p in export_world(w, dest, fmt):
-        console.print(f"wrote {p}")
+    files = export_world(w, dest, fmt)
+    wrote([*files, dest / "world.toml"])
 
 
 # ============================================================================ agents
@@ -107,8 +114,8 @@ def agents_list() -> None:
             doc = (obj.__doc__ or "").strip().splitlines()[0] if obj.__doc__ else ""
         except Exception as e:  # listing must not die on one broken agent
             doc = f"[red]unavailable: {e}[/]"
-        t.add_row(name, doc)
-    console.print(t)
+        t.add_row(name, escape(doc) if not doc.startswith("[red]") else doc)
+    print_table(t)
 
 
 
@@ -138,10 +145,12 @@ def report_cmd(
     """Tables, summary with 95% bootstrap intervals over seeds, and REPORT.md from the episode CSVs."""
     from .report import report
 
+    chk.seed("--seed", seed)
+    chk.in_dir("--episodes-dir", episodes_dir, must_exist=True)
+    chk.out_dir("--out", out)
     r = report(episodes_dir, out, bootstrap_seed=seed)
-    console.print(r.table_reward.round(3).to_string())
-    for p in r.written:
-        console.print(f"wrote {p}")
+    console.print(r.table_reward.round(3).to_string(), markup=False, highlight=False, soft_wrap=True)
+    wrote(r.written)
 
 
 @app.command("reproduce")
@@ -156,7 +165,7 @@ def reproduce_cmd(
     runs: Path | None = typer.Option(None, "--runs", help="Datasets and models (default ./runs; --quick: ./runs/quick)."),
     results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default ./results; --quick: ./results/quick)."),
     seed: int = typer.Option(0, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1."),
-    collect_episodes: int | None = typer.Option(None, "--collect-episodes", help="Random episodes collected per seed (default: the collector's, CollectConfig.episodes)."),
+    collect_episodes: int | None = typer.Option(None, "--collect-episodes", help="Random episodes collected per seed (default: 2000, as `mtrlx collect`)."),
     vae_epochs: int | None = typer.Option(None, "--vae-epochs", help="VAE training epochs (default: the VAE config's)."),
     threads: int | None = typer.Option(None, "--threads", help="Torch threads per process (default 1: more only spin at this network size)."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures."),
@@ -165,6 +174,13 @@ def reproduce_cmd(
     """Run the whole experiment (collect, train VAE and RBM, evaluate every agent, figures, report); resumable."""
     from .reproduce import ReproduceConfig, reproduce
 
+    chk.seed("--seed", seed)
+    for flag, v in (("--seeds", seeds), ("--episodes", episodes), ("--collect-episodes", collect_episodes),
+                    ("--vae-epochs", vae_epochs), ("--threads", threads)):
+        chk.at_least(flag, v, 1)
+    chk.at_least("--workers", workers, 0)
+    chk.out_dir("--runs", runs)
+    chk.out_dir("--results", results)
     given: dict[str, Any] = {k: v for k, v in dict(
         seeds=seeds, episodes=episodes, worlds=_names(worlds), agents=_names(agents),
         collect_episodes=collect_episodes, vae_epochs=vae_epochs, threads=threads, force=_names(force),
@@ -176,8 +192,9 @@ def reproduce_cmd(
     cfg = ReproduceConfig.quick_preset(**given) if quick else ReproduceConfig(**given)
     recs = reproduce(cfg, progress="rich")
     done = sum(r["status"] == "done" for r in recs)
-    console.print(f"{done} steps done, {len(recs) - done} skipped; report: {cfg.results / 'REPORT.md'}, "
-                  f"timings: {cfg.results / 'timings.csv'}")
+    console.print(f"{done} steps done, {len(recs) - done} skipped", highlight=False)
+    wrote([cfg.results / "REPORT.md", cfg.results / "timings.csv"], "(and the outputs of the steps done)")
+
 
 def main() -> None:
     try:

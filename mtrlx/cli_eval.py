@@ -1,4 +1,8 @@
-"""Episode commands: ``evaluate`` and ``render``."""
+"""Episode commands: ``evaluate`` and ``render``.
+
+Both build the agent (which loads its models) before drawing anything, so a missing or stale model
+is one line naming the command that makes it; ``evaluate --train-missing`` makes it instead.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,53 @@ from typing import Any
 
 import typer
 
-from .cli_base import RUNS_OPT, SEED_OPT, app, console, friendly, progress_bar
+from . import cli_checks as chk
+from .cli_base import (
+    RUNS_OPT,
+    SEED_OPT,
+    THREADS_OPT,
+    LazyProgress,
+    app,
+    console,
+    friendly,
+    print_table,
+    torch_threads,
+    wrote,
+)
+from .errors import DataError
 
-# ============================================================================ evaluate / render
+OPTION_HELP = "Any other agent option, KEY=VALUE (repeatable; `mtrlx agents list` names the agents)."
+
+
+def gif_path(world: str, agent: str, seed: int, episode: int) -> Path:
+    """Where ``render`` (without ``--out``) and ``evaluate --record`` put an episode's animation."""
+    return Path("results/figures/episodes") / f"{world}__{agent}__seed{seed}__ep{episode}.gif"
+
+
+def _agent_options(option: list[str] | None, **given: Any) -> dict[str, Any]:
+    from .evaluate import parse_options
+
+    opts = {k: v for k, v in given.items() if v is not None}  # only what was given: defaults stay the agent's
+    opts.update(parse_options(option or []))
+    return opts
+
+
+def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str, Any], train_missing: bool = False) -> Any:
+    """The registry agent (its option checks and model loading run here); with ``train_missing``
+    the models it lacks are collected and trained with the defaults first (``ensure_models``)."""
+    from .evaluate import make_agent
+
+    try:
+        return make_agent(w, agent, runs=runs, seed=seed, options=options)
+    except DataError:
+        if not train_missing:
+            raise
+        from .cli_models import ensure_models
+
+        made = ensure_models(runs, w, seed)
+        if not made:  # nothing was missing: the fault is another one (stale or damaged model)
+            raise
+        return make_agent(w, agent, runs=runs, seed=seed, options=options)
 
 
 @app.command("evaluate")
@@ -19,48 +67,61 @@ def evaluate_cmd(
     world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
     episodes: int = typer.Option(500, "--episodes", "-n", help="Episodes to run."),
     seed: int = SEED_OPT,
-    epsilon: float | None = typer.Option(None, "--epsilon", help="Exploration noise (agent default: 0.1)."),
-    persist: int | None = typer.Option(None, "--persist", help="Replan every this many steps (tau)."),
-    samples: int | None = typer.Option(None, "--samples", help="Posterior samples K (model agents)."),
-    alpha: float | None = typer.Option(None, "--alpha", help="Exploration bonus scale (bonus agents)."),
+    epsilon: float | None = typer.Option(None, "--epsilon", help="Exploration noise in [0, 1] (agent default: 0.1)."),
+    persist: int | None = typer.Option(None, "--persist", help="Replan every this many steps, tau (agent default: 3)."),
+    samples: int | None = typer.Option(None, "--samples", help="Posterior samples K (model agents; default 10)."),
+    alpha: float | None = typer.Option(None, "--alpha", help="Exploration bonus scale, >= 0 (bonus agents)."),
     bonus_mode: str | None = typer.Option(None, "--bonus-mode", help="mtrl-alpha: max(R, B) or R + B (max|add)."),
     bonus_cells: str | None = typer.Option(None, "--bonus-cells", help="mtrl-alpha: bonus on unseen or all cells."),
-    option: list[str] | None = typer.Option(None, "--option", "-o", help="Any other agent option, KEY=VALUE."),
+    option: list[str] | None = typer.Option(None, "--option", "-o", help=OPTION_HELP),
     batch_size: int = typer.Option(100, "--batch-size", help="Episodes stepped together (part of the seed)."),
     out: Path | None = typer.Option(
         None, "--out", help="Episode CSV (default: results/episodes/<world>__<agent>__seed<k>.csv)."
     ),
     runs: Path = RUNS_OPT,
     record: int = typer.Option(0, "--record", help="Also write GIFs of the first N episodes (replayed one at a time)."),
+    train_missing: bool = typer.Option(
+        False, "--train-missing", help="Collect and train the models a model agent lacks (default settings) first."),
+    threads: int | None = THREADS_OPT,
 ) -> None:
     """Run an agent for many episodes; write the per-episode CSV and print a summary."""
-    from .evaluate import episodes_path, evaluate, parse_options, summarize, summary_table, write_csv
+    from .evaluate import episodes_path, evaluate, summarize, summary_table, write_csv
     from .registry import get_world
 
-    opts: dict[str, Any] = {}
-    for k, v in (("epsilon", epsilon), ("persist", persist), ("samples", samples), ("alpha", alpha),
-                 ("bonus_mode", bonus_mode), ("bonus_cells", bonus_cells)):
-        if v is not None:  # only what was given: an agent's defaults stay its own
-            opts[k] = v
-    opts.update(parse_options(option or []))
+    chk.seed("--seed", seed)
+    chk.at_least("--episodes", episodes, 1)
+    chk.probability("--epsilon", epsilon)
+    chk.at_least("--persist", persist, 1)
+    chk.at_least("--samples", samples, 1)
+    chk.at_least("--alpha", alpha, 0)
+    chk.at_least("--batch-size", batch_size, 1)
+    chk.at_least("--record", record, 0)
+    chk.in_dir("--runs", runs)
+    if train_missing:
+        chk.out_dir("--runs", runs)
+    chk.out_file("--out", out, (".csv",))
+    n = chk.threads_from_env(threads)
+    opts = _agent_options(option, epsilon=epsilon, persist=persist, samples=samples, alpha=alpha,
+                          bonus_mode=bonus_mode, bonus_cells=bonus_cells)
     w = get_world(world)
     path = out or episodes_path(Path("results"), w.name, agent, seed)
-    with progress_bar() as prog:
-        task = prog.add_task(f"evaluate {agent} on {w.name}", total=episodes, status="")
-        df = evaluate(
-            w, agent, episodes=episodes, seed=seed, runs=runs, batch_size=batch_size, options=opts,
-            progress=lambda n: prog.advance(task, n),
-        )
-    write_csv(df, path)
-    console.print(summary_table(summarize(df)))
-    console.print(f"wrote {path}")
-    if record > 0:  # mtrlx.render: same env seeds; agent draws match the CSV only with --batch-size 1
-        from .render import render_episode
+    chk.out_file("--out", path)
+    with torch_threads(n):
+        ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing)
+        with LazyProgress(f"evaluate {agent} on {w.name}", episodes) as bar:
+            df = evaluate(w, agent, episodes=episodes, seed=seed, runs=runs, batch_size=batch_size, options=opts,
+                          progress=bar.advance, agent=ag)
+        write_csv(df, path)
+        written = [path]
+        if record > 0:  # mtrlx.render: same env seeds; agent draws match the CSV only with --batch-size 1
+            from .render import render_episode
 
-        for e in range(min(record, episodes)):
-            gif = Path("results/figures/episodes") / f"{w.name}__{agent}__seed{seed}__ep{e}.gif"
-            s = render_episode(w, agent, gif, seed=seed, episode=e, runs=runs, options=opts)
-            console.print(f"wrote {gif}: {s['steps']} steps, {s['outcome']}")
+            for e in range(min(record, episodes)):
+                gif = gif_path(w.name, agent, seed, e)
+                render_episode(w, agent, gif, seed=seed, episode=e, runs=runs, options=opts)
+                written.append(gif)
+    print_table(summary_table(summarize(df)))
+    wrote(written)
 
 
 @app.command("render")
@@ -68,18 +129,32 @@ def evaluate_cmd(
 def render_cmd(
     agent: str = typer.Option(..., "--agent", "-a", help="Agent name (see `mtrlx agents list`)."),
     world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
-    out: Path = typer.Option(..., "--out", help="A .gif (seen map | samples' mean | bonus, animated) or .png (path)."),
+    out: Path | None = typer.Option(
+        None, "--out", help="A .gif (seen map | samples' mean | bonus, animated) or .png (path on the map); default "
+        "results/figures/episodes/<world>__<agent>__seed<k>__ep<e>.gif."),
     seed: int = SEED_OPT,
-    episode: int = typer.Option(0, "--episode", "-e", help="Episode index (as in `evaluate --batch-size 1`)."),
-    option: list[str] | None = typer.Option(None, "--option", "-o", help="Agent option, KEY=VALUE."),
+    episode: int = typer.Option(0, "--episode", "-e", help="Episode index, >= 0 (as in `evaluate --batch-size 1`)."),
+    option: list[str] | None = typer.Option(None, "--option", "-o", help=OPTION_HELP),
     scale: int = typer.Option(8, "--scale", help="Pixels per cell in the GIF."),
     runs: Path = RUNS_OPT,
+    threads: int | None = THREADS_OPT,
 ) -> None:
     """Play one episode and draw it: an animated GIF or the path on the map."""
-    from .evaluate import parse_options
+    from .registry import get_world
     from .render import render_episode
 
-    opts: dict[str, Any] = {}
-    opts.update(parse_options(option or []))
-    s = render_episode(world, agent, out, seed=seed, episode=episode, runs=runs, options=opts, scale=scale)
-    console.print(f"wrote {out}: {s['world']} {s['agent']} variant {s['variant']}, {s['steps']} steps, {s['outcome']}")
+    chk.seed("--seed", seed)
+    chk.at_least("--episode", episode, 0)
+    chk.at_least("--scale", scale, 1)
+    chk.in_dir("--runs", runs)
+    chk.out_file("--out", out, (".gif", ".png"))
+    n = chk.threads_from_env(threads)
+    opts = _agent_options(option)
+    w = get_world(world)
+    dest = out or gif_path(w.name, agent, seed, episode)
+    with torch_threads(n):
+        ag = build_agent(w, agent, runs=runs, seed=seed, options=opts)  # its faults before any drawing
+        s = render_episode(w, agent, dest, seed=seed, episode=episode, runs=runs, options=opts, scale=scale, agent=ag)
+    console.print(f"{s['world']} {s['agent']} variant {s['variant']}: {s['steps']} steps, {s['outcome']}",
+                  highlight=False)
+    wrote([dest])

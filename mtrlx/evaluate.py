@@ -85,18 +85,22 @@ def evaluate(
     batch_size: int = DEFAULT_BATCH_SIZE,
     options: Mapping[str, Any] | None = None,
     progress: Callable[[int], None] | None = None,
+    agent: Any = None,
 ) -> pd.DataFrame:
     """Run ``episodes`` episodes of ``agent_name`` on ``world``; one row per episode.
 
     Columns: ``BASE_COLUMNS`` then one per agent option (``agent.options()``). ``progress`` is called
-    with the number of episodes that have just finished.
+    with the number of episodes that have just finished. ``agent``: one already built by
+    ``make_agent`` with the same name, runs, seed and options (the CLI builds it first, so that its
+    faults come before any progress bar); ``options`` are then not used again.
     """
     w = resolve_world(world)
     if episodes < 1:
         raise MtrlxError(f"episodes must be >= 1, got {episodes}")
     if batch_size < 1:
         raise MtrlxError(f"batch size must be >= 1, got {batch_size}")
-    agent = make_agent(w, agent_name, runs=runs, seed=seed, options=options)
+    if agent is None:
+        agent = make_agent(w, agent_name, runs=runs, seed=seed, options=options)
     parts: list[dict[str, np.ndarray]] = []
     for first in range(0, episodes, batch_size):
         n = min(batch_size, episodes - first)

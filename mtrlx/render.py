@@ -277,13 +277,15 @@ def render_episode(
     runs: Path = Path("runs"),
     options: Mapping[str, Any] | None = None,
     scale: int = 8,
+    agent: Any = None,
 ) -> dict[str, Any]:
-    """Play one episode and write it as a GIF (``.gif``) or a path figure (``.png``); returns its summary."""
+    """Play one episode and write it as a GIF (``.gif``) or a path figure (``.png``); returns its summary.
+    ``agent``: one already built for the same name, runs, seed and options (else made here)."""
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".gif", ".png"):
         raise MtrlxError(f"{out}: render writes .gif (animation) or .png (path figure)")
-    trace = run_episode(world, agent_name, seed=seed, episode=episode, runs=runs, options=options)
+    trace = run_episode(world, agent_name, seed=seed, episode=episode, runs=runs, options=options, agent=agent)
     if suffix == ".gif":
         episode_gif(trace, out, scale=scale)
     else:

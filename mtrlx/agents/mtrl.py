@@ -57,7 +57,7 @@ def load_sampler(world: World, runs: Path, seed: int, posterior: str) -> Sampler
         return ExactPosteriorSampler(world)
     from ..models.sampler import PosteriorSampler  # torch is imported only by agents that need it
 
-    return PosteriorSampler.load(runs, world.name, seed)  # type: ignore[no-any-return]
+    return PosteriorSampler.load(runs, world, seed)  # type: ignore[no-any-return]
 
 
 class MTRL0Agent(PlanningAgent):

@@ -3,10 +3,17 @@ holding the config, the training curve, the SHA-256 of the ``.pt`` and ``io_util
 
 Paths: ``runs/<world>/vae_seed<k>.pt`` (+ ``.json``) and ``runs/<world>/rbm_seed<k>.pt`` (+ ``.json``).
 Every fault (missing, truncated, edited, or made for another world or VAE) is a one-line DataError.
+
+The ``.pt`` bytes depend only on the weights: ``torch.save`` writes into memory under a fixed
+archive name and the bytes go to disk atomically (saving straight into the temp file would write
+its random name into the zip), so the same seed and data give the same file and sha256. Each JSON
+holds ``world_digest`` (``mtrlx.identity.world_digest``); :func:`check_world` refuses a model
+whose world's files have changed since it was trained.
 """
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -14,6 +21,7 @@ from typing import Any
 import torch
 
 from ..errors import DataError
+from ..identity import world_digest
 from ..io_utils import atomic_path, atomic_write_json, file_sha256, provenance
 from .rbm import GaussianBernoulliRBM, RBMConfig
 from .vae import MaskedConvVAE, VAEConfig
@@ -42,10 +50,18 @@ def sha256(path: Path) -> str:
     return file_sha256(path)
 
 
+def state_bytes(module: torch.nn.Module) -> bytes:
+    """``torch.save`` of the module's ``state_dict`` as bytes that depend only on the weights."""
+    buf = io.BytesIO()
+    torch.save(module.state_dict(), buf)  # a buffer is written under the fixed name "archive"
+    return buf.getvalue()
+
+
 def _save(module: torch.nn.Module, path: Path, meta: dict[str, Any]) -> None:
     path = Path(path)
+    data = state_bytes(module)
     with atomic_path(path) as tmp:
-        torch.save(module.state_dict(), tmp)
+        tmp.write_bytes(data)
     meta = dict(meta, format_version=FORMAT_VERSION, sha256=sha256(path), provenance=provenance())
     atomic_write_json(json_path(path), meta)
 
@@ -71,6 +87,15 @@ def _read(path: Path, kind: str, make_cmd: str) -> tuple[dict[str, Any], dict[st
     if not isinstance(state, dict):
         raise DataError(f"{path}: not a state_dict")
     return meta, state
+
+
+def check_world(meta: dict[str, Any], world: Any, path: Path, make_cmd: str) -> None:
+    """Refuse a model trained on another version of ``world`` (its stored ``world_digest`` differs).
+    Models written before digests were stored carry none and are accepted."""
+    want = meta.get("world_digest")
+    if want is not None and want != world_digest(world):
+        raise DataError(f"{path}: trained on a different {meta.get('world', world.name)!r} world (its files "
+                        f"changed since); retrain with `{make_cmd}`")
 
 
 def save_vae(model: MaskedConvVAE, path: Path, *, history: dict[str, Any], extra: dict[str, Any] | None = None) -> None:

@@ -1,4 +1,5 @@
-"""Figures like the paper's: VAE reconstructions during training and the RBM fit on the codes."""
+"""Figures like the paper's: VAE reconstructions during training, the RBM fit on the codes, and the
+VAE's training curve from a checkpoint's stored history."""
 
 from __future__ import annotations
 
@@ -23,6 +24,38 @@ def _plt() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(fig: Any, path: Path) -> None:
+    plt = _plt()
+    with atomic_path(path) as tmp:  # no Software tag: the same figure gives the same bytes
+        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+
+
+def loss_curve_figure(meta: dict[str, Any], path: Path, *, title: str = "") -> Path:
+    """The VAE's loss per epoch (total, reconstruction, KL) from a checkpoint's JSON ``history``."""
+    from ..errors import DataError
+
+    h = meta.get("history") or {}
+    loss = list(h.get("loss") or [])
+    if not loss:
+        raise DataError(f"{path.name}: the VAE's JSON holds no training curve (trained for 0 epochs?)")
+    epochs = list(h.get("epochs") or range(1, len(loss) + 1))
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(4.8, 3.2))
+    ax.plot(epochs, loss, color="black", label="loss (rec + KL)")
+    if h.get("rec"):
+        ax.plot(epochs, h["rec"], color="tab:blue", linestyle="--", label="reconstruction")
+    if h.get("kl"):
+        ax.plot(epochs, h["kl"], color="tab:orange", linestyle=":", label="KL")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss per sample")
+    ax.set_title(f"VAE training curve{': ' + title if title else ''}", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+    return path
 
 
 def _show(ax: Any, rgb: np.ndarray, mask: np.ndarray | None = None) -> None:
@@ -72,11 +105,9 @@ def reconstruction_figure(
             _show(axes[i, 1 + j], snaps[e][i])
             if i == 0:
                 axes[i, 1 + j].set_title(f"epoch {e}", fontsize=8)
-    fig.suptitle(f"{world.name}: VAE reconstructions of held-out samples", fontsize=9)
+    fig.suptitle(f"{world.name}: VAE reconstructions of held-out samples (dark blue-grey: unseen)", fontsize=9)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return {"held_out": held.tolist(), "loss": hist["loss"][-1]}
 
 
@@ -112,7 +143,5 @@ def rbm_figure(
         ax.set_title(f"{world.name}: RBM after {e} epochs", fontsize=8)
     axes[0, 0].legend(fontsize=6, loc="best")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return {"means": rbm.state_means().tolist()}

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from ..errors import DataError, MtrlxError
-from ..world import EMPTY, START, rgb_to_cells
+from ..world import EMPTY, START, World, rgb_to_cells
 from .checkpoint import load_rbm, load_vae, rbm_path, tuned_vae_path, vae_path
 from .rbm import GaussianBernoulliRBM, hidden_states
 from .vae import MaskedConvVAE
@@ -62,26 +62,34 @@ class PosteriorSampler:
         self._cells: np.ndarray | None = None
 
     @classmethod
-    def load(cls, runs: Path, world_name: str, seed: int, **kwargs: object) -> PosteriorSampler:
+    def load(cls, runs: Path, world_name: str | World, seed: int, **kwargs: object) -> PosteriorSampler:
         """Load ``runs/<world>/vae_seed<k>.pt`` and ``rbm_seed<k>.pt``; a missing or bad file is a
-        DataError naming the command that makes it."""
+        DataError naming the command that makes it. Given a ``World`` (not just its name), models
+        trained on another version of it (its files changed since) are refused too."""
         from ..collect import dataset_path
+        from ..identity import command
+        from .checkpoint import check_world
 
+        world = None if isinstance(world_name, str) else world_name
+        world_name = world_name if isinstance(world_name, str) else world_name.name
         runs = Path(runs)
-        opts = f"--world {world_name} --seed {seed}" + ("" if runs == Path("runs") else f" --runs {runs}")
+        make = command("train-vae", world or world_name, seed, runs)  # trains the VAE and fits the RBM
         vp, rp = vae_path(runs, world_name, seed), rbm_path(runs, world_name, seed)
         if not vp.exists() and not dataset_path(runs, world_name, seed).exists():
-            raise DataError(f"{vp}: VAE not found and no dataset to train it (run `mtrlx collect {opts}`, "
-                            f"`mtrlx train-vae {opts}`, `mtrlx train-rbm {opts}`)")
-        vae, vmeta = load_vae(vp, make_cmd=f"mtrlx train-vae {opts}")
-        rbm, rmeta = load_rbm(rp, make_cmd=f"mtrlx train-rbm {opts}")
+            raise DataError(f"{vp}: VAE not found and no dataset to train it (run "
+                            f"`{command('collect', world or world_name, seed, runs)}`, then `{make}`)")
+        vae, vmeta = load_vae(vp, make_cmd=make)
+        rbm, rmeta = load_rbm(rp, make_cmd=make)
+        if world is not None:
+            check_world(vmeta, world, vp, make)
+            check_world(rmeta, world, rp, make)
         if rmeta.get("vae_sha256") not in (None, vmeta.get("sha256")):
-            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `mtrlx train-rbm {opts}`)")
+            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `{make}`)")
         if rmeta.get("tuned_vae_sha256"):
             tp = tuned_vae_path(runs, world_name, seed)
-            vae, tmeta = load_vae(tp, make_cmd=f"mtrlx train-rbm {opts}")
+            vae, tmeta = load_vae(tp, make_cmd=make)
             if tmeta.get("sha256") != rmeta["tuned_vae_sha256"]:
-                raise DataError(f"{tp}: not the decoder tuned for {rp.name} (remake both with `mtrlx train-rbm {opts}`)")
+                raise DataError(f"{tp}: not the decoder tuned for {rp.name} (remake both with `{make}`)")
         return cls(vae, rbm, **kwargs)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ helpers

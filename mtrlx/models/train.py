@@ -23,8 +23,9 @@ import torch.nn.functional as F
 
 from ..collect import Dataset, dataset_path, load_dataset
 from ..errors import DataError
+from ..identity import command, world_digest
 from ..world import EMPTY, PALETTE_F, START, World, rgb_to_cells
-from .checkpoint import load_vae, rbm_path, save_rbm, save_vae, sha256, tuned_vae_path, vae_path
+from .checkpoint import check_world, load_vae, rbm_path, save_rbm, save_vae, sha256, tuned_vae_path, vae_path
 from .rbm import (
     GaussianBernoulliRBM,
     RBMConfig,
@@ -247,8 +248,8 @@ def train_vae_for(
     model, hist = train_vae(ds, cfg, seed, progress)
     out = vae_path(runs, world.name, seed)
     save_vae(model, out, history=hist, extra={
-        "world": world.name, "seed": seed, "dataset": str(dpath), "dataset_sha256": sha256(dpath),
-        "samples": len(ds),
+        "world": world.name, "world_digest": world_digest(world), "seed": seed, "dataset": str(dpath),
+        "dataset_sha256": sha256(dpath), "samples": len(ds),
     })
     return model, hist, out
 
@@ -260,10 +261,11 @@ def train_rbm_for(
     """Encode the dataset with ``vae_seed<k>.pt`` and fit ``rbm_seed<k>.pt/.json``; with
     ``tune_decoder`` the VAE's decoder is fitted to the RBM's state means and ``vae_seed<k>.pt``
     is written beside it as ``vae_tuned_seed<k>.pt`` (see ``tune_decoder_to_states``)."""
-    opts = f"--world {world.name} --seed {seed}" + ("" if Path(runs) == Path("runs") else f" --runs {runs}")
     dpath = dataset_path(runs, world.name, seed)
     vp = vae_path(runs, world.name, seed)
-    vae, vmeta = load_vae(vp, shape=world.shape, make_cmd=f"mtrlx train-vae {opts}")
+    make = command("train-vae", world, seed, runs)
+    vae, vmeta = load_vae(vp, shape=world.shape, make_cmd=make)
+    check_world(vmeta, world, vp, make)
     ds = load_dataset(dpath, world)
     _check_dataset(ds, world, dpath)
     cfg = config or RBMConfig()
@@ -285,7 +287,8 @@ def train_rbm_for(
     out = rbm_path(runs, world.name, seed)
     cfg_used = RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": cfg.n_hidden or default_hidden(world.n_variants)})
     save_rbm(rbm, out, config=cfg_used, history=hist, extra={
-        "world": world.name, "seed": seed, "vae": str(vp), "vae_sha256": vmeta["sha256"],
+        "world": world.name, "world_digest": world_digest(world), "seed": seed, "vae": str(vp),
+        "vae_sha256": vmeta["sha256"],
         "dataset_sha256": sha256(dpath), **extra,
     })
     return rbm, hist, out
