@@ -85,7 +85,7 @@ def worlds_export(
     from .world import export_world
 
     if fmt not in ("png", "txt", "ascii"):
-        raise MtrlxError(f"--format must be png or txt, got {fmt!r}")
+        raise MtrlxError(f"--format: unknown export format {fmt!r} (known: png, txt)")
     chk.out_dir("--out", out)
     w = get_world(name)
     dest = out or Path(f"{w.name}-{fmt}")

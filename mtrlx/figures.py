@@ -22,10 +22,15 @@ def draw_world_terminal(cells: np.ndarray) -> str:
     return "\n".join(lines)
 
 
-def world_figure(world: World, variants: Sequence[int], path: Path, *, scale: int = 16) -> None:
+#: Height in pixels of the strip under each panel that names its variant (when a panel is wide enough).
+LABEL_HEIGHT = 14
+
+
+def world_figure(world: World, variants: Sequence[int], path: Path, *, scale: int = 16, labels: bool = True) -> None:
     """Upscaled PNG of the given variants side by side: ``scale`` pixels per cell, thin grid lines,
-    a 2-cell gap between variants (white marks the start, as in the paper's world figure)."""
-    from PIL import Image
+    a 2-cell gap between variants (white marks the start, as in the paper's world figure), and under
+    each panel its variant's name (``labels``; left out when a panel is narrower than the name)."""
+    from PIL import Image, ImageDraw
 
     from .io_utils import atomic_path
 
@@ -45,8 +50,19 @@ def world_figure(world: World, variants: Sequence[int], path: Path, *, scale: in
         if i:
             parts.append(gap)
         parts.append(pnl)
+    body = np.concatenate(parts, axis=1)
+    names = [f"{v}: {world.variant_names[v]}" for v in variants]
+    # PIL's built-in font is about 6 px per character.
+    if labels and all(6 * len(n) + 4 <= W * scale for n in names):
+        strip = np.full((LABEL_HEIGHT, body.shape[1], 3), 255, dtype=np.uint8)
+        im = Image.fromarray(np.concatenate([body, strip], axis=0), mode="RGB")
+        draw = ImageDraw.Draw(im)
+        for i, n in enumerate(names):
+            draw.text((i * (W + 2) * scale + 2, H * scale + 1), n, fill=(0, 0, 0))
+    else:
+        im = Image.fromarray(body, mode="RGB")
     with atomic_path(path) as tmp:
-        Image.fromarray(np.concatenate(parts, axis=1), mode="RGB").save(tmp, format="PNG")
+        im.save(tmp, format="PNG")
 
 
-__all__ = ["CHARS", "draw_world_terminal", "world_figure"]
+__all__ = ["CHARS", "LABEL_HEIGHT", "draw_world_terminal", "world_figure"]

@@ -132,6 +132,21 @@ def _save(fig: Any, path: Path, dpi: int = 110) -> None:
     plt.close(fig)
 
 
+def _legend(ax: Any, *, extra: Sequence[tuple[str, tuple[float, float, float]]] = (), dark: bool = False) -> None:
+    """A small legend under the map: the axes' labelled artists plus ``(label, colour)`` patches."""
+    from matplotlib.patches import Patch
+
+    handles, labels = ax.get_legend_handles_labels()
+    for lab, col in extra:
+        handles.append(Patch(facecolor=col, edgecolor="black", linewidth=0.5))
+        labels.append(lab)
+    leg = ax.legend(handles, labels, fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.01),
+                    ncol=min(len(labels), 4), frameon=False, handlelength=1.5)
+    if dark:  # white artists need a grey key to be visible on the white page
+        leg.get_frame().set_facecolor((0.3, 0.3, 0.3))
+        leg.set_frame_on(True)
+
+
 def map_picture(world: World, variant: int, seen: np.ndarray | None = None) -> np.ndarray:
     """``(H, W, 3)`` uint8 true map (start white); unseen cells dimmed when ``seen`` is given."""
     img = PALETTE[world.variants[variant]].astype(np.float32)
@@ -148,10 +163,12 @@ def path_figure(trace: EpisodeTrace, path: Path, *, title: str | None = None) ->
     fig, ax = plt.subplots(figsize=(4.2, 4.5))
     ax.imshow(map_picture(w, trace.variant, trace.masks[-1]), interpolation="nearest")
     p = trace.positions
-    ax.plot(p[:, 1], p[:, 0], color=PATH_COLOUR, linewidth=1.6, alpha=0.9)
-    ax.plot(p[0, 1], p[0, 0], "o", color="white", markersize=5, markeredgecolor="black")
-    ax.plot(p[-1, 1], p[-1, 0], "s", color=PATH_COLOUR, markersize=5, markeredgecolor="black")
+    ax.plot(p[:, 1], p[:, 0], color=PATH_COLOUR, linewidth=1.6, alpha=0.9, label="agent's path")
+    ax.plot(p[0, 1], p[0, 0], "o", color="white", markersize=5, markeredgecolor="black", label="start")
+    ax.plot(p[-1, 1], p[-1, 0], "s", color=PATH_COLOUR, markersize=5, markeredgecolor="black", label="end")
     _grid(ax, H, W)
+    dim = 0.8 * UNSEEN_DIM
+    _legend(ax, extra=[("never seen (dimmed)", (dim, dim, dim))])
     s = trace.summary()
     ax.set_title(title or f"{s['world']} {s['agent']}: variant {s['variant']}, {s['steps']} steps, {s['outcome']}",
                  fontsize=8)
@@ -194,8 +211,10 @@ def bonus_figure(
         # Outline the decisive cells (they differ between variants) and mark the start.
         dm = w.distinguishing_mask().astype(float)
         ax.contour(dm, levels=[0.5], colors="white", linewidths=0.6)
-        ax.plot(w.start[1], w.start[0], "o", color="white", markersize=4, markeredgecolor="black")
+        ax.plot(w.start[1], w.start[0], "o", color="white", markersize=4, markeredgecolor="black", label="start")
         _grid(ax, H, W)
+        ax.plot([], [], color="white", linewidth=0.8, label="cells that differ between variants")
+        _legend(ax, dark=True)
         ax.set_title(f"{w.name}: Jacobian bonus at the start (alpha={alpha:g})", fontsize=8)
         fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     if title:

@@ -412,7 +412,7 @@ def render_markdown(
         L += [f"## {title}", ""]
         L.append("Mean final reward per episode (+1 success, −1 failure, 0 cut at 200 steps)." if pidx == 0
                  else "Mean steps per episode (episodes are cut at 200 steps).")
-        L.append("Paper numbers (SPEC section 7) in italics after ours; `bayes` (exact posterior over the "
+        L.append("Paper numbers (its Table 1, average reward, and Table 2, average episode length) in italics after ours; `bayes` (exact posterior over the "
                  "world's own variants) and `oracle` (told the variant) are references, not in the paper.")
         L.append("")
         rows = []

@@ -249,12 +249,16 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
             except OSError as e:
                 raise WorldError(f"{p}: unreadable ({e.strerror})") from None
             grids.append(parse_ascii(raw, str(p)))
-    shape0 = grids[0].shape
+    # The odd one out is blamed: the size most files share (on a tie the larger, as a missing row or
+    # column is likelier than an extra one), not whichever file sorts first.
+    shapes = [g.shape for g in grids]
+    shape0 = max(set(shapes), key=lambda sh: (shapes.count(sh), sh[0] * sh[1], sh))
+    ref = files[shapes.index(shape0)]
     start: tuple[int, int] | None = None
     for p, g in zip(files, grids, strict=True):
         if g.shape != shape0:
             raise WorldError(
-                f"{p}: size {g.shape[0]}x{g.shape[1]} differs from {files[0].name} ({shape0[0]}x{shape0[1]})"
+                f"{p}: size {g.shape[0]}x{g.shape[1]} differs from {ref.name} ({shape0[0]}x{shape0[1]})"
             )
         starts = np.argwhere(g == START)
         if len(starts) == 0:

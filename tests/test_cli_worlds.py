@@ -11,6 +11,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from mtrlx.cli import app
+from mtrlx.figures import LABEL_HEIGHT
 from mtrlx.world import load_world
 
 
@@ -33,7 +34,7 @@ def test_worlds_show_png(variants: list[str], scale: int, runner: CliRunner, tmp
     with Image.open(out) as im:
         assert im.format == "PNG"
         # scale pixels per cell, variants side by side with a 2-cell gap
-        assert im.size == ((28 * n + 2 * (n - 1)) * scale, 28 * scale)
+        assert im.size == ((28 * n + 2 * (n - 1)) * scale, 28 * scale + LABEL_HEIGHT)  # + variant names
         px = np.asarray(im.convert("RGB"))
     # cell (7, 14) of bw-h is the start: white in the figure (interior pixel, off the grid lines)
     assert (px[7 * scale + scale // 2, 14 * scale + scale // 2] == 255).all()

@@ -74,22 +74,24 @@ class PosteriorSampler:
         world_name = world_name if isinstance(world_name, str) else world_name.name
         runs = Path(runs)
         make = command("train-vae", world or world_name, seed, runs)  # trains the VAE and fits the RBM
+        refit = command("train-rbm", world or world_name, seed, runs)  # the RBM alone, for a sound VAE
         vp, rp = vae_path(runs, world_name, seed), rbm_path(runs, world_name, seed)
         if not vp.exists() and not dataset_path(runs, world_name, seed).exists():
             raise DataError(f"{vp}: VAE not found and no dataset to train it (run "
                             f"`{command('collect', world or world_name, seed, runs)}`, then `{make}`)")
         vae, vmeta = load_vae(vp, make_cmd=make)
-        rbm, rmeta = load_rbm(rp, make_cmd=make)
         if world is not None:
             check_world(vmeta, world, vp, make)
+        rbm, rmeta = load_rbm(rp, make_cmd=refit)
+        if world is not None:
             check_world(rmeta, world, rp, make)
         if rmeta.get("vae_sha256") not in (None, vmeta.get("sha256")):
-            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `{make}`)")
+            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `{refit}`)")
         if rmeta.get("tuned_vae_sha256"):
             tp = tuned_vae_path(runs, world_name, seed)
-            vae, tmeta = load_vae(tp, make_cmd=make)
+            vae, tmeta = load_vae(tp, make_cmd=refit)
             if tmeta.get("sha256") != rmeta["tuned_vae_sha256"]:
-                raise DataError(f"{tp}: not the decoder tuned for {rp.name} (remake both with `{make}`)")
+                raise DataError(f"{tp}: not the decoder tuned for {rp.name} (remake both with `{refit}`)")
         return cls(vae, rbm, **kwargs)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ helpers

@@ -1,0 +1,139 @@
+"""Every command refuses every bad flag value before any work: exit 2, a short message, no traceback,
+no file written, no progress bar.
+
+To cover a new command, add it to ``CASES``: the arguments that make the rest of the line valid, and
+its bad values. ``test_every_command_is_in_the_table`` fails until it is there.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from mtrlx.cli import app
+
+FILE = "<a file>"  # an existing file where a folder (or a file of another kind) is expected
+DIR = "<a folder>"  # an existing folder where a file is expected
+UNDER_FILE = "<below a file>"  # a path that can never be made: its parent is a file
+
+COMMON = [("--seed", "-1"), ("--seed", "abc"), ("--bogus-flag",)]
+THREADS = [("--threads", "0"), ("--threads", "-2")]
+
+#: command -> (arguments that make the line otherwise valid, bad (flag, value) pairs).
+CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
+    "collect": ([], COMMON + [
+        ("--episodes", "0"), ("--episodes", "-5"), ("--persistence", "1"), ("--persistence", "-0.1"),
+        ("--runs", FILE), ("--runs", UNDER_FILE), ("--out", DIR), ("--out", UNDER_FILE), ("--out", "data.txt"),
+        ("--world", "no-such-world"), ("--world", "./no/such/folder")]),
+    "train-vae": ([], COMMON + THREADS + [
+        ("--epochs", "0"), ("--epochs", "-1"), ("--lr", "0"), ("--lr", "nan"), ("--batch-size", "0"),
+        ("--latent-dim", "0"), ("--recon-sigma", "-1"), ("--runs", FILE), ("--world", "no-such-world")]),
+    "train-rbm": ([], COMMON + THREADS + [
+        ("--epochs", "0"), ("--lr", "-1"), ("--sigma", "0"), ("--hidden", "0"), ("--hidden", "17"),
+        ("--cd-k", "0"), ("--restarts", "0"), ("--runs", FILE)]),
+    "evaluate": (["--agent", "random", "--world", "bw-h"], COMMON + THREADS + [
+        ("--episodes", "0"), ("--episodes", "-5"), ("--epsilon", "1.5"), ("--persist", "0"), ("--samples", "0"),
+        ("--alpha", "-1"), ("--batch-size", "0"), ("--record", "-1"), ("--out", DIR), ("--out", UNDER_FILE),
+        ("--out", "episodes.txt"), ("--runs", FILE), ("--agent", "no-such-agent"), ("--option", "no-equals"),
+        ("--option", "no_such_option=1"), ("--world", "no-such-world")]),
+    "render": (["--agent", "random", "--world", "bw-h"], COMMON + THREADS + [
+        ("--episode", "-1"), ("--scale", "0"), ("--out", DIR), ("--out", "episode.bmp"), ("--out", UNDER_FILE),
+        ("--runs", FILE), ("--agent", "no-such-agent")]),
+    "report": ([], COMMON + [("--episodes-dir", FILE), ("--episodes-dir", "no-such-folder"), ("--out", FILE)]),
+    "reproduce": ([], COMMON + THREADS + [
+        ("--seeds", "0"), ("--episodes", "0"), ("--collect-episodes", "0"), ("--vae-epochs", "0"),
+        ("--workers", "-1"), ("--runs", FILE), ("--results", FILE), ("--results", UNDER_FILE)]),
+    "model-quality": ([], [("--seeds", "-1"), ("--bogus-flag",), ("--out", DIR), ("--out", "q.txt"),
+                           ("--runs", FILE), *THREADS]),
+    "model-figures": ([], COMMON + THREADS + [("--out", FILE), ("--runs", FILE)]),
+    "worlds list": ([], [("--bogus-flag",)]),
+    "worlds show": (["bw-h"], [("--scale", "0"), ("--png", DIR), ("--png", "w.gif"), ("--variant", "9"),
+                               ("--bogus-flag",)]),
+    "worlds export": (["bw-h"], [("--format", "bmp"), ("--out", FILE), ("--bogus-flag",)]),
+    "agents list": ([], [("--bogus-flag",)]),
+}
+
+#: Functions that do a command's work; replaced by a tripwire, so a check that comes too late fails
+#: at once instead of running the work.
+WORK = ["mtrlx.collect:collect", "mtrlx.models.train:train_vae_for", "mtrlx.models.train:train_rbm_for",
+        "mtrlx.evaluate:evaluate", "mtrlx.render:render_episode", "mtrlx.report:report",
+        "mtrlx.reproduce:reproduce", "mtrlx.models.quality:quality_rows", "mtrlx.world:export_world",
+        "mtrlx.figures:world_figure"]
+
+
+def _commands(group: object, prefix: str = "") -> list[str]:
+    out = []
+    for name, cmd in getattr(group, "commands", {}).items():
+        if getattr(cmd, "commands", None) is not None:
+            out += _commands(cmd, f"{prefix}{name} ")
+        else:
+            out.append(f"{prefix}{name}")
+    return out
+
+
+def test_every_command_is_in_the_table() -> None:
+    missing = sorted(set(_commands(typer.main.get_command(app))) - set(CASES))
+    assert not missing, f"add {missing} to CASES in tests/test_cli_flags.py (with its bad flag values)"
+
+
+def _files(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+CASE_LIST = [(cmd, bad) for cmd, (_, bads) in CASES.items() for bad in bads]
+
+
+@pytest.mark.parametrize(("command", "bad"), CASE_LIST, ids=[f"{c}:{' '.join(b)}" for c, b in CASE_LIST])
+def test_bad_flag_is_refused_before_any_work(
+    command: str, bad: tuple[str, ...], runner: CliRunner, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import importlib
+
+    fx = tmp_path / "fixtures"
+    fx.mkdir()
+    (fx / "file.txt").write_text("not a folder\n")
+    (fx / "folder").mkdir()
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+
+    def tripwire(*a: object, **k: object) -> None:
+        raise AssertionError(f"{command} {' '.join(bad)}: work started before the flags were checked")
+
+    for target in WORK:
+        mod, _, attr = target.partition(":")
+        monkeypatch.setattr(importlib.import_module(mod), attr, tripwire)
+    subst = {FILE: str(fx / "file.txt"), DIR: str(fx / "folder"), UNDER_FILE: str(fx / "file.txt" / "x" / "out.csv")}
+    base, _ = CASES[command]
+    args = [*command.split(), *base, *(subst.get(b, b) for b in bad)]
+    before = _files(tmp_path)
+    r = runner.invoke(app, args)
+    err = r.stderr
+    assert r.exit_code == 2, (args, r.exit_code, r.stdout, err, r.exception)
+    assert "Traceback" not in err + r.stdout
+    assert 1 <= len(err.strip().splitlines()) <= 3, err
+    assert "error" in err.lower()
+    assert "━" not in err, "a progress bar was drawn before the error"
+    assert _files(tmp_path) == before, "a file was written"
+
+
+def test_version_and_help_defaults(runner: CliRunner) -> None:
+    import mtrlx
+    from mtrlx.collect import CollectConfig
+    from mtrlx.models.rbm import RBMConfig
+    from mtrlx.models.vae import VAEConfig
+
+    r = runner.invoke(app, ["--version"])
+    assert r.exit_code == 0 and r.stdout.strip() == f"mtrlx {mtrlx.__version__}"
+    collect_help = runner.invoke(app, ["collect", "--help"], terminal_width=200).stdout
+    assert f"[default: {CollectConfig.episodes}]" in collect_help and "CollectConfig" not in collect_help
+    vae, rbm = VAEConfig(), RBMConfig()
+    vh = " ".join(runner.invoke(app, ["train-vae", "--help"], terminal_width=200).stdout.split())
+    for v in (vae.epochs, vae.lr, vae.batch_size, vae.latent_dim, vae.recon_sigma):
+        assert f"(default: {v})" in vh, v
+    rh = " ".join(runner.invoke(app, ["train-rbm", "--help"], terminal_width=200).stdout.split())
+    for v in (rbm.epochs, rbm.lr, rbm.sigma, rbm.k, rbm.restarts):
+        assert f"(default: {v})" in rh, v
