@@ -146,7 +146,9 @@ def report_cmd(
     from .report import report
 
     chk.seed("--seed", seed)
-    chk.in_dir("--episodes-dir", episodes_dir, must_exist=True)
+    chk.in_dir("--episodes-dir", episodes_dir)
+    if not episodes_dir.exists():
+        raise MtrlxError(f"{episodes_dir}: no such episodes folder (make it with `mtrlx evaluate` or `mtrlx reproduce`)")
     chk.out_dir("--out", out)
     r = report(episodes_dir, out, bootstrap_seed=seed)
     console.print(r.table_reward.round(3).to_string(), markup=False, highlight=False, soft_wrap=True)

@@ -143,7 +143,14 @@ def load_dataset(path: Path, world: World | None = None) -> Dataset:
     """Load and check a dataset file; any fault is a one-line DataError naming the file."""
     path = Path(path)
     if not path.exists():
-        raise DataError(f"{path}: dataset not found (make it with `mtrlx collect`)")
+        import re
+
+        from .identity import command
+
+        m = re.fullmatch(r"dataset_seed(\d+)\.npz", path.name)
+        hint = "mtrlx collect" if world is None else command(
+            "collect", world, int(m.group(1)) if m else None, path.parent.parent if m else None)
+        raise DataError(f"{path}: dataset not found (make it with `{hint}`)")
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in ("images", "masks", "variants", "lengths", "outcomes", "meta")}

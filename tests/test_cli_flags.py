@@ -128,6 +128,12 @@ def test_version_and_help_defaults(runner: CliRunner) -> None:
 
     r = runner.invoke(app, ["--version"])
     assert r.exit_code == 0 and r.stdout.strip() == f"mtrlx {mtrlx.__version__}"
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib  # type: ignore[no-redef]
+    project = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())["project"]
+    assert project["version"] == mtrlx.__version__
     collect_help = runner.invoke(app, ["collect", "--help"], terminal_width=200).stdout
     assert f"[default: {CollectConfig.episodes}]" in collect_help and "CollectConfig" not in collect_help
     vae, rbm = VAEConfig(), RBMConfig()

@@ -229,7 +229,12 @@ BROKEN: dict[str, tuple[dict[str, str | bytes], str, tuple[str, ...]]] = {
     "several starts png": ({"a.png": _png_of("S.B .S.")}, "a.png", ("2 start cells", "pixel (row 1, col 1)")),
     "start moves": ({"a.txt": "S.B\n", "b.txt": ".SB\n"}, "b.txt", ("start cell at line 1 col 2 differs from a.txt",)),
     "no success cell": ({"a.txt": OK, "b.txt": "S.R\n"}, "b.txt", ("no success cell",)),
-    "sizes differ": ({"a.txt": OK, "b.txt": "S.B\n...\n"}, "b.txt", ("size 2x3 differs from a.txt (1x3)",)),
+    # The odd one out is blamed, whichever sorts first; on a tie the smaller (a row is missing).
+    "sizes differ": ({"a.txt": OK, "b.txt": "S.B\n...\n"}, "a.txt", ("size 1x3 differs from b.txt (2x3)",)),
+    "row missing in the first file": ({"a.txt": OK, "b.txt": "S.B\n...\n", "c.txt": "S.B\n...\n"}, "a.txt",
+                                      ("size 1x3 differs from b.txt (2x3)",)),
+    "row added in the last file": ({"a.txt": OK, "b.txt": OK, "c.txt": "S.B\n...\n"}, "c.txt",
+                                   ("size 2x3 differs from a.txt (1x3)",)),
     "empty folder": ({}, "", ("no variant files",)),
     "only a toml": ({"world.toml": "max_steps = 3\n"}, "", ("no variant files",)),
     "greyscale png": ({"a.png": _png_bytes(np.zeros((2, 2)), "L")}, "a.png", ("mode L", "not RGB")),
