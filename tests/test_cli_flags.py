@@ -53,6 +53,10 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
     "worlds show": (["bw-h"], [("--scale", "0"), ("--png", DIR), ("--png", "w.gif"), ("--variant", "9"),
                                ("--bogus-flag",)]),
     "worlds export": (["bw-h"], [("--format", "bmp"), ("--out", FILE), ("--bogus-flag",)]),
+    "worlds generate": (["--out", "generated"], COMMON + [
+        ("--out", FILE), ("--out", UNDER_FILE), ("--size", "0"), ("--size", "-28"), ("--variants", "1"),
+        ("--variants", "17"), ("--marker", "nowhere"), ("--walls", "-2"), ("--max-steps", "0"),
+        ("--goal-size", "0")]),
     "agents list": ([], [("--bogus-flag",)]),
 }
 
