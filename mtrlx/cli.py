@@ -204,7 +204,7 @@ def reproduce_cmd(
     results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default ./results; --quick: ./results/quick)."),
     seed: int = typer.Option(0, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1."),
     collect_episodes: int | None = typer.Option(None, "--collect-episodes", help="Random episodes collected per seed (default: 2000, as `mtrlx collect`)."),
-    vae_epochs: int | None = typer.Option(None, "--vae-epochs", help="VAE training epochs (default: the VAE config's)."),
+    vae_epochs: int | None = typer.Option(None, "--vae-epochs", help="VAE training epochs (default: 40, as `mtrlx train-vae`)."),
     threads: int | None = typer.Option(None, "--threads", help="Torch threads per process (default 1: more only spin at this network size)."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures."),
     force: list[str] | None = typer.Option(None, "--force", help="Redo these kinds of step even if fresh (e.g. evaluate; all)."),

@@ -181,16 +181,23 @@ def table_text(table: Any) -> str:
     """A rich ``Table`` as plain text: columns padded to their widest cell, nothing cut or wrapped."""
     from rich.text import Text
 
-    cols = []
-    for c in table.columns:
-        head = c.header.plain if isinstance(c.header, Text) else Text.from_markup(str(c.header)).plain
-        cells = [x.plain if isinstance(x, Text) else Text.from_markup(str(x)).plain for x in c.cells]
-        cols.append([head, *cells])
+    def plain(x: Any) -> str:
+        # Markup only where a closing tag shows it is meant ("[red]...[/]"): "[lo, hi]" is text.
+        if isinstance(x, Text):
+            return x.plain
+        return Text.from_markup(str(x)).plain if "[/" in str(x) else str(x)
+
+    cols = [[plain(c.header), *(plain(x) for x in c.cells)] for c in table.columns]
     if not cols:
         return ""
     widths = [max(len(v) for v in col) for col in cols]
     rows = zip(*cols, strict=True)
-    return "\n".join("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip() for row in rows)
+    lines = ["  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip() for row in rows]
+    if table.title:
+        lines.insert(0, plain(table.title))
+    if table.caption:
+        lines.append(plain(table.caption))
+    return "\n".join(lines)
 
 
 def print_table(table: Any) -> None:

@@ -49,8 +49,10 @@ def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str,
 
     try:
         return make_agent(w, agent, runs=runs, seed=seed, options=options)
-    except DataError:
+    except DataError as e:
         if not train_missing:
+            if _models_missing(runs, w.name, seed):
+                raise DataError(f"{e}; or rerun with --train-missing") from None
             raise
         from .cli_models import ensure_models
 
@@ -58,6 +60,13 @@ def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str,
         if not made:  # nothing was missing: the fault is another one (stale or damaged model)
             raise
         return make_agent(w, agent, runs=runs, seed=seed, options=options)
+
+
+def _models_missing(runs: Path, world: str, seed: int) -> bool:
+    from .models.checkpoint import rbm_path, tuned_vae_path, vae_path
+
+    return not all(p.exists() for p in (vae_path(runs, world, seed), rbm_path(runs, world, seed),
+                                        tuned_vae_path(runs, world, seed)))
 
 
 @app.command("evaluate")

@@ -69,7 +69,9 @@ def test_design_card_sequence_reruns_byte_identical(toy: Path, runner: CliRunner
     csv = Path("results/episodes/toy__mtrl-alpha__seed0.csv")
     ev = _run(runner, "evaluate", "--agent", "mtrl-alpha", "--world", w, "--episodes", "20", "--batch-size", "7")
     # Not a terminal: a plain table, every number whole (rich would cut it at 80 columns).
-    assert "┃" not in ev and "…" not in ev and "reward ± 95%" in ev
+    header, row = ev.splitlines()[:2]
+    assert "┃" not in ev and "…" not in ev and header.split()[:3] == ["world", "agent", "episodes"]
+    assert row.split()[:3] == ["toy", "mtrl-alpha", "20"] and len(row) > 100  # wider than a cut table
     _run(runner, "report")
     assert Path("results/table_reward.csv").exists()
     before = {p: _sha(p) for p in [*models, csv]}

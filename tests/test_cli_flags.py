@@ -144,6 +144,8 @@ def test_version_and_help_defaults(runner: CliRunner) -> None:
     vh = " ".join(runner.invoke(app, ["train-vae", "--help"], terminal_width=200).stdout.split())
     for v in (vae.epochs, vae.lr, vae.batch_size, vae.latent_dim, vae.recon_sigma):
         assert f"(default: {v})" in vh, v
+    ph = " ".join(runner.invoke(app, ["reproduce", "--help"], terminal_width=200).stdout.split())
+    assert f"(default: {vae.epochs}," in ph and f"(default: {CollectConfig.episodes}," in ph
     rh = " ".join(runner.invoke(app, ["train-rbm", "--help"], terminal_width=200).stdout.split())
     for v in (rbm.epochs, rbm.lr, rbm.sigma, rbm.k, rbm.restarts):
         assert f"(default: {v})" in rh, v
