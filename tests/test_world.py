@@ -233,9 +233,9 @@ BROKEN: dict[str, tuple[dict[str, str | bytes], str, tuple[str, ...]]] = {
     "no success cell": ({"a.txt": OK, "b.txt": "S.R\n"}, "b.txt", ("no success cell",)),
     # The odd one out is blamed, whichever sorts first; on a tie the smaller (a row is missing).
     "sizes differ": ({"a.txt": OK, "b.txt": "S.B\n...\n"}, "a.txt", ("size 1x3 differs from b.txt (2x3)",)),
-    "row missing in the first file": ({"a.txt": OK, "b.txt": "S.B\n...\n", "c.txt": "S.B\n...\n"}, "a.txt",
+    "row missing in the first file": ({"a.txt": OK, "b.txt": "S.B\n...\n", "c.txt": "SBB\n...\n"}, "a.txt",
                                       ("size 1x3 differs from b.txt (2x3)",)),
-    "row added in the last file": ({"a.txt": OK, "b.txt": OK, "c.txt": "S.B\n...\n"}, "c.txt",
+    "row added in the last file": ({"a.txt": OK, "b.txt": "SBB\n", "c.txt": "S.B\n...\n"}, "c.txt",
                                    ("size 2x3 differs from a.txt (1x3)",)),
     "empty folder": ({}, "", ("no variant files",)),
     "only a toml": ({"world.toml": "max_steps = 3\n"}, "", ("no variant files",)),
