@@ -46,6 +46,8 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
     "reproduce": ([], COMMON + THREADS + [
         ("--seeds", "0"), ("--episodes", "0"), ("--collect-episodes", "0"), ("--vae-epochs", "0"),
         ("--workers", "-1"), ("--runs", FILE), ("--results", FILE), ("--results", UNDER_FILE)]),
+    "sweep": (["experiments/ablations.toml"], COMMON + THREADS + [
+        ("--workers", "-1"), ("--runs", FILE), ("--results", FILE), ("--results", UNDER_FILE)]),
     "model-quality": ([], [("--seeds", "-1"), ("--bogus-flag",), ("--out", DIR), ("--out", "q.txt"),
                            ("--runs", FILE), *THREADS]),
     "model-figures": ([], COMMON + THREADS + [("--out", FILE), ("--runs", FILE)]),
@@ -64,7 +66,7 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
 #: at once instead of running the work.
 WORK = ["mtrlx.collect:collect", "mtrlx.models.train:train_vae_for", "mtrlx.models.train:train_rbm_for",
         "mtrlx.evaluate:evaluate", "mtrlx.render:render_episode", "mtrlx.report:report",
-        "mtrlx.reproduce:reproduce", "mtrlx.models.quality:quality_rows", "mtrlx.world:export_world",
+        "mtrlx.experiments:run", "mtrlx.models.quality:quality_rows", "mtrlx.world:export_world",
         "mtrlx.figures:world_figure"]
 
 
@@ -144,8 +146,6 @@ def test_version_and_help_defaults(runner: CliRunner) -> None:
     vh = " ".join(runner.invoke(app, ["train-vae", "--help"], terminal_width=200).stdout.split())
     for v in (vae.epochs, vae.lr, vae.batch_size, vae.latent_dim, vae.recon_sigma):
         assert f"(default: {v})" in vh, v
-    ph = " ".join(runner.invoke(app, ["reproduce", "--help"], terminal_width=200).stdout.split())
-    assert f"(default: {vae.epochs}," in ph and f"(default: {CollectConfig.episodes}," in ph
     rh = " ".join(runner.invoke(app, ["train-rbm", "--help"], terminal_width=200).stdout.split())
     for v in (rbm.epochs, rbm.lr, rbm.sigma, rbm.k, rbm.restarts):
         assert f"(default: {v})" in rh, v
