@@ -14,7 +14,18 @@ from typing import Any
 import typer
 from rich.markup import escape
 
-from .cli_base import SEED_OPT, agents_app, app, console, err_console, friendly, worlds_app
+from . import cli_checks as chk
+from .cli_base import (
+    SEED_OPT,
+    agents_app,
+    app,
+    console,
+    err_console,
+    friendly,
+    print_table,
+    worlds_app,
+    wrote,
+)
 from .errors import MtrlxError
 
 # ============================================================================ worlds
@@ -34,8 +45,8 @@ def worlds_list() -> None:
             w = get_world(name)
             t.add_row(name, f"{w.shape[0]}x{w.shape[1]}", ", ".join(w.variant_names), str(w.start), w.description)
         except MtrlxError as e:
-            t.add_row(name, "-", "-", "-", f"[red]{e}[/]")
-    console.print(t)
+            t.add_row(name, "-", "-", "-", f"[red]{escape(str(e))}[/]")
+    print_table(t)
 
 
 @worlds_app.command("show")
@@ -50,6 +61,8 @@ def worlds_show(
     from .figures import draw_world_terminal, world_figure
     from .registry import get_world
 
+    chk.at_least("--scale", scale, 1)
+    chk.out_file("--png", png, (".png",))
     w = get_world(name)
     vs = _variant_indices(w, variant)
     for v in vs:
@@ -57,7 +70,7 @@ def worlds_show(
         console.print(draw_world_terminal(w.variants[v]))
     if png is not None:
         world_figure(w, vs, png, scale=scale)
-        console.print(f"wrote {png}")
+        wrote([png])
 
 
 def _variant_indices(w: Any, variant: str | None) -> list[int]:
@@ -81,12 +94,16 @@ def worlds_export(
     from .registry import get_world
     from .world import export_world
 
+    if fmt not in ("png", "txt", "ascii"):
+        raise MtrlxError(f"--format: unknown export format {fmt!r} (known: png, txt)")
+    chk.out_dir("--out", out)
     w = get_world(name)
     dest = out or Path(f"{w.name}-{fmt}")
+    chk.out_dir("--out", dest)
     if w.path is not None and dest.resolve() == w.path:
         raise MtrlxError(f"{dest}: refusing to export into the world's own folder (one stem in both forms is refused)")
-    for p in export_world(w, dest, fmt):
-        console.print(f"wrote {p}")
+    files = export_world(w, dest, fmt)
+    wrote([*files, dest / "world.toml"])
 
 
 @worlds_app.command("generate")
@@ -107,6 +124,8 @@ def worlds_generate(
     """Generate a world of the marker-goals family (mtrlx.generate): checked, reproducible, any size."""
     from .generate import FamilyParams, generate_world
 
+    chk.seed("--seed", seed)
+    chk.out_dir("--out", out)
     p = FamilyParams(height=height or size, width=width or size, variants=variants, marker=marker, walls=walls,
                      goal_size=goal_size, max_steps=max_steps, seed=seed)
     files = generate_world(p, out, force=force)
@@ -131,8 +150,8 @@ def agents_list() -> None:
             doc = (obj.__doc__ or "").strip().splitlines()[0] if obj.__doc__ else ""
         except Exception as e:  # listing must not die on one broken agent
             doc = f"[red]unavailable: {e}[/]"
-        t.add_row(name, doc)
-    console.print(t)
+        t.add_row(name, escape(doc) if not doc.startswith("[red]") else doc)
+    print_table(t)
 
 
 
@@ -156,10 +175,14 @@ def report_cmd(
     """Tables, summary with 95% bootstrap intervals over seeds, and REPORT.md from the episode CSVs."""
     from .report import report
 
+    chk.seed("--seed", seed)
+    chk.in_dir("--episodes-dir", episodes_dir)
+    if not episodes_dir.exists():
+        raise MtrlxError(f"{episodes_dir}: no such episodes folder (make it with `mtrlx evaluate` or `mtrlx reproduce`)")
+    chk.out_dir("--out", out)
     r = report(episodes_dir, out, bootstrap_seed=seed)
-    console.print(r.table_reward.round(3).to_string())
-    for p in r.written:
-        console.print(f"wrote {p}")
+    console.print(r.table_reward.round(3).to_string(), markup=False, highlight=False, soft_wrap=True)
+    wrote(r.written)
 
 
 # ``reproduce`` and ``sweep`` live in cli_experiments.py.

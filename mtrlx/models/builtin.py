@@ -56,7 +56,7 @@ def write_train_vae_recipe(runs: Path, world: World, seed: int, vae: VAEConfig, 
 def load(out_dir: Path, world: World, seed: int, posterior: str | None) -> MapSampler:
     from .sampler import PosteriorSampler
 
-    return PosteriorSampler.load(Path(out_dir).parent, world.name, seed, posterior=posterior or "likelihood")
+    return PosteriorSampler.load(Path(out_dir).parent, world, seed, posterior=posterior or "likelihood")
 
 
 PLUGIN = ModelPlugin(

@@ -39,19 +39,13 @@ import numpy as np
 import torch
 
 from ..errors import DataError, MtrlxError
-from ..world import EMPTY, START, rgb_to_cells
+from ..world import EMPTY, START, World, rgb_to_cells
 from .checkpoint import load_rbm, load_vae, rbm_path, tuned_vae_path, vae_path
 from .rbm import GaussianBernoulliRBM, hidden_states
 from .vae import MaskedConvVAE
 
 #: The model posteriors, in the order ``model-quality`` reports them.
 POSTERIORS = ("alg1", "likelihood")
-
-
-def make_command(runs: Path, world_name: str, seed: int) -> str:
-    """The command that trains the model of (world, seed): ``mtrlx train-vae`` (VAE, then RBM)."""
-    opts = f"--world {world_name} --seed {seed}" + ("" if Path(runs) == Path("runs") else f" --runs {runs}")
-    return f"mtrlx train-vae {opts}"
 
 
 class PosteriorSampler:
@@ -82,26 +76,36 @@ class PosteriorSampler:
         self._cells: np.ndarray | None = None
 
     @classmethod
-    def load(cls, runs: Path, world_name: str, seed: int, *, posterior: str = "likelihood",
+    def load(cls, runs: Path, world_name: str | World, seed: int, *, posterior: str = "likelihood",
              **kwargs: object) -> PosteriorSampler:
         """Load ``runs/<world>/rbm_seed<k>.pt`` with ``vae_seed<k>.pt`` (``"alg1"``) or
         ``vae_tuned_seed<k>.pt`` (``"likelihood"``); a missing or bad file is a DataError naming the
-        command that makes it."""
+        command that makes it. Given a ``World`` (not just its name), models trained on another
+        version of it (its files changed since) are refused too."""
         from ..collect import dataset_path
+        from ..identity import command
+        from .checkpoint import check_world
 
         if posterior not in POSTERIORS:
             raise MtrlxError(f"posterior must be one of {', '.join(POSTERIORS)}, got {posterior!r}")
+        world = None if isinstance(world_name, str) else world_name
+        world_name = world_name if isinstance(world_name, str) else world_name.name
         runs = Path(runs)
-        make = make_command(runs, world_name, seed)
-        refit = make.replace("train-vae", "train-rbm")
+        make = command("train-vae", world or world_name, seed, runs)  # trains the VAE and fits the RBM
+        refit = command("train-rbm", world or world_name, seed, runs)  # the RBM alone, for a sound VAE
         vp, rp = vae_path(runs, world_name, seed), rbm_path(runs, world_name, seed)
         if not vp.exists() and not dataset_path(runs, world_name, seed).exists():
-            raise DataError(f"{vp}: VAE not found and no dataset to train it (run `{make.replace('train-vae', 'collect')}`, "
-                            f"then `{make}`)")
+            raise DataError(f"{vp}: VAE not found and no dataset to train it (run "
+                            f"`{command('collect', world or world_name, seed, runs)}`, then `{make}`)")
         vae, vmeta = load_vae(vp, make_cmd=make)
+        if world is not None:
+            check_world(vmeta, world, vp, make)
         rbm, rmeta = load_rbm(rp, make_cmd=f"{make}` or `{refit}")
+        if world is not None:
+            check_world(rmeta, world, rp, make)
         if rmeta.get("vae_sha256") not in (None, vmeta.get("sha256")):
-            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (refit it with `{refit}`)")
+            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `{refit}`)")
+        # alg1 decodes with the VAE as train-vae made it; the likelihood posterior with the tuned copy
         if posterior == "likelihood" and rmeta.get("tuned_vae_sha256"):
             tp = tuned_vae_path(runs, world_name, seed)
             vae, tmeta = load_vae(tp, make_cmd=refit)
