@@ -145,7 +145,12 @@ def train_vae_cmd(
         console.print(f"vae: final loss {hist['loss'][-1]:.2f} in {hist['seconds']:.1f}s", highlight=False)
         if rcfg is not None:
             _fit_rbm(runs, w, seed, rcfg)
-    wrote(_model_files(runs, w.name, seed, rbm))
+    made = _model_files(runs, w.name, seed, rbm)
+    if rcfg is not None:  # the model vae-rbm, trained as `mtrlx train` trains it: same recipe
+        from .models.builtin import write_train_vae_recipe
+
+        made.append(write_train_vae_recipe(runs, w, seed, cfg, rcfg))
+    wrote(made)
 
 
 @app.command("train-rbm")
