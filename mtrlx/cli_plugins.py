@@ -39,11 +39,14 @@ def train_cmd(
     config: list[str] | None = typer.Option(None, "--config", "-c", help="Model config KEY=VALUE (JSON values), over its defaults."),
 ) -> None:
     """Train a generative model on RUNS/<world>/dataset_seed<k>.npz; writes its files and a recipe JSON."""
+    from . import cli_checks as chk
     from .models.plugin import get_model, train_model
     from .registry import get_world
 
-    get_model(model)  # an unknown or broken model fails before the world is read
+    chk.seed("--seed", seed)
+    chk.out_dir("--runs", runs)
     cfg = parse_config(config or [])
+    get_model(model)  # an unknown or broken model fails before the world is read
     w = get_world(world)
     r = train_model(model, w, seed, runs, cfg)
     for f in [*r["files"], r["recipe"]]:
