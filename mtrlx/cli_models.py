@@ -160,9 +160,8 @@ def train_rbm_cmd(
     n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units, 1..16 (default: ceil(log2(variants)))."),
     k: int | None = typer.Option(None, "--cd-k", help="Gibbs steps of CD-k (default: 1)."),
     restarts: int | None = typer.Option(None, "--restarts", help="Independent fits; the best likelihood is kept (default: 4)."),
-    fit_codes: str | None = typer.Option(None, "--fit-codes", help="Codes to fit: informative (default) or all (paper)."),
-    calibrate: bool | None = typer.Option(None, "--calibrate/--no-calibrate",
-                                          help="Calibrate the hidden biases on the uninformed code (default) or not (paper)."),
+    fit_codes: str | None = typer.Option(None, "--fit-codes", help="informative (default) or all (paper)."),
+    no_calibrate: bool = typer.Option(False, "--no-calibrate", help="Keep the CD fit's hidden biases (paper)."),
     threads: int | None = THREADS_OPT,
 ) -> None:
     """Refit only the RBM to the codes of the VAE in RUNS/<world>/vae_seed<k>.pt (`train-vae` already
@@ -179,7 +178,7 @@ def train_rbm_cmd(
     w = get_world(world)
     with torch_threads(n):
         cfg = _rbm_config(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k, restarts=restarts,
-                          fit_codes=fit_codes, calibrate=calibrate)
+                          fit_codes=fit_codes, calibrate=False if no_calibrate else None)
         _fit_rbm(runs, w, seed, cfg)
     wrote([p for p in _model_files(runs, w.name, seed, True) if "vae_seed" not in p.name])
 
