@@ -56,6 +56,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from .distinct import distinct
 from .env import BUMP_REWARD, MOVES
 from .errors import MtrlxError
 from .world import BLUE, RED, WALL, rgb_to_cells
@@ -68,8 +69,8 @@ RED_REWARD = -1.0
 BLUE_REWARD = 1.0
 #: Large negative used to mask impossible moves inside the max (finite so that 0 * BIG stays 0).
 _BIG = np.float32(1e9)
-#: Cells per cache block of the numpy sweeps (about 1 MiB of float32 per array).
-VI_BLOCK_CELLS = 1 << 16
+#: Cells per cache block of the numpy sweeps (64 KiB of float32 per array: a few arrays fit in L2).
+VI_BLOCK_CELLS = 1 << 14
 
 Combine = Literal["max", "add"]
 Backend = Literal["numpy", "torch"]
@@ -197,27 +198,39 @@ def _vi_numpy(r: np.ndarray, t: np.ndarray, w: np.ndarray, gamma: float, iters: 
 
 def _vi_numpy_block(r: np.ndarray, t: np.ndarray, w: np.ndarray, gamma: float, iters: int, bump: float) -> np.ndarray:
     n, H, W = r.shape
+    Hp, Wp = H + 2, W + 2
+    L = n * Hp * Wp
     g = np.float32(gamma)
-    live = ~(t | w)  # cells where the agent can stand
-    cont = (g * live).astype(np.float32)  # gamma * (1 - T) on entering; 0 on walls
+
+    def padded(x: np.ndarray, fill: float) -> np.ndarray:
+        out = np.full((n, Hp, Wp), fill, dtype=np.float32)
+        out[:, 1:-1, 1:-1] = x
+        return out.reshape(L)
+
+    # The block is one flat array of padded maps, so every operation below is a single contiguous
+    # pass (with (n, H, W) views numpy loops over rows of only W cells) and a move is a constant
+    # offset. The padding ring is a wall: -BIG to enter, V = 0 there; maps never see each other.
+    live = padded(~(t | w), 0.0)  # cells where the agent can stand (float, so no cast per sweep)
     # Entering a wall or the border is worth -BIG, so a blocked move never wins the max below; the
     # bump itself is the separate "stay" term, present only where some move is blocked.
-    r_eff = np.where(w, -_BIG, r).astype(np.float32)
-    bump_base = np.where(blocked_moves(w).any(-3), np.float32(bump), np.float32(bump) - _BIG).astype(np.float32)
-    V = np.zeros((n, H, W), dtype=np.float32)
-    e_pad = np.full((n, H + 2, W + 2), -_BIG, dtype=np.float32)
-    e_in = e_pad[:, 1:-1, 1:-1]
-    views = _shift_views(e_pad, H, W)
-    best = np.empty_like(V)
+    r_eff = padded(np.where(w, -_BIG, r), -_BIG)
+    bump_base = padded(np.where(blocked_moves(w).any(-3), np.float32(bump), np.float32(bump) - _BIG), bump - _BIG)
+    margin = Wp + 1  # room for the largest offset on either side; holds -BIG forever
+    e = np.full(L + 2 * margin, -_BIG, dtype=np.float32)
+    e_in = e[margin : margin + L]  # value of entering each cell
+    views = [e[margin + dr * Wp + dc : margin + dr * Wp + dc + L] for dr, dc in MOVES.tolist()]
+    V = np.zeros(L, dtype=np.float32)
+    gV = np.empty(L, dtype=np.float32)
     for _ in range(iters):
-        np.multiply(cont, V, out=e_in)
-        e_in += r_eff  # value of entering each cell
-        np.multiply(V, g, out=best)
-        best += bump_base  # staying put after a bump
+        # gamma * V serves both terms: on dead cells V is 0, so gV + r_eff is r_eff there, exactly
+        # what gamma * (1 - T) * V + r_eff gives (bit for bit, signed zeros included).
+        np.multiply(V, g, out=gV)
+        np.add(gV, r_eff, out=e_in)
+        np.add(gV, bump_base, out=V)  # staying put after a bump
         for view in views:
-            np.maximum(best, view, out=best)
-        np.multiply(best, live, out=V)
-    return V
+            np.maximum(V, view, out=V)
+        np.multiply(V, live, out=V)
+    return V.reshape(n, Hp, Wp)[:, 1:-1, 1:-1]
 
 
 def _vi_torch(r: np.ndarray, t: np.ndarray, w: np.ndarray, gamma: float, iters: int, bump: float) -> np.ndarray:
@@ -307,6 +320,15 @@ def q_table(
     return _q_from_v(np.asarray(V, dtype=np.float32), r, t, blocked_moves(w), gamma, bump)
 
 
+def _maps4(reward: np.ndarray, terminal: np.ndarray, wall: np.ndarray) -> tuple[np.ndarray, ...]:
+    r, t, w = _check(reward, terminal, wall)
+    if r.ndim == 3:
+        r, t, w = r[:, None], t[:, None], w[:, None]
+    if r.ndim != 4:
+        raise MtrlxError(f"aggregate_q expects maps of shape (B, K, H, W), got {r.shape}")
+    return r, t, w
+
+
 def aggregate_q(
     reward: np.ndarray,
     terminal: np.ndarray,
@@ -321,12 +343,40 @@ def aggregate_q(
 
     Q-bar is the mean over the K samples of each sample's Q table (value iteration per sample).
     ``(B, H, W)`` input is taken as K = 1.
+
+    Value iteration and the Q table run once per *distinct* map of the batch (``distinct``: exact
+    byte equality of reward, terminal and wall); the K slots of each episode then gather their
+    map's table and are summed in slot order and divided by K, the same float32 operations in the
+    same order as ``aggregate_q_naive`` (``Q.mean(axis=1)``), so the result is bit-identical.
     """
-    r, t, w = _check(reward, terminal, wall)
-    if r.ndim == 3:
-        r, t, w = r[:, None], t[:, None], w[:, None]
-    if r.ndim != 4:
-        raise MtrlxError(f"aggregate_q expects maps of shape (B, K, H, W), got {r.shape}")
+    r, t, w = _maps4(reward, terminal, wall)
+    B, K, H, W = r.shape
+    first, inverse = distinct(r, t, w, axes=2)
+    flat = [x.reshape(B * K, H, W)[first] for x in (r, t, w)]
+    V = value_iteration(*flat, gamma=gamma, iters=iters, bump=bump, backend=backend)
+    q = _q_from_v(V, flat[0], flat[1], blocked_moves(flat[2]), gamma, bump)  # (U, 4, H, W)
+    slot = inverse.reshape(B, K)
+    out = q[slot[:, 0]]
+    for k in range(1, K):
+        out += q[slot[:, k]]
+    return np.true_divide(out, K, out=out)
+
+
+def aggregate_q_naive(
+    reward: np.ndarray,
+    terminal: np.ndarray,
+    wall: np.ndarray,
+    *,
+    gamma: float = GAMMA,
+    iters: int = ITERS,
+    bump: float = BUMP_REWARD,
+    backend: Backend = "numpy",
+) -> np.ndarray:
+    """Reference for ``aggregate_q``: value iteration on every one of the B x K maps, then the mean.
+
+    Only for tests and the benchmark's baseline.
+    """
+    r, t, w = _maps4(reward, terminal, wall)
     V = value_iteration(r, t, w, gamma=gamma, iters=iters, bump=bump, backend=backend)
     return q_table(V, r, t, w, gamma=gamma, bump=bump).mean(axis=1)
 

@@ -20,6 +20,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..distinct import distinct
 from ..errors import MtrlxError
 from ..planning import MDP, with_bonus
 from ..world import PALETTE_F, START, World, cells_to_rgb
@@ -109,7 +110,13 @@ def maps_to_cells(maps: np.ndarray, chunk: int = 1 << 14) -> np.ndarray:
     in cache-sized chunks of cells (measured ~6x faster than one big broadcast, which would need
     ~0.4 GB for 500 episodes x 10 samples).
     """
-    x = np.moveaxis(np.asarray(maps, dtype=np.float32), -3, -1)
+    m = np.asarray(maps, dtype=np.float32)
+    if m.ndim > 4:  # (B, K, 3, H, W) posterior samples repeat: convert each distinct map once
+        first, inverse = distinct(m, axes=m.ndim - 3)
+        if first.size < inverse.size:
+            codes = maps_to_cells(m.reshape(-1, *m.shape[-3:])[first], chunk)
+            return codes[inverse].reshape(m.shape[:-3] + m.shape[-2:])
+    x = np.moveaxis(m, -3, -1)
     lead = x.shape[:-1]
     flat = x.reshape(-1, 3)
     out = np.empty(flat.shape[0], dtype=np.int8)
