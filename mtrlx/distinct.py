@@ -76,4 +76,31 @@ def distinct(*arrays: np.ndarray, axes: int = 1) -> tuple[np.ndarray, np.ndarray
     return first[order].astype(np.int64), rank[inverse.ravel()].astype(np.int64)
 
 
-__all__ = ["distinct"]
+def distinct_per_row(maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Group the K maps of each of B rows of ``maps (B, K, ...)`` by exact byte equality, row by row.
+
+    Returns ``(kept, slots)``: ``kept (B, D)`` the sample index of each distinct map of the row
+    (first occurrences in order; D is the most any row has, shorter rows repeat their first map) and
+    ``slots (B, K)`` each sample's position in its row's ``kept``, so that
+    ``take_along_axis(maps, kept)[b, slots[b, k]]`` equals ``maps[b, k]``.
+    """
+    m = np.asarray(maps)
+    if m.ndim < 2:
+        raise MtrlxError(f"distinct_per_row expects maps of shape (B, K, ...), got {m.shape}")
+    B, K = m.shape[:2]
+    row_id = np.broadcast_to(np.arange(B, dtype=np.int64)[:, None, None], (B, K, 1))
+    first, inverse = distinct(row_id, m, axes=2)  # the row id keeps rows apart
+    if first.size == 0:
+        return np.zeros((B, 0), dtype=np.int64), np.zeros((B, K), dtype=np.int64)
+    # ``first`` is in order of first occurrence, so each row's groups are consecutive.
+    row_of = first // K
+    counts = np.bincount(row_of, minlength=B)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    local = np.arange(first.size) - start[row_of]
+    kept = np.repeat((first[start] % K)[:, None], max(1, int(counts.max())), axis=1)
+    kept[row_of, local] = first % K
+    slots = (inverse - start[row_of[inverse]]).reshape(B, K)
+    return kept, slots
+
+
+__all__ = ["distinct", "distinct_per_row"]

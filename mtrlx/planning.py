@@ -93,10 +93,22 @@ def mdp_from_cells(cells: np.ndarray) -> MDP:
     Red: -1 terminal; blue: +1 terminal; grey: wall; empty, start and markers: reward 0.
     """
     c = np.asarray(cells)
+    if c.dtype in (np.int8, np.uint8):  # a 256-entry table lookup: one pass instead of five
+        u = c.view(np.uint8)
+        return MDP(_REWARD_LUT[u], _TERMINAL_LUT[u], _WALL_LUT[u])
     reward = np.where(c == RED, RED_REWARD, np.where(c == BLUE, BLUE_REWARD, 0.0)).astype(np.float32)
     terminal = (c == RED) | (c == BLUE)
     wall = c == WALL
     return MDP(reward, terminal, wall)
+
+
+def _code_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    codes = np.arange(256, dtype=np.uint8).view(np.int8)  # every byte, read as the int8 code it is
+    reward = np.where(codes == RED, RED_REWARD, np.where(codes == BLUE, BLUE_REWARD, 0.0)).astype(np.float32)
+    return reward, (codes == RED) | (codes == BLUE), codes == WALL
+
+
+_REWARD_LUT, _TERMINAL_LUT, _WALL_LUT = _code_tables()
 
 
 def mdp_from_rgb(rgb: np.ndarray) -> MDP:
@@ -338,28 +350,38 @@ def aggregate_q(
     iters: int = ITERS,
     bump: float = BUMP_REWARD,
     backend: Backend = "numpy",
+    slots: np.ndarray | None = None,
 ) -> np.ndarray:
     """Plan on K maps per episode and average: ``(B, K, H, W)`` maps -> Q-bar ``(B, 4, H, W)``.
 
     Q-bar is the mean over the K samples of each sample's Q table (value iteration per sample).
-    ``(B, H, W)`` input is taken as K = 1.
+    ``(B, H, W)`` input is taken as K = 1. ``slots (B, K')`` int, if given, says that the episode's
+    K' samples are the maps ``slots[b, j]`` of its K given maps (a caller that has already grouped
+    repeated samples, ``distinct.distinct_per_row``, passes only the distinct ones); Q-bar is then
+    the mean over the K' samples.
 
     Value iteration and the Q table run once per *distinct* map of the batch (``distinct``: exact
-    byte equality of reward, terminal and wall); the K slots of each episode then gather their
-    map's table and are summed in slot order and divided by K, the same float32 operations in the
-    same order as ``aggregate_q_naive`` (``Q.mean(axis=1)``), so the result is bit-identical.
+    byte equality of reward, terminal and wall); the samples of each episode then gather their
+    map's table and are summed in sample order and divided by their number, the same float32
+    operations in the same order as ``aggregate_q_naive`` (``Q.mean(axis=1)``), so the result is
+    bit-identical.
     """
     r, t, w = _maps4(reward, terminal, wall)
     B, K, H, W = r.shape
+    if slots is None:
+        slots = np.broadcast_to(np.arange(K), (B, K))
+    slots = np.asarray(slots, dtype=np.int64)
+    if slots.ndim != 2 or slots.shape[0] != B or slots.shape[1] < 1 or slots.min() < 0 or slots.max() >= K:
+        raise MtrlxError(f"slots must be (B, K') indices into the {K} maps of each of {B} episodes, got {slots.shape}")
     first, inverse = distinct(r, t, w, axes=2)
     flat = [x.reshape(B * K, H, W)[first] for x in (r, t, w)]
     V = value_iteration(*flat, gamma=gamma, iters=iters, bump=bump, backend=backend)
     q = _q_from_v(V, flat[0], flat[1], blocked_moves(flat[2]), gamma, bump)  # (U, 4, H, W)
-    slot = inverse.reshape(B, K)
-    out = q[slot[:, 0]]
-    for k in range(1, K):
-        out += q[slot[:, k]]
-    return np.true_divide(out, K, out=out)
+    table = inverse.reshape(B, K)[np.arange(B)[:, None], slots]  # (B, K') rows of q
+    out = q[table[:, 0]]
+    for k in range(1, table.shape[1]):
+        out += q[table[:, k]]
+    return np.true_divide(out, table.shape[1], out=out)
 
 
 def aggregate_q_naive(

@@ -100,7 +100,7 @@ def view_bonus(disagreement: np.ndarray, seen: np.ndarray, offsets: np.ndarray, 
 def overlay_seen(samples: np.ndarray, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
     """Keep the observed colour of every seen cell in every sample (SPEC 4): ``(B, K, 3, H, W)``."""
     seen = np.asarray(masks, dtype=bool)[:, None, None, :, :]
-    return np.where(seen, np.asarray(images, dtype=np.float32)[:, None], samples).astype(np.float32)
+    return np.where(seen, np.asarray(images, dtype=np.float32)[:, None], samples).astype(np.float32, copy=False)
 
 
 def maps_to_cells(maps: np.ndarray, chunk: int = 1 << 14) -> np.ndarray:

@@ -24,6 +24,7 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from ..distinct import distinct_per_row
 from ..planning import GAMMA, ITERS, MDP, aggregate_q, mdp_from_cells
 from ..world import World
 from .base import Info, Obs, PlanningAgent, choice, non_negative, positive_int
@@ -105,16 +106,23 @@ class MTRL0Agent(PlanningAgent):
         return overlay_seen(s, obs["image"], obs["mask"])
 
     def bonus(self, obs: Obs, maps: np.ndarray, mdp: MDP) -> tuple[MDP, np.ndarray | None]:
-        """Hook: the maps with the agent's bonus folded in, and the ``(n, H, W)`` bonus (None: none)."""
+        """Hook: the maps with the agent's bonus folded in, and the ``(n, H, W)`` bonus (None: none).
+
+        ``maps (n, D, 3, H, W)`` are each episode's *distinct* samples (D <= K), ``mdp`` theirs."""
         return mdp, None
 
     def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
         maps = self.sample_maps(obs)
-        mdp = mdp_from_cells(maps_to_cells(maps))  # (n, K, H, W) each; start/markers are reward 0
-        mdp, b = self.bonus(obs, maps, mdp)
+        # The K samples of an episode repeat (at most 2^n_hidden distinct maps): convert, shape and
+        # plan each distinct one once; aggregate_q's mean over ``slots`` is bit-identical to the
+        # mean over all K (planning.aggregate_q_naive).
+        kept, slots = distinct_per_row(maps)
+        few = np.take_along_axis(maps, kept[:, :, None, None, None], axis=1)
+        mdp = mdp_from_cells(maps_to_cells(few))  # (n, D, H, W) each; start/markers are reward 0
+        mdp, b = self.bonus(obs, few, mdp)
         if self.record_trace:
             self._record(idx, maps.mean(axis=1), b)
-        return aggregate_q(*mdp, gamma=GAMMA, iters=ITERS)
+        return aggregate_q(*mdp, gamma=GAMMA, iters=ITERS, slots=slots)
 
     def _record(self, idx: np.ndarray, mean: np.ndarray, bonus: np.ndarray | None) -> None:
         self.trace["replanned"][:] = False
