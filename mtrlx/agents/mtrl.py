@@ -117,7 +117,7 @@ class MTRL0Agent(PlanningAgent):
         # plan each distinct one once; aggregate_q's mean over ``slots`` is bit-identical to the
         # mean over all K (planning.aggregate_q_naive).
         kept, slots = distinct_per_row(maps)
-        few = np.take_along_axis(maps, kept[:, :, None, None, None], axis=1)
+        few = maps[np.arange(maps.shape[0])[:, None], kept]  # (n, D, 3, H, W)
         mdp = mdp_from_cells(maps_to_cells(few))  # (n, D, H, W) each; start/markers are reward 0
         mdp, b = self.bonus(obs, few, mdp)
         if self.record_trace:
