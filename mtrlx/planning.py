@@ -36,18 +36,17 @@ Aggregation over K samples (the paper's V-bar): ``aggregate_q`` averages the per
 of a successor includes the reward for entering it, ``R_k(s') + gamma (1 - T_k(s')) V_k(s')``, which
 is what a reward-on-entering MDP needs (averaging V alone would forget the goals' own rewards). The
 table ``(B, 4, H, W)`` is kept between replans so an agent can act at its *new* position every step
-(``q_at``) without re-running value iteration.
+(``q_at``) without re-running value iteration. Value iteration runs once per *distinct* map of the
+batch (:mod:`mtrlx.distinct`; posterior samples repeat a lot) and the K slots gather their map's
+table and are summed in slot order, so Q-bar is bit-identical to the naive mean over all K
+(``aggregate_q_naive``, kept as the reference the tests compare with).
 
-Action selection: ``epsilon_greedy`` draws a uniformly random action (bumps included) with
-probability epsilon, else the argmax with ties broken uniformly at random (SPEC 8: a fixed tie order
-makes north win every tie). It always draws the same amount of randomness per call, so a seeded run
-is reproducible whatever the values are.
+Action selection (``greedy``, ``epsilon_greedy``) lives in :mod:`mtrlx.acting` and is re-exported here.
 
-Backend: numpy (default) and torch are both implemented and agree to float32 rounding. Measured on
-this project's 2-core machine, 5000 maps of 28 x 28 x 40 sweeps: numpy with cache blocking ~0.45 s,
-torch ~1.5 s (1 thread) to ~4 s (2 threads, contended), numpy unblocked ~2.7 s; the sweep is
-memory-bound, so keeping a block of maps in cache matters more than threads.
-``benchmarks/agent_throughput.py`` re-measures it.
+Backend: numpy (default) and torch are both implemented and agree to float32 rounding. The numpy
+sweep works on a flat array of padded maps in cache-sized blocks (every operation one contiguous pass,
+a move a constant offset); the sweep is memory-bound, so keeping a block of maps in cache matters
+more than threads. ``benchmarks/agent_throughput.py`` measures it beside torch and a per-map loop.
 """
 
 from __future__ import annotations
@@ -56,6 +55,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from .acting import TIE_ATOL, TIE_RTOL, epsilon_greedy, greedy  # noqa: F401  (re-exported: planning's API)
 from .distinct import distinct
 from .env import BUMP_REWARD, MOVES
 from .errors import MtrlxError
@@ -225,8 +225,8 @@ def _vi_numpy_block(r: np.ndarray, t: np.ndarray, w: np.ndarray, gamma: float, i
     live = padded(~(t | w), 0.0)  # cells where the agent can stand (float, so no cast per sweep)
     # Entering a wall or the border is worth -BIG, so a blocked move never wins the max below; the
     # bump itself is the separate "stay" term, present only where some move is blocked.
-    r_eff = padded(np.where(w, -_BIG, r), -_BIG)
-    bump_base = padded(np.where(blocked_moves(w).any(-3), np.float32(bump), np.float32(bump) - _BIG), bump - _BIG)
+    r_eff = padded(np.where(w, -_BIG, r), -float(_BIG))
+    bump_base = padded(np.where(blocked_moves(w).any(-3), np.float32(bump), np.float32(bump) - _BIG), bump - float(_BIG))
     margin = Wp + 1  # room for the largest offset on either side; holds -BIG forever
     e = np.full(L + 2 * margin, -_BIG, dtype=np.float32)
     e_in = e[margin : margin + L]  # value of entering each cell
@@ -434,41 +434,3 @@ def q_values(
     enter = r[ii, tr, tc] + g * (~t[ii, tr, tc]) * V[ii, tr, tc]
     stay = np.float32(bump) + g * V[idx, p[:, 0], p[:, 1]]
     return np.where(blocked, stay[:, None], enter).astype(np.float32)
-
-
-# ----------------------------------------------------------------------------- action selection
-
-
-#: Relative tolerance of a tie: float32 sweeps along different paths can leave equal values a few
-#: ulps apart. Relative, not absolute, because late in an STRL episode the pseudo-reward eps_n has
-#: decayed to ~1e-8 and its differences still say which way the frontier is.
-TIE_RTOL = 1e-5
-TIE_ATOL = 1e-12
-
-
-def greedy(q: np.ndarray, rng: np.random.Generator, *, rtol: float = TIE_RTOL, atol: float = TIE_ATOL) -> np.ndarray:
-    """Argmax over the last axis of ``q (B, A)``; ties (``q >= best - rtol * |best| - atol``) broken
-    uniformly at random."""
-    q = np.asarray(q, dtype=np.float64)
-    u = rng.random(q.shape)
-    best = q.max(axis=-1, keepdims=True)
-    return np.where(q >= best - rtol * np.abs(best) - atol, u, -1.0).argmax(axis=-1).astype(np.int64)
-
-
-def epsilon_greedy(
-    q: np.ndarray, epsilon: float, rng: np.random.Generator, *, rtol: float = TIE_RTOL, atol: float = TIE_ATOL
-) -> np.ndarray:
-    """``(B,)`` int64 actions: with prob. epsilon uniform over all 4 actions, else greedy on ``q (B, 4)``.
-
-    Exactly three draws from ``rng`` per call (tie-break, explore flag, random action), independent of
-    the values, so seeded runs reproduce.
-    """
-    q = np.asarray(q)
-    if q.ndim != 2:
-        raise MtrlxError(f"epsilon_greedy expects q of shape (B, A), got {q.shape}")
-    if not 0.0 <= epsilon <= 1.0:
-        raise MtrlxError(f"epsilon must be in [0, 1], got {epsilon}")
-    a = greedy(q, rng, rtol=rtol, atol=atol)
-    explore = rng.random(q.shape[0]) < epsilon
-    rand = rng.integers(0, q.shape[1], size=q.shape[0])
-    return np.where(explore, rand, a).astype(np.int64)

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from mtrlx import planning as P
+from mtrlx.agents.bonus import maps_to_cells
+from mtrlx.distinct import distinct, distinct_per_row
 from mtrlx.errors import MtrlxError
 from mtrlx.world import BLUE, CHARS, EMPTY, GREEN, RED, START, WALL, cells_to_rgb
 
@@ -136,3 +138,78 @@ def test_epsilon_greedy_ties_and_noise() -> None:
     assert a1.dtype == np.int64
     with pytest.raises(MtrlxError):
         P.epsilon_greedy(q, 1.5, rng)
+
+
+# ----------------------------------------------------------------------------- distinct maps
+
+
+def _bits_equal(a: np.ndarray, b: np.ndarray) -> bool:
+    """Same shape and the same float32 bits (signed zeros included)."""
+    return a.shape == b.shape and np.array_equal(np.asarray(a, np.float32).view(np.uint32), np.asarray(b, np.float32).view(np.uint32))
+
+
+def _sampled_mdp(rng: np.random.Generator, B: int, K: int, n_distinct: int) -> P.MDP:
+    """B episodes of K samples drawn from ``n_distinct`` maps each, with walls and a real-valued bonus."""
+    codes = [EMPTY] * 5 + [WALL, RED, BLUE, GREEN, START]
+    pool = rng.choice(codes, size=(B, n_distinct, 7, 9)).astype(np.int8)
+    if n_distinct >= K:  # all distinct for sure: stamp each sample's index into a corner
+        pool[:, :, 0, 0] = np.arange(n_distinct) % 9
+        pool[:, :, 0, 1] = np.arange(n_distinct) // 9
+    pick = np.argsort(rng.random((B, n_distinct)), axis=1)[:, :K] if n_distinct >= K else rng.integers(0, n_distinct, (B, K))
+    maps = pool[np.arange(B)[:, None], pick]
+    bonus = rng.random((B, 1, 7, 9)).astype(np.float32) * 0.3
+    return P.with_bonus(P.mdp_from_cells(maps), bonus, where=rng.random((B, 1, 7, 9)) < 0.5)
+
+
+@pytest.mark.parametrize("n_distinct", [1, 2, 3, 12])
+def test_deduplicated_aggregate_q_is_bit_identical_to_the_naive_mean(n_distinct: int) -> None:
+    rng = np.random.default_rng(n_distinct)
+    mdp = _sampled_mdp(rng, B=6, K=10 if n_distinct < 12 else 12, n_distinct=n_distinct)
+    naive = P.aggregate_q_naive(*mdp)
+    assert _bits_equal(P.aggregate_q(*mdp), naive)
+    # The same through a caller's own grouping (the model agents pass each episode's distinct maps).
+    kept, slots = distinct_per_row(np.stack(mdp, axis=2))
+    assert kept.shape[1] <= n_distinct and slots.shape == (6, mdp.reward.shape[1])
+    few = P.MDP(*(x[np.arange(6)[:, None], kept] for x in mdp))
+    assert _bits_equal(P.aggregate_q(*few, slots=slots), naive)
+    with pytest.raises(MtrlxError):
+        P.aggregate_q(*few, slots=slots + kept.shape[1])
+
+
+def test_flat_sweep_equals_the_per_map_loop_exactly() -> None:
+    # Exactly equal values (the loop writes +0.0 where the sweep may leave -0.0 on a dead cell).
+    mdp = _sampled_mdp(np.random.default_rng(5), B=4, K=3, n_distinct=3)
+    assert np.array_equal(P.value_iteration(*mdp), P.value_iteration_loop(*mdp))
+
+
+def test_distinct_groups_by_bytes_and_survives_hash_collisions(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 3, size=(40, 2, 3)).astype(np.float32)  # many repeats among 40 maps
+    y = np.zeros((40, 5), dtype=bool)
+    y[::7, 0] = True
+    first, inverse = distinct(x, y)
+    keys = [(x[i].tobytes(), y[i].tobytes()) for i in range(40)]
+    assert len(first) == len(set(keys)) and sorted(first) == list(first)  # first occurrences, in order
+    assert all(keys[first[inverse[i]]] == keys[i] for i in range(40))
+    assert [keys.index(k) for k in keys] == list(first[inverse])
+    # Every hash equal: the full comparison catches it and the exact byte sort decides instead.
+    monkeypatch.setattr("mtrlx.distinct._multipliers", lambda n: np.zeros(n, dtype=np.uint64))
+    f2, i2 = distinct(x, y)
+    np.testing.assert_array_equal(f2, first)
+    np.testing.assert_array_equal(i2, inverse)
+    assert distinct(np.zeros((0, 3)))[0].size == 0
+
+
+def test_mdp_from_cells_table_lookup_matches_the_comparisons() -> None:
+    codes = np.arange(-128, 128, dtype=np.int8).reshape(16, 16)
+    for c in (codes, codes.view(np.uint8)):
+        fast, slow = P.mdp_from_cells(c), P.mdp_from_cells(c.astype(np.int64))
+        for a, b in zip(fast, slow, strict=True):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+def test_maps_to_cells_converts_repeated_samples_once_with_the_same_codes() -> None:
+    rng = np.random.default_rng(1)
+    pool = rng.random((4, 2, 3, 5, 6)).astype(np.float32)
+    maps = pool[np.arange(4)[:, None], rng.integers(0, 2, (4, 7))]  # (4, 7, 3, 5, 6), repeats
+    np.testing.assert_array_equal(maps_to_cells(maps), maps_to_cells(maps.reshape(-1, 3, 5, 6)).reshape(4, 7, 5, 6))
