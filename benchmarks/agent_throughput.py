@@ -87,10 +87,13 @@ def child(args: argparse.Namespace) -> None:
 
     torch.set_num_threads(args.threads)
     w = get_world(args.world)
-    dt, df = best_time(
-        lambda: evaluate(w, args.agents, episodes=args.episodes, seed=0, runs=args.runs, batch_size=args.batch),
-        args.repeats,
-    )
+    evaluate(w, args.agents, episodes=2, seed=0, runs=args.runs, batch_size=2)  # warm: imports, caches
+    dt, df = float("inf"), None
+    for _ in range(max(1, args.repeats)):
+        t0 = time.perf_counter()
+        df = evaluate(w, args.agents, episodes=args.episodes, seed=0, runs=args.runs, batch_size=args.batch)
+        dt = min(dt, time.perf_counter() - t0)
+    assert df is not None
     df.to_csv(args.csv, index=False)
     print(json.dumps({"seconds": dt, "steps": int(df["steps"].sum()), "length": float(df["steps"].mean())}))
 
