@@ -74,8 +74,16 @@ def reproduce_cmd(
     fresh: bool = FRESH_OPT,
 ) -> None:
     """Run the experiment file (collect, train VAE and RBM, evaluate every agent row, figures, report); resumable."""
+    from . import cli_checks as chk
     from .errors import MtrlxError
 
+    chk.seed("--seed", seed)
+    for flag, v in (("--seeds", seeds), ("--episodes", episodes), ("--collect-episodes", collect_episodes),
+                    ("--vae-epochs", vae_epochs), ("--threads", threads)):
+        chk.at_least(flag, v, 1)
+    chk.at_least("--workers", workers, 0)
+    chk.out_dir("--runs", runs)
+    chk.out_dir("--results", results)
     if quick and experiment:
         raise MtrlxError("--quick runs experiments/quick.toml; give either --quick or --experiment")
     name = "quick" if quick else (experiment or "reproduce")
@@ -105,6 +113,13 @@ def sweep_cmd(
 ) -> None:
     """Evaluate every cell of an experiment's option grid (one model per world and seed, shared), then
     write sweep.csv (per-seed summaries), ablation figures and SWEEP.md; resumable."""
+    from . import cli_checks as chk
+
+    chk.seed("--seed", seed)
+    chk.at_least("--threads", threads, 1)
+    chk.at_least("--workers", workers, 0)
+    chk.out_dir("--runs", runs)
+    chk.out_dir("--results", results)
     values = {"seed": seed, "runs": None if runs is None else str(runs),
               "results": None if results is None else str(results), "workers": workers, "threads": threads}
     fields = {"executor": executor, "scheduler": scheduler, "fresh": fresh, "force": tuple(_names(force) or ())}
