@@ -24,6 +24,9 @@ def collect_cmd(
     persistence: float | None = typer.Option(
         None, "--persistence", help="Probability of repeating the last action (0: the paper's uniform walk; "
         "default: CollectConfig.persistence)."),
+    max_steps: int | None = typer.Option(
+        None, "--max-steps", help="Steps per collection walk (default: the world's max_steps); longer walks "
+        "cover large worlds better."),
 ) -> None:
     """Collect end-of-episode seen maps with the random collector (random actions, never off the grid)."""
     from .collect import CollectConfig, collect, dataset_path, save_dataset
@@ -35,7 +38,8 @@ def collect_cmd(
     path = out or dataset_path(runs, w.name, seed)
     with progress_bar() as prog:
         task = prog.add_task(f"collect {w.name}", total=episodes, status="")
-        ds = collect(w, episodes, seed, persistence=pers, progress=lambda n: prog.advance(task, n))
+        ds = collect(w, episodes, seed, persistence=pers, max_steps=max_steps,
+                     progress=lambda n: prog.advance(task, n))
     save_dataset(ds, path)
     console.print(
         f"wrote {path}: {len(ds)} episodes, mean length {ds.lengths.mean():.1f}, "

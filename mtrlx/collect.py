@@ -48,6 +48,9 @@ class CollectConfig:
     seed: int = 0
     batch_size: int = 1024  # episodes stepped together; does not change the data
     persistence: float = 0.8
+    # Steps per collection episode; None: the world's max_steps. A longer walk is one of the documented
+    # remedies when coverage falls on large worlds (README "Worlds beyond the paper"), not a default.
+    max_steps: int | None = None
 
 
 @dataclass
@@ -70,9 +73,17 @@ class Dataset:
 def collect(
     world: World | str, episodes: int, seed: int, *, batch_size: int = 1024,
     persistence: float = CollectConfig.persistence, progress: Callable[[int], None] | None = None,
+    max_steps: int | None = None,
 ) -> Dataset:
-    """Run ``episodes`` random episodes; episode ``i`` is independent of the batch size."""
+    """Run ``episodes`` random episodes; episode ``i`` is independent of the batch size.
+    ``max_steps`` overrides the world's episode limit for the walks (see ``CollectConfig``)."""
     w = resolve_world(world)
+    if max_steps is not None:
+        from dataclasses import replace
+
+        from .limits import check_max_steps
+
+        w = replace(w, max_steps=check_max_steps("--max-steps", max_steps, *w.shape))
     if episodes < 1:
         raise DataError(f"episodes must be >= 1, got {episodes}")
     if not 0.0 <= persistence < 1.0:
@@ -119,7 +130,7 @@ def collect(
         "format_version": FORMAT_VERSION, "world": w.name, "shape": [H, W],
         "n_variants": w.n_variants, "variant_names": list(w.variant_names),
         "config": asdict(CollectConfig(world=w.name, episodes=episodes, seed=seed, batch_size=batch_size,
-                                       persistence=persistence)),
+                                       persistence=persistence, max_steps=max_steps)),
         "collector": f"random walk (persistence={persistence}; grid- and wall-leaving actions excluded)",
         "provenance": provenance(),
     }
@@ -204,6 +215,36 @@ def coverage(ds: Dataset, world: World) -> dict[str, dict[str, float]]:
             res[key] = float(seen_any.mean()) if sel.any() else 0.0
         out[name] = res
     return out
+
+
+def coverage_summary(ds: Dataset, world: World) -> dict[str, float]:
+    """Whole-dataset coverage: fraction of samples that saw any marker cell (``marker``), each goal
+    block (``goal_min`` / ``goal_mean`` over the blocks), the marker and at least one goal
+    (``marker_and_goal``), and the marker and the variant's own blue goal (``marker_and_good``).
+
+    A model can only learn which goal goes with which marker from samples that show both, so
+    ``marker_and_good`` is the number to watch as worlds grow (README "Worlds beyond the paper").
+    """
+    from .world import BLUE, MARKERS, RED
+
+    seen = np.asarray(ds.masks) > 0
+    v = np.asarray(world.variants)
+    marker = np.isin(v, MARKERS).any(0)
+    goals = _label_blocks(((v == RED) | (v == BLUE)).any(0))
+    saw_marker = (seen & marker).any((1, 2))
+    per_goal = np.stack([(seen & (goals == g)).any((1, 2)) for g in range(1, goals.max() + 1)], 1) \
+        if goals.max() else np.zeros((len(ds), 0), dtype=bool)
+    good = v[np.asarray(ds.variants)] == BLUE  # (N, H, W): each sample's own blue cells
+    saw_good = (seen & good).any((1, 2))
+    n = max(1, len(ds))
+    return {
+        "samples": float(len(ds)), "marker": float(saw_marker.sum() / n),
+        "goal_min": float(per_goal.mean(0).min()) if per_goal.size else float("nan"),
+        "goal_mean": float(per_goal.mean()) if per_goal.size else float("nan"),
+        "marker_and_goal": float((saw_marker & per_goal.any(1)).sum() / n),
+        "marker_and_good": float((saw_marker & saw_good).sum() / n),
+        "mean_length": float(np.asarray(ds.lengths).mean()) if len(ds) else float("nan"),
+    }
 
 
 def _label_blocks(mask: np.ndarray) -> np.ndarray:

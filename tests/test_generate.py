@@ -249,3 +249,23 @@ def test_generation_respects_the_limits(monkeypatch: pytest.MonkeyPatch, tmp_pat
         generate(FamilyParams(variants=5))
     with pytest.raises(WorldError, match="max_steps"):
         generate(FamilyParams(max_steps=10**6))
+
+
+@pytest.mark.parametrize(("size", "agent", "suffix"), [(56, "mtrl-info", ".gif"), (112, "oracle", ".png")])
+def test_render_at_large_sizes(tmp_path: Path, size: int, agent: str, suffix: str) -> None:
+    from mtrlx.render import render_episode
+
+    generate_world(FamilyParams(height=size, width=size, variants=2, marker="behind", seed=1), tmp_path / "w")
+    w = load_world(tmp_path / "w")
+    opts: dict[str, object] = {"iters": round(40 * 2 * size / 56)}
+    if agent != "oracle":
+        opts["posterior"] = "exact"
+    out = tmp_path / f"ep{suffix}"
+    s = render_episode(w, agent, out, seed=0, options=opts, scale=2)
+    assert s["outcome"] == "success"
+    from PIL import Image
+
+    with Image.open(out) as im:
+        assert im.size[1] >= 2 * size and im.size[0] >= 2 * size  # the whole map, scale pixels per cell
+        if suffix == ".gif":
+            assert getattr(im, "n_frames", 1) > 1  # animated
