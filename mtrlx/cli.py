@@ -100,6 +100,7 @@ def worlds_generate(
     marker: str = typer.Option("on-the-way", "--marker", help="Marker placement: on-the-way, behind or side."),
     walls: int = typer.Option(0, "--walls", help="Interior walls with doorways (0: none; -1: one per 28 rows)."),
     goal_size: int | None = typer.Option(None, "--goal-size", help="Goal block side (default: 3 per 28 cells)."),
+    goals: int | None = typer.Option(None, "--goals", help="Goal blocks, 2..variants (default: one per variant)."),
     max_steps: int | None = typer.Option(None, "--max-steps", help="Episode limit (default: 200 x (H + W) / 56)."),
     seed: int = SEED_OPT,
     force: bool = typer.Option(False, "--force", help="Replace the world files already in --out."),
@@ -108,7 +109,7 @@ def worlds_generate(
     from .generate import FamilyParams, generate_world
 
     p = FamilyParams(height=height or size, width=width or size, variants=variants, marker=marker, walls=walls,
-                     goal_size=goal_size, max_steps=max_steps, seed=seed)
+                     goal_size=goal_size, goals=goals, max_steps=max_steps, seed=seed)
     files = generate_world(p, out, force=force)
     console.print(f"wrote {out}: {p.height}x{p.width}, {p.variants} variants, {len(files)} files")
 

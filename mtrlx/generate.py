@@ -66,6 +66,7 @@ class FamilyParams:
     marker: str = "on-the-way"
     walls: int = 0
     goal_size: int | None = None
+    goals: int | None = None  # goal blocks; None: one per variant (then every variant has its own good goal)
     max_steps: int | None = None
     seed: int = 0
 
@@ -80,6 +81,8 @@ class FamilyParams:
             raise WorldError(f"unknown marker placement {self.marker!r} (known: {', '.join(PLACEMENTS)})")
         if self.walls < -1 or self.walls > 8:
             raise WorldError(f"walls must be -1 (one per 28 rows) or 0..8, got {self.walls}")
+        if self.goals is not None and not 2 <= self.goals <= self.variants:
+            raise WorldError(f"goals must be in 2..{self.variants} (the variants), got {self.goals}")
         if self.goal_size is not None and not 1 <= self.goal_size <= min(self.height, self.width) // 4:
             raise WorldError(f"goal_size must be in 1..{min(self.height, self.width) // 4}, got {self.goal_size}")
         if self.max_steps is not None:
@@ -128,7 +131,9 @@ def generate(params: FamilyParams) -> Generated:
     p = params
     p.validate()
     H, W, V = p.height, p.width, p.variants
-    rng = np.random.default_rng([VERSION, p.seed, H, W, V, PLACEMENTS.index(p.marker), p.walls + 1])
+    G = p.goals or V
+    seed_key = [VERSION, p.seed, H, W, V, PLACEMENTS.index(p.marker), p.walls + 1] + ([p.goals] if p.goals else [])
+    rng = np.random.default_rng(seed_key)
     s = min(H, W) / 28
     layout = np.full((H, W), EMPTY, dtype=np.int8)
     # Marker block: 2 x 6 cells at 28 (BW's is 2-3 x 6), even width so it splits into two halves.
@@ -156,11 +161,11 @@ def generate(params: FamilyParams) -> Generated:
     goal_top = max(top_end + 3, H // 2)
     slots = None
     for g in range(g0, 0, -1):
-        slots = _goal_slots(H, W, V, g, goal_top)
+        slots = _goal_slots(H, W, G, g, goal_top)
         if slots is not None:
             break
     if slots is None:
-        raise WorldError(f"{V} goal blocks do not fit along the lower edges of a {H}x{W} world")
+        raise WorldError(f"{G} goal blocks do not fit along the lower edges of a {H}x{W} world")
     goal_mask = np.zeros((H, W), dtype=bool)
     for r, c in slots:
         goal_mask[r:r + g, c:c + g] = True
@@ -184,7 +189,9 @@ def generate(params: FamilyParams) -> Generated:
     k = 1 if V <= 4 else 2
     patterns = list(itertools.product(range(4), repeat=k))
     chosen = sorted(int(i) for i in rng.choice(len(patterns), size=V, replace=False))
-    good = rng.permutation(V)  # variant v's blue goal is slot good[v]
+    # variant v's blue goal is slot good[v]; with fewer goals than variants each goal is good for
+    # V / G variants (rounded), which then differ only in their markers
+    good = rng.permutation(np.arange(V) % G)
     grids, names = [], []
     for v in range(V):
         grid = layout.copy()
@@ -214,7 +221,7 @@ def _toml(gen: Generated, asked: FamilyParams) -> str:
             f"{where}, {n_walls} interior wall(s) with doorways; the marker pattern says which goal is blue.")
     lines = [f"description = {json.dumps(desc)}", f"max_steps = {p.scaled_max_steps()}", "view_size = 5", "",
              "[generated]", f"family = {json.dumps(FAMILY)}", f"version = {VERSION}", f"seed = {p.seed}",
-             f"height = {p.height}", f"width = {p.width}", f"variants = {p.variants}",
+             f"height = {p.height}", f"width = {p.width}", f"variants = {p.variants}", f"goals = {len(gen.goal_blocks)}",
              f"marker = {json.dumps(p.marker)}", f"walls = {n_walls}", f"goal_size = {p.goal_size}",
              f"start = [{gen.start[0]}, {gen.start[1]}]"]
     return "\n".join(lines) + "\n"

@@ -23,6 +23,7 @@ params_st = st.builds(
     FamilyParams,
     height=st.integers(16, 72), width=st.integers(16, 72), variants=st.integers(2, 16),
     marker=st.sampled_from(PLACEMENTS), walls=st.integers(-1, 3), seed=st.integers(0, 2**31),
+    goals=st.one_of(st.none(), st.integers(2, 16)),
 )
 NO_ROOM = ("do not fit", "no room for")
 
@@ -34,6 +35,10 @@ def _files(folder: Path) -> dict[str, bytes]:
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params_st)
 def test_generated_worlds_are_valid_and_reproducible(p: FamilyParams) -> None:
+    if p.goals is not None and p.goals > p.variants:
+        with pytest.raises(WorldError, match="goals must be in"):
+            generate(p)
+        return
     try:
         gen = generate(p)
     except WorldError as e:
@@ -55,6 +60,7 @@ def test_generated_worlds_are_valid_and_reproducible(p: FamilyParams) -> None:
     assert np.array_equal(w.distinguishing_mask(), should)
     assert ((cells == WALL).any() > 0) == (p.n_walls() > 0)
     assert np.array_equal(cells, gen.variants)
+    assert len(gen.goal_blocks) == (p.goals or p.variants)
 
 
 def test_placements_mean_what_they_say() -> None:
@@ -269,3 +275,22 @@ def test_render_at_large_sizes(tmp_path: Path, size: int, agent: str, suffix: st
         assert im.size[1] >= 2 * size and im.size[0] >= 2 * size  # the whole map, scale pixels per cell
         if suffix == ".gif":
             assert getattr(im, "n_frames", 1) > 1  # animated
+
+
+@pytest.mark.parametrize("variants", [12, 16])
+def test_bayes_at_many_variants_on_a_generated_world(tmp_path: Path, variants: int) -> None:
+    """The belief planner over 12 and 16 variant files: it looks at the marker, then goes to the good goal.
+
+    Two goal blocks (``goals=2``): with one goal per variant the goals tell the variants apart one at a
+    time and the reachable beliefs exceed the planner's subset budget (a one-line refusal)."""
+    from mtrlx.evaluate import evaluate
+
+    generate_world(FamilyParams(height=28, width=28, variants=variants, goals=2, marker="behind", seed=3),
+                   tmp_path / "w")
+    w = load_world(tmp_path / "w")
+    df = evaluate(w, "bayes", episodes=32, seed=0, batch_size=32)
+    orc = evaluate(w, "oracle", episodes=32, seed=0, batch_size=32)
+    assert df["variant"].nunique() >= 10  # many variants really played
+    assert (df["outcome"] == "success").mean() >= 0.95
+    # it must walk behind the start to the marker first: longer than the oracle, far from a timeout
+    assert orc["steps"].mean() < df["steps"].mean() < 2 * orc["steps"].mean()
