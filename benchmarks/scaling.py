@@ -21,6 +21,7 @@ and to ``oracle``) and the PNGs.
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import resource
 import sys
@@ -255,7 +256,15 @@ def cmd_figures(a: argparse.Namespace) -> None:
 
     out = Path(a.out)
     st = pd.DataFrame([r for p in sorted(out.glob("stages*.csv")) for r in _read(p)])
-    st = st[st["status"] == "done"]
+    st = st[st["status"] == "done"].copy()
+    if "cpu_seconds" not in st:
+        st["cpu_seconds"] = np.nan
+    # rows run before CPU time was recorded: the VAE's own checkpoint JSON holds its CPU seconds
+    for i, r in st[(st["stage"] == "train-vae") & st["cpu_seconds"].isna()].iterrows():
+        js = Path(a.runs) / world_dir(Path(a.runs), r["size"], r["variants"], r["seed"], r["marker"]).name / \
+            f"vae_seed{r['seed']}.json"
+        if js.exists():
+            st.loc[i, "cpu_seconds"] = json.loads(js.read_text())["history"].get("cpu_seconds", np.nan)
     sm = pd.DataFrame(summary(st.to_dict("records")))
     _write(sm.to_dict("records"), out / "summary.csv")
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
@@ -263,17 +272,17 @@ def cmd_figures(a: argparse.Namespace) -> None:
     two = st[st["variants"] == 2]
     for (stage, agent), g in two.groupby(["stage", "agent"], dropna=False):
         label = stage if not isinstance(agent, str) or not agent else f"evaluate {agent}"
-        m = g.groupby("cells")["seconds"].mean()
+        m = g.dropna(subset=["cpu_seconds"]).groupby("cells")["cpu_seconds"].mean()
         if len(m) >= 2:
             ax.loglog(m.index, m.values, "o-", label=label)
     if len(two):
         c = np.array(sorted(two["cells"].unique()), dtype=float)
-        ref = two[(two["stage"] == "train-vae") & (two["cells"] == c.min())]["seconds"].mean()
+        ref = two[(two["stage"] == "train-vae") & (two["cells"] == c.min())]["cpu_seconds"].mean()
         if np.isfinite(ref):
             ax.loglog(c, ref * c / c.min(), "k--", label="linear in cells (from train-vae)")
     ax.set_xlabel("cells (H x W)")
-    ax.set_ylabel("seconds (mean over seeds)")
-    ax.set_title("Time per stage, 2 variants")
+    ax.set_ylabel("CPU seconds of the stage's process")
+    ax.set_title("CPU time per stage, 2 variants (stages with >= 2 sizes timed)")
     ax.legend(fontsize=7)
     ax = axes[1]
     for stage in ("collect", "train-vae", "train-rbm", "quality"):
@@ -344,7 +353,8 @@ def tables(out: Path, st: Any, sm: Any) -> None:
     if len(st):
         parts += [f"Grid: {st['grid'].iloc[0]}", ""]
         tm = st[st["stage"] != "evaluate"].groupby(["size", "variants", "stage"], as_index=False).agg(
-            seeds=("seed", "nunique"), seconds=("seconds", "mean"), peak_rss_mb=("peak_rss_mb", "mean"))
+            seeds=("seed", "nunique"), seconds=("seconds", "mean"), cpu_seconds=("cpu_seconds", "mean"),
+            peak_rss_mb=("peak_rss_mb", "mean"))
         parts += ["## Time and peak memory per stage (mean over seeds)", "", _md(tm, list(tm.columns)), ""]
         qc = [c for c in st.columns if c.startswith("q_")]
         q = st[st["stage"] == "quality"].groupby(["size", "variants"], as_index=False)[qc].mean()
