@@ -36,18 +36,17 @@ Aggregation over K samples (the paper's V-bar): ``aggregate_q`` averages the per
 of a successor includes the reward for entering it, ``R_k(s') + gamma (1 - T_k(s')) V_k(s')``, which
 is what a reward-on-entering MDP needs (averaging V alone would forget the goals' own rewards). The
 table ``(B, 4, H, W)`` is kept between replans so an agent can act at its *new* position every step
-(``q_at``) without re-running value iteration.
+(``q_at``) without re-running value iteration. Value iteration runs once per *distinct* map of the
+batch (:mod:`mtrlx.distinct`; posterior samples repeat a lot) and the K slots gather their map's
+table and are summed in slot order, so Q-bar is bit-identical to the naive mean over all K
+(``aggregate_q_naive``, kept as the reference the tests compare with).
 
-Action selection: ``epsilon_greedy`` draws a uniformly random action (bumps included) with
-probability epsilon, else the argmax with ties broken uniformly at random (SPEC 8: a fixed tie order
-makes north win every tie). It always draws the same amount of randomness per call, so a seeded run
-is reproducible whatever the values are.
+Action selection (``greedy``, ``epsilon_greedy``) lives in :mod:`mtrlx.acting` and is re-exported here.
 
-Backend: numpy (default) and torch are both implemented and agree to float32 rounding. Measured on
-this project's 2-core machine, 5000 maps of 28 x 28 x 40 sweeps: numpy with cache blocking ~0.45 s,
-torch ~1.5 s (1 thread) to ~4 s (2 threads, contended), numpy unblocked ~2.7 s; the sweep is
-memory-bound, so keeping a block of maps in cache matters more than threads.
-``benchmarks/agent_throughput.py`` re-measures it.
+Backend: numpy (default) and torch are both implemented and agree to float32 rounding. The numpy
+sweep works on a flat array of padded maps in cache-sized blocks (every operation one contiguous pass,
+a move a constant offset); the sweep is memory-bound, so keeping a block of maps in cache matters
+more than threads. ``benchmarks/agent_throughput.py`` measures it beside torch and a per-map loop.
 """
 
 from __future__ import annotations
@@ -56,6 +55,8 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from .acting import TIE_ATOL, TIE_RTOL, epsilon_greedy, greedy  # noqa: F401  (re-exported: planning's API)
+from .distinct import distinct
 from .env import BUMP_REWARD, MOVES
 from .errors import MtrlxError
 from .world import BLUE, RED, WALL, rgb_to_cells
@@ -68,8 +69,8 @@ RED_REWARD = -1.0
 BLUE_REWARD = 1.0
 #: Large negative used to mask impossible moves inside the max (finite so that 0 * BIG stays 0).
 _BIG = np.float32(1e9)
-#: Cells per cache block of the numpy sweeps (about 1 MiB of float32 per array).
-VI_BLOCK_CELLS = 1 << 16
+#: Cells per cache block of the numpy sweeps (64 KiB of float32 per array: a few arrays fit in L2).
+VI_BLOCK_CELLS = 1 << 14
 
 Combine = Literal["max", "add"]
 Backend = Literal["numpy", "torch"]
@@ -92,10 +93,22 @@ def mdp_from_cells(cells: np.ndarray) -> MDP:
     Red: -1 terminal; blue: +1 terminal; grey: wall; empty, start and markers: reward 0.
     """
     c = np.asarray(cells)
+    if c.dtype in (np.int8, np.uint8):  # a 256-entry table lookup: one pass instead of five
+        u = c.view(np.uint8)
+        return MDP(_REWARD_LUT[u], _TERMINAL_LUT[u], _WALL_LUT[u])
     reward = np.where(c == RED, RED_REWARD, np.where(c == BLUE, BLUE_REWARD, 0.0)).astype(np.float32)
     terminal = (c == RED) | (c == BLUE)
     wall = c == WALL
     return MDP(reward, terminal, wall)
+
+
+def _code_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    codes = np.arange(256, dtype=np.uint8).view(np.int8)  # every byte, read as the int8 code it is
+    reward = np.where(codes == RED, RED_REWARD, np.where(codes == BLUE, BLUE_REWARD, 0.0)).astype(np.float32)
+    return reward, (codes == RED) | (codes == BLUE), codes == WALL
+
+
+_REWARD_LUT, _TERMINAL_LUT, _WALL_LUT = _code_tables()
 
 
 def mdp_from_rgb(rgb: np.ndarray) -> MDP:
@@ -197,27 +210,39 @@ def _vi_numpy(r: np.ndarray, t: np.ndarray, w: np.ndarray, gamma: float, iters: 
 
 def _vi_numpy_block(r: np.ndarray, t: np.ndarray, w: np.ndarray, gamma: float, iters: int, bump: float) -> np.ndarray:
     n, H, W = r.shape
+    Hp, Wp = H + 2, W + 2
+    L = n * Hp * Wp
     g = np.float32(gamma)
-    live = ~(t | w)  # cells where the agent can stand
-    cont = (g * live).astype(np.float32)  # gamma * (1 - T) on entering; 0 on walls
+
+    def padded(x: np.ndarray, fill: float) -> np.ndarray:
+        out = np.full((n, Hp, Wp), fill, dtype=np.float32)
+        out[:, 1:-1, 1:-1] = x
+        return out.reshape(L)
+
+    # The block is one flat array of padded maps, so every operation below is a single contiguous
+    # pass (with (n, H, W) views numpy loops over rows of only W cells) and a move is a constant
+    # offset. The padding ring is a wall: -BIG to enter, V = 0 there; maps never see each other.
+    live = padded(~(t | w), 0.0)  # cells where the agent can stand (float, so no cast per sweep)
     # Entering a wall or the border is worth -BIG, so a blocked move never wins the max below; the
     # bump itself is the separate "stay" term, present only where some move is blocked.
-    r_eff = np.where(w, -_BIG, r).astype(np.float32)
-    bump_base = np.where(blocked_moves(w).any(-3), np.float32(bump), np.float32(bump) - _BIG).astype(np.float32)
-    V = np.zeros((n, H, W), dtype=np.float32)
-    e_pad = np.full((n, H + 2, W + 2), -_BIG, dtype=np.float32)
-    e_in = e_pad[:, 1:-1, 1:-1]
-    views = _shift_views(e_pad, H, W)
-    best = np.empty_like(V)
+    r_eff = padded(np.where(w, -_BIG, r), -float(_BIG))
+    bump_base = padded(np.where(blocked_moves(w).any(-3), np.float32(bump), np.float32(bump) - _BIG), bump - float(_BIG))
+    margin = Wp + 1  # room for the largest offset on either side; holds -BIG forever
+    e = np.full(L + 2 * margin, -_BIG, dtype=np.float32)
+    e_in = e[margin : margin + L]  # value of entering each cell
+    views = [e[margin + dr * Wp + dc : margin + dr * Wp + dc + L] for dr, dc in MOVES.tolist()]
+    V = np.zeros(L, dtype=np.float32)
+    gV = np.empty(L, dtype=np.float32)
     for _ in range(iters):
-        np.multiply(cont, V, out=e_in)
-        e_in += r_eff  # value of entering each cell
-        np.multiply(V, g, out=best)
-        best += bump_base  # staying put after a bump
+        # gamma * V serves both terms: on dead cells V is 0, so gV + r_eff is r_eff there, exactly
+        # what gamma * (1 - T) * V + r_eff gives (bit for bit, signed zeros included).
+        np.multiply(V, g, out=gV)
+        np.add(gV, r_eff, out=e_in)
+        np.add(gV, bump_base, out=V)  # staying put after a bump
         for view in views:
-            np.maximum(best, view, out=best)
-        np.multiply(best, live, out=V)
-    return V
+            np.maximum(V, view, out=V)
+        np.multiply(V, live, out=V)
+    return V.reshape(n, Hp, Wp)[:, 1:-1, 1:-1]
 
 
 def _vi_torch(r: np.ndarray, t: np.ndarray, w: np.ndarray, gamma: float, iters: int, bump: float) -> np.ndarray:
@@ -307,6 +332,15 @@ def q_table(
     return _q_from_v(np.asarray(V, dtype=np.float32), r, t, blocked_moves(w), gamma, bump)
 
 
+def _maps4(reward: np.ndarray, terminal: np.ndarray, wall: np.ndarray) -> tuple[np.ndarray, ...]:
+    r, t, w = _check(reward, terminal, wall)
+    if r.ndim == 3:
+        r, t, w = r[:, None], t[:, None], w[:, None]
+    if r.ndim != 4:
+        raise MtrlxError(f"aggregate_q expects maps of shape (B, K, H, W), got {r.shape}")
+    return r, t, w
+
+
 def aggregate_q(
     reward: np.ndarray,
     terminal: np.ndarray,
@@ -316,17 +350,55 @@ def aggregate_q(
     iters: int = ITERS,
     bump: float = BUMP_REWARD,
     backend: Backend = "numpy",
+    slots: np.ndarray | None = None,
 ) -> np.ndarray:
     """Plan on K maps per episode and average: ``(B, K, H, W)`` maps -> Q-bar ``(B, 4, H, W)``.
 
     Q-bar is the mean over the K samples of each sample's Q table (value iteration per sample).
-    ``(B, H, W)`` input is taken as K = 1.
+    ``(B, H, W)`` input is taken as K = 1. ``slots (B, K')`` int, if given, says that the episode's
+    K' samples are the maps ``slots[b, j]`` of its K given maps (a caller that has already grouped
+    repeated samples, ``distinct.distinct_per_row``, passes only the distinct ones); Q-bar is then
+    the mean over the K' samples.
+
+    Value iteration and the Q table run once per *distinct* map of the batch (``distinct``: exact
+    byte equality of reward, terminal and wall); the samples of each episode then gather their
+    map's table and are summed in sample order and divided by their number, the same float32
+    operations in the same order as ``aggregate_q_naive`` (``Q.mean(axis=1)``), so the result is
+    bit-identical.
     """
-    r, t, w = _check(reward, terminal, wall)
-    if r.ndim == 3:
-        r, t, w = r[:, None], t[:, None], w[:, None]
-    if r.ndim != 4:
-        raise MtrlxError(f"aggregate_q expects maps of shape (B, K, H, W), got {r.shape}")
+    r, t, w = _maps4(reward, terminal, wall)
+    B, K, H, W = r.shape
+    if slots is None:
+        slots = np.broadcast_to(np.arange(K), (B, K))
+    slots = np.asarray(slots, dtype=np.int64)
+    if slots.ndim != 2 or slots.shape[0] != B or slots.shape[1] < 1 or slots.min() < 0 or slots.max() >= K:
+        raise MtrlxError(f"slots must be (B, K') indices into the {K} maps of each of {B} episodes, got {slots.shape}")
+    first, inverse = distinct(r, t, w, axes=2)
+    flat = [x.reshape(B * K, H, W)[first] for x in (r, t, w)]
+    V = value_iteration(*flat, gamma=gamma, iters=iters, bump=bump, backend=backend)
+    q = _q_from_v(V, flat[0], flat[1], blocked_moves(flat[2]), gamma, bump)  # (U, 4, H, W)
+    table = inverse.reshape(B, K)[np.arange(B)[:, None], slots]  # (B, K') rows of q
+    out = q[table[:, 0]]
+    for k in range(1, table.shape[1]):
+        out += q[table[:, k]]
+    return np.true_divide(out, table.shape[1], out=out)
+
+
+def aggregate_q_naive(
+    reward: np.ndarray,
+    terminal: np.ndarray,
+    wall: np.ndarray,
+    *,
+    gamma: float = GAMMA,
+    iters: int = ITERS,
+    bump: float = BUMP_REWARD,
+    backend: Backend = "numpy",
+) -> np.ndarray:
+    """Reference for ``aggregate_q``: value iteration on every one of the B x K maps, then the mean.
+
+    Only for tests and the benchmark's baseline.
+    """
+    r, t, w = _maps4(reward, terminal, wall)
     V = value_iteration(r, t, w, gamma=gamma, iters=iters, bump=bump, backend=backend)
     return q_table(V, r, t, w, gamma=gamma, bump=bump).mean(axis=1)
 
@@ -362,41 +434,3 @@ def q_values(
     enter = r[ii, tr, tc] + g * (~t[ii, tr, tc]) * V[ii, tr, tc]
     stay = np.float32(bump) + g * V[idx, p[:, 0], p[:, 1]]
     return np.where(blocked, stay[:, None], enter).astype(np.float32)
-
-
-# ----------------------------------------------------------------------------- action selection
-
-
-#: Relative tolerance of a tie: float32 sweeps along different paths can leave equal values a few
-#: ulps apart. Relative, not absolute, because late in an STRL episode the pseudo-reward eps_n has
-#: decayed to ~1e-8 and its differences still say which way the frontier is.
-TIE_RTOL = 1e-5
-TIE_ATOL = 1e-12
-
-
-def greedy(q: np.ndarray, rng: np.random.Generator, *, rtol: float = TIE_RTOL, atol: float = TIE_ATOL) -> np.ndarray:
-    """Argmax over the last axis of ``q (B, A)``; ties (``q >= best - rtol * |best| - atol``) broken
-    uniformly at random."""
-    q = np.asarray(q, dtype=np.float64)
-    u = rng.random(q.shape)
-    best = q.max(axis=-1, keepdims=True)
-    return np.where(q >= best - rtol * np.abs(best) - atol, u, -1.0).argmax(axis=-1).astype(np.int64)
-
-
-def epsilon_greedy(
-    q: np.ndarray, epsilon: float, rng: np.random.Generator, *, rtol: float = TIE_RTOL, atol: float = TIE_ATOL
-) -> np.ndarray:
-    """``(B,)`` int64 actions: with prob. epsilon uniform over all 4 actions, else greedy on ``q (B, 4)``.
-
-    Exactly three draws from ``rng`` per call (tie-break, explore flag, random action), independent of
-    the values, so seeded runs reproduce.
-    """
-    q = np.asarray(q)
-    if q.ndim != 2:
-        raise MtrlxError(f"epsilon_greedy expects q of shape (B, A), got {q.shape}")
-    if not 0.0 <= epsilon <= 1.0:
-        raise MtrlxError(f"epsilon must be in [0, 1], got {epsilon}")
-    a = greedy(q, rng, rtol=rtol, atol=atol)
-    explore = rng.random(q.shape[0]) < epsilon
-    rand = rng.integers(0, q.shape[1], size=q.shape[0])
-    return np.where(explore, rand, a).astype(np.int64)
