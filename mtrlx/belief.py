@@ -31,12 +31,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import limits
 from .env import MOVES
 from .errors import MtrlxError
 from .world import BLUE, PALETTE_F, RED, WALL
 
-#: Hypotheses one planner accepts (bitmasks are int64; the cost grows with the subsets that occur).
-MAX_HYPOTHESES = 16
+#: Hypotheses one planner accepts by default: ``mtrlx.limits.max_variants()`` (16, raisable with
+#: MTRLX_MAX_VARIANTS); bitmasks are int64, so never more than this hard bound.
+HARD_MAX_HYPOTHESES = 62
 #: Belief subsets one planner solves (the solve costs about subsets x members x 4 x H x W per sweep).
 MAX_SUBSETS = 2048
 #: Elements of one (pairs, 4, H * W) array in the solve: levels are solved in chunks of this size.
@@ -102,7 +104,7 @@ class BeliefPlanner:
         red_cost: float = 1000.0,
         tol: float = 1e-7,
         max_sweeps: int = 20_000,
-        max_hypotheses: int = MAX_HYPOTHESES,
+        max_hypotheses: int | None = None,
         max_subsets: int = MAX_SUBSETS,
         merge: bool = True,
     ) -> None:
@@ -117,8 +119,9 @@ class BeliefPlanner:
             cells, prior, self.index = merge_duplicates(cells, prior)
         else:
             self.index = np.arange(len(cells))
-        if len(cells) > max_hypotheses:
-            raise MtrlxError(f"belief planner handles at most {max_hypotheses} distinct hypotheses, got {len(cells)}")
+        most = min(HARD_MAX_HYPOTHESES, limits.max_variants() if max_hypotheses is None else max_hypotheses)
+        if len(cells) > most:
+            raise MtrlxError(f"belief planner handles at most {most} distinct hypotheses (MTRLX_MAX_VARIANTS), got {len(cells)}")
         self.cells = cells
         self.prior = prior
         self.offsets = np.asarray(offsets, dtype=np.int64)
@@ -305,4 +308,4 @@ class BeliefPlanner:
         return out
 
 
-__all__ = ["MAX_HYPOTHESES", "BeliefPlanner", "merge_duplicates", "success_reachable"]
+__all__ = ["HARD_MAX_HYPOTHESES", "BeliefPlanner", "merge_duplicates", "success_reachable"]

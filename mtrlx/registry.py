@@ -206,6 +206,7 @@ _BUILTIN_AGENTS = {
     "mtrl-alpha": "mtrlx.agents.mtrl:MTRLAlphaAgent",
     "mtrl-info": "mtrlx.agents.info:MTRLInfoAgent",
     "bayes": "mtrlx.agents.bayes:BayesAgent",
+    "mtrl-bayes": "mtrlx.agents.mtrl_bayes:MTRLBayesAgent",
 }
 for _n, _t in _BUILTIN_AGENTS.items():
     agents.add_lazy(_n, _t)

@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..belief import MAX_HYPOTHESES, BeliefPlanner
+from ..belief import BeliefPlanner
 from ..errors import MtrlxError
 from ..world import World
 from .base import Info, Obs, PlanningAgent, non_negative
@@ -52,7 +52,6 @@ class BeliefAgent(PlanningAgent):
         return BeliefPlanner(
             cells, prior, self.world.offsets, origin, epsilon=float(self._options["epsilon"]),
             red_cost=float(self._options["red_cost"]), tol=self._tol, max_sweeps=self._max_sweeps,
-            max_hypotheses=MAX_HYPOTHESES,
         )
 
     def _init_planner(self) -> None:
@@ -114,10 +113,7 @@ class BayesAgent(BeliefAgent):
 
     def __init__(self, world: World | str, **kwargs: Any) -> None:
         super().__init__(world, **kwargs)
-        w = self.world
-        if w.n_variants > MAX_HYPOTHESES:
-            raise MtrlxError(f"agent bayes handles at most {MAX_HYPOTHESES} variants; world {w.name} has {w.n_variants}")
-        self._init_planner()
+        self._init_planner()  # load_world already refused more variants than mtrlx.limits allows
 
     def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
         w = self.world

@@ -1,0 +1,187 @@
+"""``mtrl-bayes``: the Bayes-adaptive planner of ``bayes`` over the trained model's own hypotheses.
+
+What it knows: the trained model of ``runs/<world>/*_seed<k>.pt`` and what the agent has seen. What it
+does not: the world's variant files (nor ``info["variant"]``). The hypotheses are the decoded maps of
+the RBM's ``2^n_hidden`` hidden states with the ``likelihood`` posterior's prior (``rbm.log_prior``,
+the state frequencies of the informative training maps); identical maps are merged. They go to the
+same :class:`mtrlx.belief.BeliefPlanner` as ``bayes``'s variant files: a belief is the set of
+hypotheses consistent with every seen cell, planned exactly with the epsilon noise, so with a model
+whose decoded maps are the variants ``mtrl-bayes`` *is* ``bayes`` (same actions, same CSV).
+
+A model can be wrong. The fallback, per episode, when its belief is *broken* (a seen cell or bump
+contradicts every hypothesis, or the surviving set is one no hypothesis could lead to) or *hopeless*
+(no surviving hypothesis offers a reachable success from where the agent stands):
+
+1. **Re-drawn hypotheses.** Every model hypothesis gets the seen cells overlaid (and, where a bump
+   showed a wall the view did not, that wall); hypotheses with no reachable blue cell from the
+   current position are dropped; the rest are weighted by the likelihood posterior (prior times
+   ``cell_noise`` per seen cell the hypothesis got wrong, each kept at >= 1e-9 of the best so the
+   model's own mistakes rule none out), merged, and planned by a fresh :class:`BeliefPlanner` from
+   the current position. The episode then acts on that planner, whose belief is tracked as before;
+   if it breaks or turns hopeless again (another wrong cell), step 1 is redone with what is seen now.
+2. **Frontier exploration.** When no re-drawn hypothesis offers a success, the episode plans, every
+   step, on its seen map with every unseen cell counted as a success (reach the nearest unseen cell,
+   with the same noise-aware planner), so it explores until it sees a goal and then takes it.
+
+Every re-draw needs a newly seen contradicting cell, so the fallback cannot loop; neither step stalls
+on a table of equal values. With a right model neither ever fires.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..belief import BeliefPlanner, success_reachable
+from ..cells import BLUE, EMPTY, START, WALL
+from ..env import MOVES
+from ..world import World
+from .base import Info, Obs, choice, probability
+from .bayes import BayesAgent, BeliefAgent
+from .bonus import maps_to_cells
+
+MODE_MODEL, MODE_REDRAWN, MODE_FRONTIER = 0, 1, 2
+#: Smallest weight a re-drawn hypothesis keeps, relative to the most likely one.
+MIN_REDRAWN_WEIGHT = 1e-9
+
+
+def model_hypotheses(sampler: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(cells (S, H, W), prior (S,))`` of a trained posterior: its decoded hidden-state maps and the
+    likelihood posterior's prior (``PosteriorSampler.hypotheses()`` where it exists)."""
+    hyp = getattr(sampler, "hypotheses", None)
+    if callable(hyp):
+        cells, prior = hyp()
+        return np.asarray(cells).astype(np.int64), np.asarray(prior, dtype=np.float64)
+    cells = np.asarray(sampler.state_cells()).astype(np.int64)
+    lp = np.asarray(sampler.rbm.log_prior.numpy(), dtype=np.float64)
+    p = np.exp(lp - lp.max())
+    return cells, p / p.sum()
+
+
+class MTRLBayesAgent(BeliefAgent):
+    """Project's own: exact belief-space planning over the trained model's decoded hypotheses."""
+
+    name: ClassVar[str] = "mtrl-bayes"
+    defaults: ClassVar[dict[str, Any]] = {**BeliefAgent.defaults, "posterior": "likelihood", "cell_noise": 1e-3}
+    checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
+        **BeliefAgent.checks, "posterior": choice("likelihood", "exact"), "cell_noise": probability,
+    }
+
+    def __init__(
+        self,
+        world: World | str,
+        *,
+        runs: Path = Path("runs"),
+        seed: int = 0,
+        sampler: Any = None,
+        hypotheses: tuple[np.ndarray, np.ndarray] | None = None,
+        **options: Any,
+    ) -> None:
+        super().__init__(world, runs=runs, seed=seed, **options)
+        # Injected hypotheses or sampler (tests) win over loading; loading here makes a missing model a
+        # one-line DataError before any episode runs.
+        if hypotheses is not None:
+            self._hyp = (np.asarray(hypotheses[0]).astype(np.int64), np.asarray(hypotheses[1], dtype=np.float64))
+        elif sampler is not None:
+            self._hyp = model_hypotheses(sampler)
+        elif self._options["posterior"] == "exact":
+            self._hyp = BayesAgent.hypotheses(self)  # type: ignore[arg-type]  # the variant files: a diagnostic
+        else:
+            from ..models.sampler import PosteriorSampler  # torch is imported only by agents that need it
+
+            self._hyp = model_hypotheses(PosteriorSampler.load(self.runs, self.world.name, self.seed))
+        self._init_planner()
+
+    def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._hyp
+
+    # -------------------------------------------------------------- acting
+    def reset(self, batch_size: int, rng: np.random.Generator) -> None:
+        super().reset(batch_size, rng)
+        H, W = self.world.shape
+        self.mode = np.zeros(batch_size, dtype=np.int64)
+        self.own: dict[int, BeliefPlanner] = {}  # episode -> its re-drawn planner
+        self.own_belief = np.zeros(batch_size, dtype=np.int64)
+        self.walls = np.zeros((batch_size, H, W), dtype=bool)  # bumps into cells the view did not show
+        self.fallbacks = np.zeros(batch_size, dtype=np.int64)  # re-draws and frontier switches, per episode
+
+    def before_acting(self, obs: Obs, pos: np.ndarray, active: np.ndarray) -> None:
+        self._note_bumps(obs, pos, active)
+        check = active & (self.mode == MODE_MODEL)
+        rows = self.planner.lookup(self.belief)
+        bad = check & self.planner.hopeless(np.where(check, rows, 0), pos)
+        for i in np.flatnonzero(active & (self.mode == MODE_REDRAWN)).tolist():
+            p = self.own[i]
+            b = self.own_belief[i] & int(p.consistent(obs["image"][i : i + 1], obs["mask"][i : i + 1])[0])
+            if self._last_pos is not None:
+                b &= int(p.bump_consistent(self._last_pos[i : i + 1], self._last_action[i : i + 1], pos[i : i + 1])[0])
+            self.own_belief[i] = b
+            bad[i] = bool(p.hopeless(p.lookup(np.array([b])), pos[i : i + 1])[0])
+        for i in np.flatnonzero(bad).tolist():
+            self._redraw(i, obs, pos[i])
+
+    def _note_bumps(self, obs: Obs, pos: np.ndarray, active: np.ndarray) -> None:
+        if self._last_pos is None:
+            return
+        H, W = self.world.shape
+        tgt = self._last_pos + MOVES[self._last_action]
+        inside = (tgt[:, 0] >= 0) & (tgt[:, 0] < H) & (tgt[:, 1] >= 0) & (tgt[:, 1] < W)
+        hit = np.flatnonzero(active & inside & (pos == self._last_pos).all(axis=1))
+        self.walls[hit, tgt[hit, 0], tgt[hit, 1]] = True
+
+    def _seen_cells(self, image: np.ndarray, mask: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Episode ``i``'s seen map as codes, with the walls its bumps found, and where it is known."""
+        seen = mask.astype(bool)
+        codes = maps_to_cells(image).astype(np.int64)
+        codes[codes == START] = EMPTY
+        codes[self.walls[i] & ~seen] = WALL
+        return codes, seen | self.walls[i]
+
+    def _redraw(self, i: int, obs: Obs, pos: np.ndarray) -> None:
+        """Fallback step 1 (or 2 when nothing re-drawn offers a success); see the module docstring."""
+        self.fallbacks[i] += 1
+        at = (int(pos[0]), int(pos[1]))
+        codes, seen = self._seen_cells(obs["image"][i], obs["mask"][i], i)
+        cells, prior = self._hyp
+        wrong = ((cells != codes[None]) & seen[None]).sum(axis=(1, 2))
+        logw = np.log(np.maximum(prior, 1e-300)) + wrong * np.log(self._options["cell_noise"])
+        w = np.maximum(np.exp(logw - logw.max()), MIN_REDRAWN_WEIGHT)
+        drawn = np.where(seen[None], codes[None], cells)
+        ok = success_reachable(drawn, at)
+        if ok.any():
+            p = self.make_planner(drawn[ok], w[ok], at)
+            self.own[i] = p
+            self.own_belief[i] = p.universe
+            self.mode[i] = MODE_REDRAWN
+        else:
+            self.own.pop(i, None)
+            self.mode[i] = MODE_FRONTIER
+
+    def _frontier_q(self, image: np.ndarray, mask: np.ndarray, i: int, pos: np.ndarray) -> np.ndarray:
+        """Fallback step 2: the seen map, every unseen cell a success, planned with the noise."""
+        codes, seen = self._seen_cells(image, mask, i)
+        codes = np.where(seen, codes, BLUE)
+        at = (int(pos[0]), int(pos[1]))
+        p = self.make_planner(codes[None], np.ones(1), at)
+        return -p.Q[0].astype(np.float32)
+
+    def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
+        mode = self.mode[idx]
+        out = np.empty((len(idx),) + self.table.shape[1:], dtype=np.float32)
+        m = mode == MODE_MODEL
+        if m.any():
+            out[m] = -self.planner.Q[self.planner.lookup(self.belief[idx[m]])].astype(np.float32)
+        for j in np.flatnonzero(~m):
+            i = int(idx[j])
+            if mode[j] == MODE_REDRAWN:
+                p = self.own[i]
+                out[j] = -p.Q[p.lookup(np.array([self.own_belief[i]]))[0]].astype(np.float32)
+            else:
+                out[j] = self._frontier_q(obs["image"][j], obs["mask"][j], i, obs["position"][j])
+        return out
+
+
+__all__ = ["MTRLBayesAgent", "model_hypotheses"]

@@ -1,0 +1,136 @@
+"""mtrl-bayes: bayes's planner over a model's hypotheses, equal to bayes with a right model, robust
+to a wrong one (corrupted hypotheses: goal colours swapped, a goal missing)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mtrlx.agents.bayes import BayesAgent
+from mtrlx.agents.mtrl import MTRL0Agent
+from mtrlx.agents.mtrl_bayes import MODE_FRONTIER, MODE_REDRAWN, MTRLBayesAgent
+from mtrlx.cells import BLUE, EMPTY, RED, START, cells_to_rgb
+from mtrlx.env import BatchedGridEnv
+from mtrlx.evaluate import evaluate
+from mtrlx.world import World, load_world
+
+# 7 x 11, view 5: the marker two cells below the start; goals in the top corners.
+A = ["R.........B", "...........", "...........", ".....S.....", "...........", ".....G.....", "..........."]
+B = [r.replace("R", "x").replace("B", "R").replace("x", "B").replace("G", "Y") for r in A]
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> World:
+    folder = tmp_path_factory.mktemp("w") / "small"
+    folder.mkdir()
+    (folder / "a_green.txt").write_text("\n".join(A) + "\n")
+    (folder / "b_yellow.txt").write_text("\n".join(B) + "\n")
+    (folder / "world.toml").write_text("max_steps = 100\n")
+    return load_world(folder)
+
+
+def variants(w: World) -> np.ndarray:
+    return np.stack([w.cells(v) for v in range(w.n_variants)]).astype(np.int64)
+
+
+class HypothesisSampler:
+    """A model given by its decoded maps: the likelihood posterior (prior x noise^mismatches) over them,
+    with the sampler interface mtrl0 uses and the ``hypotheses()`` mtrl-bayes uses."""
+
+    def __init__(self, cells: np.ndarray, prior: np.ndarray, noise: float = 1e-3) -> None:
+        self.cells, self.prior, self.noise = cells, prior / prior.sum(), noise
+        self.rgb = cells_to_rgb(cells).astype(np.float32)
+
+    def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.cells.copy(), self.prior.copy()
+
+    def posterior(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        off = (np.abs(np.asarray(images)[:, None] - self.rgb[None]) > 0.25).any(axis=2)
+        wrong = (off & np.asarray(masks, dtype=bool)[:, None]).sum(axis=(2, 3))
+        logp = np.log(self.prior)[None] + wrong * np.log(self.noise)
+        p = np.exp(logp - logp.max(axis=1, keepdims=True))
+        return p / p.sum(axis=1, keepdims=True)
+
+    def sample(self, images: np.ndarray, masks: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+        p = self.posterior(images, masks)
+        u = rng.random((p.shape[0], k))
+        idx = np.minimum((u[..., None] >= np.cumsum(p, axis=1)[:, None, :]).sum(-1), p.shape[1] - 1)
+        return self.rgb[idx]
+
+    encode = hidden_probs = posterior
+
+
+def play(agent: object, world: World, episodes: int, seed: int = 0) -> BatchedGridEnv:
+    env = BatchedGridEnv(world, episodes)
+    obs, info = env.reset(seed=seed)
+    agent.reset(episodes, np.random.default_rng(seed))  # type: ignore[attr-defined]
+    while not env.done.all():
+        obs, *_, info = env.step(agent.act(obs, info, ~env.done))  # type: ignore[attr-defined]
+    return env
+
+
+def test_a_right_model_gives_bayes_itself(small: World) -> None:
+    a = evaluate(small, "bayes", episodes=60, seed=2, batch_size=25)
+    b = evaluate(small, "mtrl-bayes", episodes=60, seed=2, batch_size=25, options={"posterior": "exact"})
+    assert a["steps"].tolist() == b["steps"].tolist() and a["outcome"].tolist() == b["outcome"].tolist()
+    # the same through an injected model whose hypotheses are the variants, duplicated (they merge)
+    cells = variants(small)
+    agent = MTRLBayesAgent(small, hypotheses=(np.concatenate([cells, cells]), np.ones(4)))
+    assert agent.planner.n == 2
+    assert agent.expected_steps() == pytest.approx(BayesAgent(small).expected_steps(), rel=1e-9)
+
+
+def corrupted(small: World, how: str) -> np.ndarray:
+    cells = variants(small)
+    a = cells[0]
+    if how == "swapped":  # variant a's goal colours swapped: the model sends it into red
+        cells[0] = np.where(a == RED, BLUE, np.where(a == BLUE, RED, a))
+    else:  # variant a's blue goal missing
+        cells[0] = np.where(a == BLUE, EMPTY, a)
+    return cells
+
+
+@pytest.mark.parametrize("how", ["swapped", "missing"])
+def test_a_corrupted_model_still_succeeds(small: World, how: str) -> None:
+    cells = corrupted(small, how)
+    model = HypothesisSampler(cells, np.ones(2))
+    agent = MTRLBayesAgent(small, sampler=model)
+    env = play(agent, small, 200, seed=1)
+    ok = env.final_reward > 0
+    assert ok.mean() >= 0.95, (how, ok.mean())
+    # the fallback did fire, and only in variant a (where the model is wrong)
+    assert agent.fallbacks[env.variant == 0].min() >= 1
+    assert agent.fallbacks[env.variant == 1].max() == 0
+    assert set(np.unique(agent.mode[env.variant == 0])) <= {MODE_REDRAWN, MODE_FRONTIER}
+    # mtrl0 with the same wrong model, for the record (it is not the one asserted on)
+    m0 = play(MTRL0Agent(small, sampler=model), small, 200, seed=1)
+    assert (m0.final_reward > 0).mean() <= ok.mean() + 0.05
+
+
+def test_a_contradicted_belief_never_stalls(small: World) -> None:
+    """A model with no blue goal at all: every belief is hopeless from the start, so the frontier
+    step explores until it sees a goal, and it takes it."""
+    cells = variants(small)
+    cells = np.where(cells == BLUE, EMPTY, cells)
+    agent = MTRLBayesAgent(small, hypotheses=(cells, np.ones(2)), epsilon=0.0)
+    env = play(agent, small, 20, seed=0)
+    assert (env.final_reward > 0).all()
+    assert (agent.mode == MODE_FRONTIER).all()
+    assert env.t.max() < 40
+
+
+def test_missing_model_is_a_one_line_error(small: World, tmp_path: Path) -> None:
+    pytest.importorskip("torch")
+    from mtrlx.errors import MtrlxError
+
+    with pytest.raises(MtrlxError) as e:
+        MTRLBayesAgent(small, runs=tmp_path)
+    assert "\n" not in str(e.value) and "mtrlx" in str(e.value)
+
+
+def test_start_is_never_a_hypothesis_cell(small: World) -> None:
+    agent = MTRLBayesAgent(small, posterior="exact")
+    assert not (agent.planner.cells == START).any()
+    assert agent.options()["posterior"] == "exact" and agent.options()["persist"] == 1
