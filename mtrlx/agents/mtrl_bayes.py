@@ -20,8 +20,9 @@ contradicts every hypothesis, or the surviving set is one no hypothesis could le
    the current position. The episode then acts on that planner, whose belief is tracked as before;
    if it breaks or turns hopeless again (another wrong cell), step 1 is redone with what is seen now.
 2. **Frontier exploration.** When no re-drawn hypothesis offers a success, the episode plans, every
-   step, on its seen map with every unseen cell counted as a success (reach the nearest unseen cell,
-   with the same noise-aware planner), so it explores until it sees a goal and then takes it.
+   step, on its seen map with every unseen cell counted as a success (+1, terminal: value iteration
+   with the paper's gamma, batched over such episodes, ``2 (H + W)`` sweeps so any cell is in reach),
+   so it explores until it sees a goal and then takes it.
 
 Every re-draw needs a newly seen contradicting cell, so the fallback cannot loop; neither step stalls
 on a table of equal values. With a right model neither ever fires.
@@ -38,6 +39,7 @@ import numpy as np
 from ..belief import BeliefPlanner, success_reachable
 from ..cells import BLUE, EMPTY, START, WALL
 from ..env import MOVES
+from ..planning import GAMMA, mdp_from_cells, q_table, value_iteration
 from ..world import World
 from .base import Info, Obs, choice, probability
 from .bayes import BayesAgent, BeliefAgent
@@ -160,13 +162,15 @@ class MTRLBayesAgent(BeliefAgent):
             self.own.pop(i, None)
             self.mode[i] = MODE_FRONTIER
 
-    def _frontier_q(self, image: np.ndarray, mask: np.ndarray, i: int, pos: np.ndarray) -> np.ndarray:
-        """Fallback step 2: the seen map, every unseen cell a success, planned with the noise."""
-        codes, seen = self._seen_cells(image, mask, i)
-        codes = np.where(seen, codes, BLUE)
-        at = (int(pos[0]), int(pos[1]))
-        p = self.make_planner(codes[None], np.ones(1), at)
-        return -p.Q[0].astype(np.float32)
+    def _frontier_q(self, images: np.ndarray, masks: np.ndarray, eps: np.ndarray) -> np.ndarray:
+        """Fallback step 2 for episodes ``eps`` at once: value iteration on each seen map with every
+        unseen cell a success (+1, terminal), run long enough (2 (H + W) sweeps) to reach any cell."""
+        H, W = self.world.shape
+        codes = np.stack([np.where(sn, c, BLUE) for c, sn in (self._seen_cells(images[j], masks[j], int(i))
+                                                                for j, i in enumerate(eps))])
+        mdp = mdp_from_cells(codes)
+        V = value_iteration(*mdp, gamma=GAMMA, iters=2 * (H + W))
+        return q_table(V, *mdp, gamma=GAMMA).astype(np.float32)
 
     def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
         mode = self.mode[idx]
@@ -174,13 +178,12 @@ class MTRLBayesAgent(BeliefAgent):
         m = mode == MODE_MODEL
         if m.any():
             out[m] = -self.planner.Q[self.planner.lookup(self.belief[idx[m]])].astype(np.float32)
-        for j in np.flatnonzero(~m):
-            i = int(idx[j])
-            if mode[j] == MODE_REDRAWN:
-                p = self.own[i]
-                out[j] = -p.Q[p.lookup(np.array([self.own_belief[i]]))[0]].astype(np.float32)
-            else:
-                out[j] = self._frontier_q(obs["image"][j], obs["mask"][j], i, obs["position"][j])
+        for j in np.flatnonzero(mode == MODE_REDRAWN).tolist():
+            p = self.own[int(idx[j])]
+            out[j] = -p.Q[p.lookup(np.array([self.own_belief[idx[j]]]))[0]].astype(np.float32)
+        f = np.flatnonzero(mode == MODE_FRONTIER)
+        if f.size:
+            out[f] = self._frontier_q(obs["image"][f], obs["mask"][f], idx[f])
         return out
 
 
