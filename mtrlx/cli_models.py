@@ -44,6 +44,9 @@ def collect_cmd(
     persistence: float = typer.Option(
         CollectConfig.persistence, "--persistence",
         help="Probability of repeating the last action, in [0, 1) (0: the paper's uniform walk)."),
+    max_steps: int | None = typer.Option(
+        None, "--max-steps", help="Steps per collection walk (default: the world's max_steps); longer walks "
+        "cover large worlds better."),
 ) -> None:
     """Collect end-of-episode seen maps with the random collector (random actions, never off the grid)."""
     from .collect import collect, dataset_path, save_dataset
@@ -52,13 +55,14 @@ def collect_cmd(
     chk.seed("--seed", seed)
     chk.at_least("--episodes", episodes, 1)
     chk.probability("--persistence", persistence, below_one=True)
+    chk.at_least("--max-steps", max_steps, 1)
     chk.out_dir("--runs", runs)
     chk.out_file("--out", out, (".npz",))
     w = get_world(world)
     path = out or dataset_path(runs, w.name, seed)
     chk.out_file("--runs", path)
     with LazyProgress(f"collect {w.name}", episodes) as bar:
-        ds = collect(w, episodes, seed, persistence=persistence, progress=bar.advance)
+        ds = collect(w, episodes, seed, persistence=persistence, max_steps=max_steps, progress=bar.advance)
     save_dataset(ds, path)
     counts = {name: int((ds.variants == v).sum()) for v, name in enumerate(w.variant_names)}
     wrote([path], f"({len(ds)} episodes, mean length {ds.lengths.mean():.1f}, variants {counts})")
