@@ -269,7 +269,8 @@ def test_options_are_checked(tiny: World) -> None:
 def test_missing_model_is_a_one_line_error(tiny: World, tmp_path: Path, posterior: str) -> None:
     with pytest.raises(MtrlxError) as e:
         MTRL0Agent(tiny, runs=tmp_path, posterior=posterior)
-    assert "\n" not in str(e.value) and "mtrlx train-vae --world tiny --seed 0" in str(e.value)
+    msg = str(e.value)  # the world was given as a folder, so the hint names its path
+    assert "\n" not in msg and f"mtrlx train-vae --world {tiny.path} --seed 0" in msg
 
 
 @pytest.mark.parametrize("name", sorted(["random", "oracle", "strl", "bayes", *MODEL_AGENTS]))
