@@ -143,9 +143,9 @@ def test_version_and_help_defaults(runner: CliRunner) -> None:
     collect_help = runner.invoke(app, ["collect", "--help"], terminal_width=200).stdout
     assert f"[default: {CollectConfig.episodes}]" in collect_help and "CollectConfig" not in collect_help
     vae, rbm = VAEConfig(), RBMConfig()
-    vh = " ".join(runner.invoke(app, ["train-vae", "--help"], terminal_width=200).stdout.split())
+    vh = " ".join(runner.invoke(app, ["train-vae", "--help"], terminal_width=200).stdout.replace("│", " ").split())
     for v in (vae.epochs, vae.lr, vae.batch_size, vae.latent_dim, vae.recon_sigma):
         assert f"(default: {v})" in vh, v
-    rh = " ".join(runner.invoke(app, ["train-rbm", "--help"], terminal_width=200).stdout.split())
+    rh = " ".join(runner.invoke(app, ["train-rbm", "--help"], terminal_width=200).stdout.replace("│", " ").split())
     for v in (rbm.epochs, rbm.lr, rbm.sigma, rbm.k, rbm.restarts):
         assert f"(default: {v})" in rh, v
