@@ -283,10 +283,10 @@ def test_save_load_round_trip_and_faults(toy, tmp_path: Path) -> None:
     with pytest.raises(DataError, match="rbm"):
         PosteriorSampler.load(runs, world.name, 0)
     rj.write_text(text)
-    # missing RBM names its command, under either posterior
+    # a missing RBM (the VAE is sound) names the command that refits it, under either posterior
     rbm_path(runs, world.name, 0).unlink()
     for post in ("alg1", "likelihood"):
-        with pytest.raises(DataError, match=f"mtrlx train-vae --world {world.name} --seed 0 --runs {runs}"):
+        with pytest.raises(DataError, match=f"mtrlx train-rbm --world {world.name} --seed 0 --runs {runs}"):
             PosteriorSampler.load(runs, world.name, 0, posterior=post)
 
 
