@@ -43,10 +43,11 @@ DEFAULT_WORLDS: tuple[str, ...] = ("bw-e", "bw-h")
 #: likelihood posterior, the project's agent and the references. ``experiments/reproduce.toml``
 #: lists the same rows; this tuple is the Python API's default.
 DEFAULT_AGENTS: tuple[str, ...] = (
-    "strl", "mtrl0", "mtrl-alpha", "mtrl-info", "bayes", "oracle", "random",
+    "strl", "mtrl0", "mtrl-alpha", "mtrl0 [posterior=likelihood]", "mtrl-alpha [posterior=likelihood]",
+    "mtrl-info", "mtrl-bayes", "bayes", "oracle", "random",
 )
 #: Agents that plan with the VAE + RBM of their seed (so their evaluation depends on training).
-MODEL_AGENTS: frozenset[str] = frozenset({"mtrl0", "mtrl-alpha", "mtrl-info"})
+MODEL_AGENTS: frozenset[str] = frozenset({"mtrl0", "mtrl-alpha", "mtrl-info", "mtrl-bayes"})
 EXECUTORS = ("local", "dask")
 #: Committed experiment files live here (``mtrlx reproduce`` runs ``reproduce.toml``).
 EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent.parent / "experiments"
