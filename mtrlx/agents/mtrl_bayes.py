@@ -67,9 +67,12 @@ class MTRLBayesAgent(BeliefAgent):
     """Project's own: exact belief-space planning over the trained model's decoded hypotheses."""
 
     name: ClassVar[str] = "mtrl-bayes"
-    defaults: ClassVar[dict[str, Any]] = {**BeliefAgent.defaults, "posterior": "likelihood", "cell_noise": 1e-3}
+    defaults: ClassVar[dict[str, Any]] = {
+        **BeliefAgent.defaults, "posterior": "likelihood", "cell_noise": 1e-3, "model": "vae-rbm",
+    }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **BeliefAgent.checks, "posterior": choice("likelihood", "exact"), "cell_noise": probability,
+        "model": lambda n, v: str(v),  # checked against the models registry when it is loaded
     }
 
     def __init__(
@@ -92,9 +95,12 @@ class MTRLBayesAgent(BeliefAgent):
         elif self._options["posterior"] == "exact":
             self._hyp = BayesAgent.hypotheses(self)  # type: ignore[arg-type]  # the variant files: a diagnostic
         else:
-            from ..models.sampler import PosteriorSampler  # torch is imported only by agents that need it
+            from ..models.plugin import load_model, require  # torch is imported only by agents that need it
 
-            self._hyp = model_hypotheses(PosteriorSampler.load(self.runs, self.world.name, self.seed))
+            m = self._options["model"]  # any model with the "hypotheses" capability (vae-rbm by default)
+            sm = load_model(m, self.world, self.runs, self.seed, self._options["posterior"])
+            require(sm, "hypotheses", agent=self.name, model=m)
+            self._hyp = model_hypotheses(sm)
         self._init_planner()
 
     def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
