@@ -104,7 +104,8 @@ class PosteriorSampler:
         if world is not None:
             check_world(rmeta, world, rp, make)
         if rmeta.get("vae_sha256") not in (None, vmeta.get("sha256")):
-            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (refit it with `{refit}`)")
+            raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `{refit}`)")
+        # alg1 decodes with the VAE as train-vae made it; the likelihood posterior with the tuned copy
         if posterior == "likelihood" and rmeta.get("tuned_vae_sha256"):
             tp = tuned_vae_path(runs, world_name, seed)
             vae, tmeta = load_vae(tp, make_cmd=refit)
