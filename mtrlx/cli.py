@@ -162,7 +162,10 @@ def report_cmd(
 
 
 # ``reproduce`` and ``sweep`` live in cli_experiments.py.
+# isort: off
 from . import cli_experiments  # noqa: E402, F401
+from . import cli_learned  # noqa: E402, F401  (train-policy)
+# isort: on
 
 
 def main() -> None:

@@ -150,6 +150,26 @@ class BatchedGridEnv:
         self._reveal(np.arange(B), self._win_full[self._flat_pos(slice(None))])
         return self.observation(), self.info()
 
+    def reset_episodes(self, idx: np.ndarray, variants: np.ndarray) -> None:
+        """Restart episodes ``idx`` in place on ``variants``, leaving the others as they are.
+
+        For auto-resetting vectorised envs (``mtrlx.learned.vecenv``); the caller draws the variants.
+        """
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        v = np.asarray(variants, dtype=np.int64).reshape(-1)
+        if v.shape != idx.shape or (v < 0).any() or (v >= self.world.n_variants).any():
+            raise MtrlxError(f"need one variant in [0, {self.world.n_variants}) per restarted episode")
+        self.variant[idx] = v
+        self.pos[idx] = self.world.start
+        self.seen[idx] = False
+        self._image[idx] = 0.0
+        self.t[idx] = 0
+        for a in (self.done, self.terminated, self.truncated):
+            a[idx] = False
+        self.final_reward[idx] = 0.0
+        self.episode_return[idx] = 0.0
+        self._reveal(idx, self._win_full[self._flat_pos(idx)])
+
     def step(
         self, actions: np.ndarray | Sequence[int]
     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:

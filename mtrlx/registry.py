@@ -206,6 +206,9 @@ _BUILTIN_AGENTS = {
     "mtrl-alpha": "mtrlx.agents.mtrl:MTRLAlphaAgent",
     "mtrl-info": "mtrlx.agents.info:MTRLInfoAgent",
     "bayes": "mtrlx.agents.bayes:BayesAgent",
+    # learned model-free baselines: need the [rl] extra (stable-baselines3, sb3-contrib)
+    "ppo": "mtrlx.learned.agents:PPOAgent",
+    "recurrent-ppo": "mtrlx.learned.agents:RecurrentPPOAgent",
 }
 for _n, _t in _BUILTIN_AGENTS.items():
     agents.add_lazy(_n, _t)

@@ -1,0 +1,38 @@
+"""``train-policy``: the learned model-free baselines (mtrlx.learned; needs the ``[rl]`` extra)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from .cli_base import RUNS_OPT, SEED_OPT, app, console, friendly
+from .errors import MtrlxError
+
+
+@app.command("train-policy")
+@friendly
+def train_policy_cmd(
+    algo: str = typer.Option("ppo", "--algo", help="ppo or recurrent-ppo."),
+    world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
+    steps: int = typer.Option(1_000_000, "--steps", help="Environment steps of training."),
+    seed: int = SEED_OPT,
+    bonus: str = typer.Option("count", "--bonus", help="Exploration bonus: none, count (positions) or count-map."),
+    beta: float = typer.Option(0.1, "--beta", help="Bonus scale: beta / sqrt(visits)."),
+    num_envs: int = typer.Option(256, "--num-envs", help="Episodes stepped together."),
+    layout: str = typer.Option("compact", "--obs", help="Observation: compact (crop + memory) or full map."),
+    runs: Path = RUNS_OPT,
+) -> None:
+    """Train a PPO / RecurrentPPO policy; writes runs/<world>/policy_<algo>_seed<k>.zip and a .json recipe."""
+    try:
+        from .learned.train import TrainConfig, policy_path, train_policy
+    except ImportError as e:
+        raise MtrlxError(f"train-policy needs the rl extra: pip install 'mtrlx[rl]' ({e})") from None
+    from .registry import get_world
+
+    w = get_world(world)
+    cfg = TrainConfig(algo=algo, steps=steps, seed=seed, bonus=bonus, beta=beta, num_envs=num_envs, layout=layout)
+    cfg.check()
+    out = policy_path(runs, w.name, algo, seed)
+    rec = train_policy(w, cfg, out)
+    console.print(f"wrote {out} ({rec['trained_steps']} steps in {rec['train_seconds']:.1f} s)")

@@ -1,0 +1,1 @@
+"""Learned model-free baselines (optional extra ``[rl]``): SB3 VecEnv, training, agents."""
