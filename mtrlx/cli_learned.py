@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from . import cli_checks as chk
 from .cli_base import RUNS_OPT, SEED_OPT, app, console, friendly
 from .errors import MtrlxError
 
@@ -28,11 +29,21 @@ def train_policy_cmd(
         from .learned.train import TrainConfig, policy_path, train_policy
     except ImportError as e:
         raise MtrlxError(f"train-policy needs the rl extra: pip install 'mtrlx[rl]' ({e})") from None
+    from .learned.features import LAYOUTS
     from .registry import get_world
 
-    w = get_world(world)
+    chk.seed("--seed", seed)
+    chk.at_least("--steps", steps, 1)
+    chk.at_least("--num-envs", num_envs, 1)
+    if not (beta >= 0 and beta < float("inf")):
+        raise MtrlxError(f"--beta must be a finite number >= 0, got {beta}")
+    if layout not in LAYOUTS:
+        raise MtrlxError(f"--obs must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    chk.out_dir("--runs", runs)
     cfg = TrainConfig(algo=algo, steps=steps, seed=seed, bonus=bonus, beta=beta, num_envs=num_envs, layout=layout)
     cfg.check()
+    w = get_world(world)
     out = policy_path(runs, w.name, algo, seed)
+    chk.out_file("--runs", out)
     rec = train_policy(w, cfg, out)
     console.print(f"wrote {out} ({rec['trained_steps']} steps in {rec['train_seconds']:.1f} s)")

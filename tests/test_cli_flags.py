@@ -60,6 +60,9 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
         ("--variants", "17"), ("--marker", "nowhere"), ("--walls", "-2"), ("--max-steps", "0"),
         ("--goal-size", "0")]),
     "agents list": ([], [("--bogus-flag",)]),
+    "train-policy": (["--world", "bw-e"], COMMON + [
+        ("--steps", "0"), ("--algo", "a2c"), ("--bonus", "rnd"), ("--beta", "-1"), ("--beta", "nan"),
+        ("--num-envs", "0"), ("--obs", "pixels"), ("--runs", FILE), ("--world", "no-such-world")]),
 }
 
 #: Functions that do a command's work; replaced by a tripwire, so a check that comes too late fails
@@ -67,7 +70,7 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
 WORK = ["mtrlx.collect:collect", "mtrlx.models.train:train_vae_for", "mtrlx.models.train:train_rbm_for",
         "mtrlx.evaluate:evaluate", "mtrlx.render:render_episode", "mtrlx.report:report",
         "mtrlx.experiments:run", "mtrlx.models.quality:quality_rows", "mtrlx.world:export_world",
-        "mtrlx.figures:world_figure"]
+        "mtrlx.figures:world_figure", "mtrlx.learned.train:train_policy"]
 
 
 def _commands(group: object, prefix: str = "") -> list[str]:
