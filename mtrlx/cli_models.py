@@ -44,6 +44,9 @@ def collect_cmd(
     persistence: float = typer.Option(
         CollectConfig.persistence, "--persistence",
         help="Probability of repeating the last action, in [0, 1) (0: the paper's uniform walk)."),
+    max_steps: int | None = typer.Option(
+        None, "--max-steps", help="Steps per collection walk (default: the world's max_steps); longer walks "
+        "cover large worlds better."),
 ) -> None:
     """Collect end-of-episode seen maps with the random collector (random actions, never off the grid)."""
     from .collect import collect, dataset_path, save_dataset
@@ -52,13 +55,14 @@ def collect_cmd(
     chk.seed("--seed", seed)
     chk.at_least("--episodes", episodes, 1)
     chk.probability("--persistence", persistence, below_one=True)
+    chk.at_least("--max-steps", max_steps, 1)
     chk.out_dir("--runs", runs)
     chk.out_file("--out", out, (".npz",))
     w = get_world(world)
     path = out or dataset_path(runs, w.name, seed)
     chk.out_file("--runs", path)
     with LazyProgress(f"collect {w.name}", episodes) as bar:
-        ds = collect(w, episodes, seed, persistence=persistence, progress=bar.advance)
+        ds = collect(w, episodes, seed, persistence=persistence, max_steps=max_steps, progress=bar.advance)
     save_dataset(ds, path)
     counts = {name: int((ds.variants == v).sum()) for v, name in enumerate(w.variant_names)}
     wrote([path], f"({len(ds)} episodes, mean length {ds.lengths.mean():.1f}, variants {counts})")
@@ -160,6 +164,9 @@ def train_rbm_cmd(
     n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units, 1..16 (default: ceil(log2(variants)))."),
     k: int | None = typer.Option(None, "--cd-k", help="Gibbs steps of CD-k (default: 1)."),
     restarts: int | None = typer.Option(None, "--restarts", help="Independent fits; the best likelihood is kept (default: 4)."),
+    fit_codes: str | None = typer.Option(None, "--fit-codes", help="Codes to fit: informative (default) or all (paper)."),
+    calibrate: bool | None = typer.Option(None, "--calibrate/--no-calibrate",
+                                          help="Calibrate the hidden biases on the uninformed code (default) or not (paper)."),
     threads: int | None = THREADS_OPT,
 ) -> None:
     """Refit only the RBM to the codes of the VAE in RUNS/<world>/vae_seed<k>.pt (`train-vae` already
@@ -175,7 +182,8 @@ def train_rbm_cmd(
     n = chk.threads_from_env(threads)
     w = get_world(world)
     with torch_threads(n):
-        cfg = _rbm_config(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k, restarts=restarts)
+        cfg = _rbm_config(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k, restarts=restarts,
+                          fit_codes=fit_codes, calibrate=calibrate)
         _fit_rbm(runs, w, seed, cfg)
     wrote([p for p in _model_files(runs, w.name, seed, True) if "vae_seed" not in p.name])
 

@@ -206,6 +206,7 @@ _BUILTIN_AGENTS = {
     "mtrl-alpha": "mtrlx.agents.mtrl:MTRLAlphaAgent",
     "mtrl-info": "mtrlx.agents.info:MTRLInfoAgent",
     "bayes": "mtrlx.agents.bayes:BayesAgent",
+    "mtrl-bayes": "mtrlx.agents.mtrl_bayes:MTRLBayesAgent",
     # learned model-free baselines: need the [rl] extra (stable-baselines3, sb3-contrib)
     "ppo": "mtrlx.learned.agents:PPOAgent",
     "recurrent-ppo": "mtrlx.learned.agents:RecurrentPPOAgent",
