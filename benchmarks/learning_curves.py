@@ -113,7 +113,10 @@ def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path) -> None:
             ax = axes[i, j]
             for algo, g in s.groupby("algo"):
                 ax.plot(g["steps"], g[m], marker=".", label=f"{algo} + count bonus (training steps)")
-                ax.fill_between(g["steps"], g[f"{m}_low"].fillna(g[m]), g[f"{m}_high"].fillna(g[m]), alpha=0.25)
+                # 3 seeds give wide skewness-corrected intervals: drawn clipped to the possible range
+                top = 1.0 if m == "success" else float(g[m].max() if g[m].max() > 200 else 200)
+                ax.fill_between(g["steps"], g[f"{m}_low"].fillna(g[m]).clip(0, top),
+                                g[f"{m}_high"].fillna(g[m]).clip(0, top), alpha=0.25)
             for _, r in p.iterrows():
                 if r["agent"] in MODEL_AGENTS:
                     ax.errorbar([r["collect_steps"]], [r[m]], yerr=[[r[m] - r[f"{m}_low"]], [r[f"{m}_high"] - r[m]]],
