@@ -229,6 +229,9 @@ _BUILTIN_AGENTS = {
     "mtrl-info": "mtrlx.agents.info:MTRLInfoAgent",
     "bayes": "mtrlx.agents.bayes:BayesAgent",
     "mtrl-bayes": "mtrlx.agents.mtrl_bayes:MTRLBayesAgent",
+    # learned model-free baselines: need the [rl] extra (stable-baselines3, sb3-contrib)
+    "ppo": "mtrlx.learned.agents:PPOAgent",
+    "recurrent-ppo": "mtrlx.learned.agents:RecurrentPPOAgent",
 }
 for _n, _t in _BUILTIN_AGENTS.items():
     agents.add_lazy(_n, _t)

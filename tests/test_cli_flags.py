@@ -63,6 +63,9 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
     "models list": ([], [("--bogus-flag",)]),
     "train": ([], COMMON + [("--runs", FILE), ("--runs", UNDER_FILE), ("--world", "no-such-world"),
                             ("--model", "no-such-model"), ("--config", "no-equals")]),
+    "train-policy": (["--world", "bw-e"], COMMON + [
+        ("--steps", "0"), ("--algo", "a2c"), ("--bonus", "rnd"), ("--beta", "-1"), ("--beta", "nan"),
+        ("--num-envs", "0"), ("--obs", "pixels"), ("--runs", FILE), ("--world", "no-such-world")]),
 }
 
 #: Functions that do a command's work; replaced by a tripwire, so a check that comes too late fails
@@ -70,7 +73,7 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
 WORK = ["mtrlx.collect:collect", "mtrlx.models.train:train_vae_for", "mtrlx.models.train:train_rbm_for",
         "mtrlx.evaluate:evaluate", "mtrlx.render:render_episode", "mtrlx.report:report",
         "mtrlx.experiments:run", "mtrlx.models.quality:quality_rows", "mtrlx.world:export_world",
-        "mtrlx.figures:world_figure", "mtrlx.models.plugin:train_model"]
+        "mtrlx.figures:world_figure", "mtrlx.models.plugin:train_model", "mtrlx.learned.train:train_policy"]
 
 
 def _commands(group: object, prefix: str = "") -> list[str]:
