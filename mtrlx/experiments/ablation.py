@@ -176,7 +176,13 @@ def _floor(ax: Any, sw: pd.DataFrame, rows: Mapping[str, Mapping[str, Any]], opt
 
 def _cell(r: Mapping[str, Any], metric: str, digits: int) -> str:
     m, lo, hi = r[metric], r[f"{metric}_lo"], r[f"{metric}_hi"]
-    return f"{m:.{digits}f}" if lo != lo else f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    if lo != lo:
+        return f"{m:.{digits}f}"
+    if lo == hi:  # every seed gave the same value: no spread to build an interval from, not certainty
+        return f"{m:.{digits}f} (no spread over seeds)"
+    if metric == "success":  # a rate's interval is clipped to the rates that exist
+        lo, hi = max(lo, 0.0), min(hi, 1.0)
+    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
 def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str],
@@ -187,7 +193,8 @@ def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str
     L = [f"# Sweep: {name}", "",
          "Rows: each agent with one option changed (the others at the agent's defaults). Cells: mean over "
          "seeds [95% interval over the seed means: `mtrlx.stats.mean_interval`, Student t with n − 1 degrees "
-         "of freedom, skewness-corrected]. "
+         "of freedom, skewness-corrected; success intervals clipped to [0, 1]; \"no spread over seeds\": every seed gave "
+         "the same value]. "
          f"`{FLOOR_AGENT}` is the reference. Per-seed numbers: `sweep.csv`.", ""]
     for opt in swept:
         L += [f"## {opt}", ""]
