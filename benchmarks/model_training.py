@@ -2,7 +2,7 @@
 
     python benchmarks/model_training.py --world bw-h --seed 0 [--threads 1] [--epochs-original 120] [--epochs-paper 120]
 
-Configurations: the default; SPEC 8's fast 5x5 conv decoder; the original code's encoder with the
+Configurations: the default; the prototype's fast 5x5 conv decoder; the original code's encoder with the
 project's dense decoder (``VAEConfig.original``, lr 1e-3); the paper's network as written
 (``VAEConfig.paper``: original encoder, mirrored conv decoder, lr 1e-4). ``--only`` picks some by
 their number (0-3); fewer epochs than 120 measure the per-epoch cost, to extrapolate.
@@ -39,7 +39,7 @@ def main() -> None:
     w = get_world(args.world)
     ds = collect(w, args.episodes, args.seed)
     configs = [("default", VAEConfig())]
-    configs.append(("default, 5x5 conv decoder (SPEC 8 fast)", VAEConfig(decoder="conv", enc_channels=(32, 64))))
+    configs.append(("default, 5x5 conv decoder (prototype's fast)", VAEConfig(decoder="conv", enc_channels=(32, 64))))
     if not args.skip_original:
         configs.append(("original encoder + dense decoder, lr 1e-3",
                         VAEConfig.original(lr=1e-3, epochs=args.epochs_original)))
