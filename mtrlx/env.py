@@ -1,6 +1,6 @@
 """The partially observed colour grid world: a batched numpy core and a single-episode gymnasium env.
 
-Semantics (SPEC section 2): actions 0 north, 1 south, 2 east, 3 west; moving into the border or a
+Semantics (the paper's environment): actions 0 north, 1 south, 2 east, 3 west; moving into the border or a
 wall leaves the agent in place with reward -0.2; entering a red cell gives -1 and ends the episode,
 a blue cell +1 and ends it; episodes are truncated at ``max_steps``. The agent sees a window around
 itself (corners clipped); seen cells stay revealed for the episode. The observation is presented
@@ -401,7 +401,7 @@ def render_cells(cells: np.ndarray, seen: np.ndarray, pos: tuple[int, int], scal
 
 
 def register_envs() -> None:
-    """Register the gymnasium ids of SPEC section 6 (idempotent)."""
+    """Register the gymnasium ids documented in README (idempotent)."""
     for env_id, world in (("mtrlx/BW-E-v0", "bw-e"), ("mtrlx/BW-H-v0", "bw-h")):
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point="mtrlx.env:GridWorldEnv", kwargs={"world": world})

@@ -5,7 +5,7 @@ typically ``(B, K, H, W)`` (K sampled maps for each of B episodes) or ``(N, H, W
 runs over maps, samples or cells; only the value-iteration sweeps (and, in numpy, cache-sized blocks
 of maps) are loops.
 
-MDP semantics (SPEC sections 2 and 4, identical to :mod:`mtrlx.env`):
+MDP semantics (the paper's environment and README 'Differences from the paper', identical to :mod:`mtrlx.env`):
 
 * a map is ``(reward, terminal, wall)``: the reward is collected on *entering* a cell, entering a
   terminal cell ends the episode, a wall cannot be entered;
@@ -88,7 +88,7 @@ class MDP(NamedTuple):
 
 
 def mdp_from_cells(cells: np.ndarray) -> MDP:
-    """Deduce an MDP from cell codes ``(..., H, W)`` (SPEC 4).
+    """Deduce an MDP from cell codes ``(..., H, W)`` (README 'Differences from the paper').
 
     Red: -1 terminal; blue: +1 terminal; grey: wall; empty, start and markers: reward 0.
     """

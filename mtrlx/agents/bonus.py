@@ -5,7 +5,7 @@ cells or samples (the only loop, in :func:`view_dilate`, runs over the 21 offset
 
 - :func:`jacobian_bonus` is the paper's ``B(s) = alpha * tanh(eps + ||dz/dx_s||)``.
 - :func:`bonus_mdp` folds a bonus into a reward map as ``max(R, B)`` or ``R + B``, on the unseen
-  cells only (default: a seen cell has told all it can, and SPEC 8 measured that a bonus on seen
+  cells only (default: a seen cell has told all it can, and an earlier prototype measured that a bonus on seen
   cells traps the agent) or on every cell (the paper's literal wording).
 - :func:`sample_disagreement` and :func:`view_bonus` make ``mtrl-info``'s signal: how much the K
   sampled maps disagree at each unseen cell, paid on the cells from which that cell comes into view.
@@ -52,7 +52,7 @@ def bonus_mdp(mdp: MDP, bonus: np.ndarray, seen: np.ndarray, *, mode: str = "max
 
     ``mode="max"``: ``max(R, B)`` (the paper's default: a cell that already pays well is not paid
     more); ``mode="add"``: ``R + B``. ``cells="unseen"`` leaves seen cells at their own reward
-    (default; SPEC 8 measured that a bonus on seen cells traps the agent on the seen marker);
+    (default; an earlier prototype measured that a bonus on seen cells traps the agent on the seen marker);
     ``cells="all"`` applies it everywhere, as the paper literally writes. ``bonus`` and ``seen``
     broadcast against the maps (e.g. ``(B, 1, H, W)`` against ``(B, K, H, W)``). Walls never get a
     bonus and the terminal flags are kept (a bonus cell stays collectable, as in the paper).
@@ -98,7 +98,7 @@ def view_bonus(disagreement: np.ndarray, seen: np.ndarray, offsets: np.ndarray, 
 
 
 def overlay_seen(samples: np.ndarray, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
-    """Keep the observed colour of every seen cell in every sample (SPEC 4): ``(B, K, 3, H, W)``."""
+    """Keep the observed colour of every seen cell in every sample (README 'Differences from the paper'): ``(B, K, 3, H, W)``."""
     seen = np.asarray(masks, dtype=bool)[:, None, None, :, :]
     return np.where(seen, np.asarray(images, dtype=np.float32)[:, None], samples).astype(np.float32, copy=False)
 

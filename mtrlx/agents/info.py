@@ -15,7 +15,7 @@ Two changes to MTRL-alpha, both world-agnostic (nothing here knows where markers
 2. **No stale plans once the posterior has settled.** At every step one encoder pass gives the RBM's
    hidden probabilities; when each is within ``settle`` of 0 or 1 the posterior has settled on one
    map, and the agent replans at once on that map alone (its MAP estimate, no new sampling, no bonus)
-   instead of following a plan made before it saw the decisive cell. SPEC 8 measured the stale plan
+   instead of following a plan made before it saw the decisive cell. An earlier prototype measured the stale plan
    as the cause of MTRL-0's failures (it walks into a red goal it can already see).
 
 Between those events the agent replans every ``persist`` steps as MTRL-0 does. A sampled map that

@@ -2,7 +2,7 @@
 
 Every ``persist`` (tau) steps each running episode draws K maps from the trained VAE + RBM posterior
 given its seen map (Algorithm 1), keeps its seen cells at their observed colour in every sample
-(SPEC 4), deduces an MDP per sample by nearest palette colour, runs value iteration on all K x n maps
+(README 'Differences from the paper'), deduces an MDP per sample by nearest palette colour, runs value iteration on all K x n maps
 at once (gamma 0.95, 40 sweeps) and keeps the K-averaged Q table; at every step it acts
 epsilon-greedily on that table at its current position (:class:`~mtrlx.agents.base.PlanningAgent`).
 

@@ -18,7 +18,7 @@ How an unseen cell pays (option ``pseudo``), a choice the paper leaves open:
 Measured side by side (500 episodes, seed 0, epsilon 0.1, tau 3; ``mtrlx evaluate --agent strl --world W
 [--option pseudo=reward]``): "terminal" gives mean final reward 0.436 / 0.428 and length 141 / 137 on
 BW-E / BW-H (success 0.58, failure 0.15, timeout 0.27); "reward" gives 0.464 / 0.438 and 141 / 138.
-The paper reports 0.21 / 0.23 and 184, the throw-away prototype 0.36 / 145 (SPEC 8). "terminal" is the
+The paper reports 0.21 / 0.23 and 184, the throw-away prototype 0.36 / 145. "terminal" is the
 default because it is the faithful model of a one-off payment; the two differ little in practice.
 Where the rest of the gap may come from: the failures are almost all stale plans (tau = 3 walks into a
 red cell that was an unseen frontier at the last replan; ``--persist 1`` gives failure 0.008), and the

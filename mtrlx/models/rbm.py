@@ -1,4 +1,4 @@
-"""Gaussian-Bernoulli RBM on the VAE's latent means (SPEC section 3), trained by contrastive divergence.
+"""Gaussian-Bernoulli RBM on the VAE's latent means (the paper's experimental setup), trained by contrastive divergence.
 
 Energy ``E(v, h) = ||v - b||^2 / (2 sigma^2) - c.h - v.W h / sigma^2`` with a fixed visible sigma.
 Completing the square shows the model is exactly a mixture of ``2^n_hidden`` Gaussians
@@ -8,7 +8,7 @@ conditionals are all exact and cheap: ``p(h_j = 1 | v) = sigmoid(c_j + W_j.v / s
 mean of ``p(v | h)`` is ``b + W h`` (the "MAP z" of Algorithm 1).
 
 Training is CD-k with minibatches (64 by default), as in the paper; because a CD fit can land in a
-poor local optimum (SPEC 8: "its means land off the true codes"), ``restarts`` independent fits
+poor local optimum (an earlier prototype: "its means land off the true codes"), ``restarts`` independent fits
 are run from different initialisations and the one with the best exact log-likelihood is kept.
 """
 
@@ -290,7 +290,7 @@ def calibrate_hidden_bias(rbm: GaussianBernoulliRBM, z_uninformed: np.ndarray, t
 
     The code of a map that shows nothing decisive carries no evidence, so Bayes says its posterior
     over variants must be the prior. An uncalibrated RBM gives it whatever side of the decision
-    boundary that code happens to fall on (SPEC 8: 24%-83% over seeds). Only ``c`` moves; the
+    boundary that code happens to fall on (an earlier prototype: 24%-83% over seeds). Only ``c`` moves; the
     means ``b + W h`` (and so the decoded maps) stay where the data put them.
     """
     W, b, c = rbm.params()

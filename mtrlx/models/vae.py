@@ -1,4 +1,4 @@
-"""The masked convolutional VAE over seen maps (SPEC sections 3, 4 and 8).
+"""The masked convolutional VAE over seen maps (the paper's Section 4, README 'Differences from the paper' and benchmarks/README.md).
 
 Input: the seen map (RGB, unseen cells 0) plus the seen mask as a fourth channel, so that "unseen"
 and "seen empty" differ. Output: a full ``(3, H, W)`` map in [0, 1]. The loss weighs only seen
@@ -32,20 +32,20 @@ from ..errors import MtrlxError
 class VAEConfig:
     """Architecture and training hyperparameters of the masked VAE.
 
-    Defaults follow SPEC section 3 (latent 2, dense 64 tanh, reconstruction sigma 0.1, minibatches
-    of 128, Adam) except where SPEC section 8 and our measurements (``benchmarks/model_training.py``,
+    Defaults follow the paper's experimental setup (latent 2, dense 64 tanh, reconstruction sigma 0.1, minibatches
+    of 128, Adam) except where an earlier prototype's measurements and our measurements (``benchmarks/model_training.py``,
     ``results/models/README.md``) show the original fails or is too slow for a 5-seed reproduction:
 
     - ``decoder`` "dense": one linear map from the decoder's hidden layer to every cell's colour.
       The maps are cell grids, not images: each cell's colour is a per-cell fact, and a dense map
       learns a cell seen in only a few samples (Adam scales each weight's step) while costing a
-      fraction of the 5x5 upsampling convolutions ("conv", SPEC 8's fast network), which at 60
+      fraction of the 5x5 upsampling convolutions ("conv", the prototype's fast network), which at 60
       epochs still had goal blocks wrong. Its price: a cell no sample ever saw stays black
       (BW-E at 2000 episodes: 0-1 such cell per seed).
     - ``enc_channels`` (8, 16) with 3x3 stride-2 convolutions instead of 5x5 convs of 64/128
       channels plus max-pooling: the encoder only has to spot marker and goal colours.
     - ``lr`` 3e-3, not 1e-4 (at 1e-4 the original had not converged in 120 epochs); the output bias
-      starts at ``out_bias`` -4 so a high rate does not collapse the output to grey (SPEC 8).
+      starts at ``out_bias`` -4 so a high rate does not collapse the output to grey (an earlier prototype).
     - ``epochs`` 40 of 2000 samples (the collector's default) instead of 120 of 400.
     - ``VAEConfig.paper()`` is the paper's / original code's network and training as written;
       ``VAEConfig.original()`` is only its encoder (with this dense decoder), kept for the benchmark.
@@ -184,7 +184,7 @@ class MaskedConvVAE(nn.Module):
             self.dec_dense = nn.Linear(cfg.hidden, 3 * self.height * self.width)
         with torch.no_grad():
             # The data is mostly black: a strongly negative output bias stops the sigmoid outputs
-            # starting at grey, where ReLUs die and the decoder collapses to a constant (SPEC 8).
+            # starting at grey, where ReLUs die and the decoder collapses to a constant (an earlier prototype).
             if self.use_conv:
                 self.dec_convs[-1].bias.fill_(cfg.out_bias)  # type: ignore[operator]  # ModuleList indexing is untyped
             if self.use_dense:
