@@ -14,6 +14,7 @@ from mtrlx.agents.mtrl_bayes import MODE_FRONTIER, MODE_REDRAWN, MTRLBayesAgent
 from mtrlx.cells import BLUE, EMPTY, RED, START, cells_to_rgb
 from mtrlx.env import BatchedGridEnv
 from mtrlx.evaluate import evaluate
+from mtrlx.registry import get_world
 from mtrlx.world import World, load_world
 
 # 7 x 11, view 5: the marker two cells below the start; goals in the top corners.
@@ -134,3 +135,62 @@ def test_start_is_never_a_hypothesis_cell(small: World) -> None:
     agent = MTRLBayesAgent(small, posterior="exact")
     assert not (agent.planner.cells == START).any()
     assert agent.options()["posterior"] == "exact" and agent.options()["persist"] == 1
+
+
+def test_overlay_repaints_a_goal_seen_in_another_colour() -> None:
+    from mtrlx.agents.mtrl_bayes import overlay_seen
+
+    hyp = np.zeros((2, 4, 6), dtype=np.int64)
+    hyp[0, 0:2, 0:2] = BLUE  # a 2 x 2 goal
+    hyp[0, 3, 5] = BLUE  # another, apart from it
+    hyp[1, 0:2, 0:2] = RED
+    codes = np.zeros((4, 6), dtype=np.int64)
+    codes[0, 0] = RED  # one cell of the first goal seen, red
+    seen = np.zeros((4, 6), dtype=bool)
+    seen[0, 0] = True
+    out = overlay_seen(hyp, codes, seen)
+    assert (out[0, 0:2, 0:2] == RED).all()  # the whole block, not only the seen cell
+    assert out[0, 3, 5] == BLUE  # the other goal is not the same region
+    assert (out[1] == hyp[1]).all()  # nothing contradicted there
+    # an empty cell seen where a goal was drawn changes that cell only (the shape may be off)
+    codes[0, 0], seen[:] = EMPTY, False
+    seen[0, 0] = True
+    out = overlay_seen(hyp, codes, seen)
+    assert out[0, 0, 0] == EMPTY and (out[0, 0:2, 1] == BLUE).all()
+
+
+def test_a_hypothesis_with_an_extra_goal_sends_the_agent_back_nowhere() -> None:
+    """The chimera a trained steps4 model drew (measured, model seed 1): the cyan map with the
+    magenta goal blue as well. Once the agent has seen part of that goal red, the re-drawn hypotheses
+    must not keep its unseen half blue (a per-cell overlay did: 0.84 success, 192 steps in cyan)."""
+    w = get_world("steps4")
+    cells = variants(w)
+    cyan, magenta = w.variant_names.index("c_cyan"), w.variant_names.index("d_magenta")
+    cells[cyan] = np.where(cells[magenta] == BLUE, BLUE, cells[cyan])
+    cells[cells == START] = EMPTY
+    agent = MTRLBayesAgent(w, hypotheses=(cells, np.ones(len(cells))))
+    env = play(agent, w, 200, seed=5)
+    assert (env.final_reward > 0).mean() >= 0.99
+    exact = play(MTRLBayesAgent(w, posterior="exact"), w, 200, seed=5)
+    in_cyan = env.variant == cyan
+    assert in_cyan.any() and agent.fallbacks[in_cyan].min() >= 1
+    # one look at the magenta goal and the walk back up: well under the 200-step limit
+    assert env.t[in_cyan].mean() <= exact.t[in_cyan].mean() + 2 * w.shape[0]
+
+
+def test_frontier_looks_first_where_the_model_disputes() -> None:
+    """A detour model whose green map has both goals drawn as walls (a 15-epoch VAE did this). When
+    the belief breaks, the frontier step must go to the goal site the model disputes and it has not
+    seen, not round every unseen cell (0.81 success), nor stay beside the goal it has seen red."""
+    from mtrlx.cells import WALL
+
+    w = get_world("detour")
+    cells = variants(w)
+    g = w.variant_names.index("a_green")
+    cells[g] = np.where((cells[g] == BLUE) | (cells[g] == RED), WALL, cells[g])
+    cells[cells == START] = EMPTY
+    agent = MTRLBayesAgent(w, hypotheses=(cells, np.ones(len(cells))))
+    env = play(agent, w, 200, seed=4)
+    assert (env.final_reward > 0).mean() >= 0.99
+    exact = play(MTRLBayesAgent(w, posterior="exact"), w, 200, seed=4)
+    assert env.t.mean() <= 1.15 * exact.t.mean()

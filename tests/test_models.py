@@ -378,3 +378,29 @@ def test_decoder_tuning_gives_every_state_a_variant(tmp_path: Path) -> None:
     assert match.sum(0).tolist() == [1, 1, 1, 1] and match.sum(1).tolist() == [1, 1, 1, 1]
     prior = np.exp(rbm.log_prior.numpy())
     assert np.all(np.abs(prior - 0.25) < 0.1)
+
+
+def test_soft_em_separates_a_goal_that_tied_samples_voted_away() -> None:
+    """Four variants, marker in cell 0, goal k + 1 blue in variant k. Most samples see one goal and
+    no marker (tied between states); a few see everything. Started at the hard EM's fixed point
+    (measured on steps4: the magenta state drawn with no blue goal), the per-cell EM recovers it."""
+    from mtrlx.cells import BLUE, CYAN, GREEN, MAGENTA, RED, YELLOW
+    from mtrlx.models.train import _soft_em
+
+    markers = [GREEN, YELLOW, CYAN, MAGENTA]
+    truth = np.array([[[markers[k]] + [BLUE if j == k else RED for j in range(4)]] for k in range(4)])  # (4, 1, 5)
+    obs, seen = [], []
+    for k in range(4):
+        for j in range(4):
+            for _ in range(25):  # one goal seen, no marker
+                m = np.zeros((1, 5), dtype=bool)
+                m[0, j + 1] = True
+                obs.append(truth[k]), seen.append(m)
+        for _ in range(3):  # marker and every goal
+            obs.append(truth[k]), seen.append(np.ones((1, 5), dtype=bool))
+    obs_a, seen_a = np.stack(obs), np.stack(seen)
+    stuck = truth.copy()
+    stuck[3, 0, 4] = RED  # magenta's goal red: the majority of its tied votes
+    maps, resp, iters, ok = _soft_em(obs_a, seen_a, stuck, np.ones((1, 5), dtype=bool), 9, 200)
+    assert ok and (maps == truth).all(), (maps, iters)
+    assert np.allclose(resp.mean(0), 0.25, atol=0.02)

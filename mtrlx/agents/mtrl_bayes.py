@@ -13,16 +13,25 @@ contradicts every hypothesis, or the surviving set is one no hypothesis could le
 (no surviving hypothesis offers a reachable success from where the agent stands):
 
 1. **Re-drawn hypotheses.** Every model hypothesis gets the seen cells overlaid (and, where a bump
-   showed a wall the view did not, that wall); hypotheses with no reachable blue cell from the
+   showed a wall the view did not, that wall). Objects are solid: where a seen cell shows one colour
+   (goal or marker) and the hypothesis another, the hypothesis's whole same-colour 4-connected region
+   around it takes the seen colour (``overlay_seen``). A per-cell overlay would keep the unseen rest
+   of a goal that was seen red as blue, and such chimeras sent the agent back to half-seen goals
+   (measured on ``steps4``, model seed 1: 0.84 success); hypotheses with no reachable blue cell from the
    current position are dropped; the rest are weighted by the likelihood posterior (prior times
    ``cell_noise`` per seen cell the hypothesis got wrong, each kept at >= 1e-9 of the best so the
    model's own mistakes rule none out), merged, and planned by a fresh :class:`BeliefPlanner` from
    the current position. The episode then acts on that planner, whose belief is tracked as before;
    if it breaks or turns hopeless again (another wrong cell), step 1 is redone with what is seen now.
 2. **Frontier exploration.** When no re-drawn hypothesis offers a success, the episode plans, every
-   step, on its seen map with every unseen cell counted as a success (+1, terminal: value iteration
-   with the paper's gamma, batched over such episodes, ``2 (H + W)`` sweeps so any cell is in reach),
-   so it explores until it sees a goal and then takes it.
+   step, on its seen map with the disputed regions (4-connected cells where the model's hypotheses
+   differ: marker and goal sites) of which it has seen nothing yet counted as a success (+1,
+   terminal) and the other unseen cells as open, so it looks where the model says things change;
+   once no such region is left in reach, every unseen cell counts as a success. Value iteration with
+   the paper's gamma, batched over such episodes, ``2 (H + W)`` sweeps so any cell is in reach; it
+   explores until it sees a goal and then takes it. (Measured, ``detour`` with a 15-epoch VAE whose
+   second state drew both goals as walls: all-unseen frontier search wandered, 0.81 success; aiming
+   at every unseen disputed cell kept the agent beside the goal it had seen red, 0.97.)
 
 Every re-draw needs a newly seen contradicting cell, so the fallback cannot loop; neither step stalls
 on a table of equal values. With a right model neither ever fires.
@@ -35,9 +44,10 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+from scipy import ndimage
 
 from ..belief import BeliefPlanner, success_reachable
-from ..cells import BLUE, EMPTY, START, WALL
+from ..cells import BLUE, EMPTY, RED, START, WALL
 from ..env import MOVES
 from ..planning import GAMMA, mdp_from_cells, q_table, value_iteration
 from ..world import World
@@ -61,6 +71,25 @@ def model_hypotheses(sampler: Any) -> tuple[np.ndarray, np.ndarray]:
     lp = np.asarray(sampler.rbm.log_prior.numpy(), dtype=np.float64)
     p = np.exp(lp - lp.max())
     return cells, p / p.sum()
+
+
+def overlay_seen(cells: np.ndarray, codes: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """``(S, H, W)`` hypotheses ``cells`` with the seen map ``codes (H, W)`` (where ``seen``) laid over
+    them; a hypothesis region of one colour (>= ``RED``: a goal or a marker) that a seen cell shows in
+    another colour is repainted in the seen colour throughout (the one most seen there, on a tie)."""
+    drawn = np.array(cells, dtype=np.int64, copy=True)
+    coloured = seen & (codes >= RED)
+    for s in range(len(drawn)):
+        hyp = cells[s]
+        clash = coloured & (hyp >= RED) & (hyp != codes)
+        for colour in np.unique(hyp[clash]).tolist():
+            lab, _ = ndimage.label(hyp == colour)  # 4-connected
+            for comp in np.unique(lab[clash & (hyp == colour)]).tolist():
+                region = lab == comp
+                shown = codes[region & coloured]
+                vals, counts = np.unique(shown[shown != colour], return_counts=True)
+                drawn[s][region] = int(vals[counts.argmax()])
+    return np.where(seen[None], codes[None], drawn)
 
 
 class MTRLBayesAgent(BeliefAgent):
@@ -101,6 +130,8 @@ class MTRLBayesAgent(BeliefAgent):
             sm = load_model(m, self.world, self.runs, self.seed, self._options["posterior"])
             require(sm, "hypotheses", agent=self.name, model=m)
             self._hyp = model_hypotheses(sm)
+        # Where the model's hypotheses differ (marker, goals): where the frontier fallback looks first.
+        self._disputed_lab = ndimage.label((self._hyp[0] != self._hyp[0][:1]).any(axis=0))[0]
         self._init_planner()
 
     def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +188,7 @@ class MTRLBayesAgent(BeliefAgent):
         wrong = ((cells != codes[None]) & seen[None]).sum(axis=(1, 2))
         logw = np.log(np.maximum(prior, 1e-300)) + wrong * np.log(self._options["cell_noise"])
         w = np.maximum(np.exp(logw - logw.max()), MIN_REDRAWN_WEIGHT)
-        drawn = np.where(seen[None], codes[None], cells)
+        drawn = overlay_seen(cells, codes, seen)
         ok = success_reachable(drawn, at)
         if ok.any():
             p = self.make_planner(drawn[ok], w[ok], at)
@@ -168,15 +199,35 @@ class MTRLBayesAgent(BeliefAgent):
             self.own.pop(i, None)
             self.mode[i] = MODE_FRONTIER
 
-    def _frontier_q(self, images: np.ndarray, masks: np.ndarray, eps: np.ndarray) -> np.ndarray:
-        """Fallback step 2 for episodes ``eps`` at once: value iteration on each seen map with every
-        unseen cell a success (+1, terminal), run long enough (2 (H + W) sweeps) to reach any cell."""
+    def _frontier_q(self, images: np.ndarray, masks: np.ndarray, pos: np.ndarray, eps: np.ndarray) -> np.ndarray:
+        """Fallback step 2 for episodes ``eps`` at once: value iteration on each seen map with the
+        unseen cells that the model's hypotheses dispute counted as a success (+1, terminal) and the
+        other unseen cells as open; where none of those is in reach, every unseen cell a success.
+        ``2 (H + W)`` sweeps, so that any cell is in reach."""
         H, W = self.world.shape
-        codes = np.stack([np.where(sn, c, BLUE) for c, sn in (self._seen_cells(images[j], masks[j], int(i))
-                                                                for j, i in enumerate(eps))])
-        mdp = mdp_from_cells(codes)
-        V = value_iteration(*mdp, gamma=GAMMA, iters=2 * (H + W))
-        return q_table(V, *mdp, gamma=GAMMA).astype(np.float32)
+        seen_maps = [self._seen_cells(images[j], masks[j], int(i)) for j, i in enumerate(eps)]
+        focus = np.stack([np.where(sn, c, np.where(self._unresolved(sn), BLUE, EMPTY)) for c, sn in seen_maps])
+        wide = np.stack([np.where(sn, c, BLUE) for c, sn in seen_maps])
+        out = np.empty((len(eps), 4, H, W), dtype=np.float32)
+        use_wide = np.ones(len(eps), dtype=bool)
+        for codes, pick in ((focus, None), (wide, use_wide)):
+            rows = np.arange(len(eps)) if pick is None else np.flatnonzero(pick)
+            if not rows.size:
+                continue
+            mdp = mdp_from_cells(codes[rows])
+            V = value_iteration(*mdp, gamma=GAMMA, iters=2 * (H + W))
+            out[rows] = q_table(V, *mdp, gamma=GAMMA).astype(np.float32)
+            if pick is None:
+                use_wide[:] = V.reshape(len(eps), H, W)[rows, pos[:, 0], pos[:, 1]] <= 0
+        return out
+
+    def _unresolved(self, seen: np.ndarray) -> np.ndarray:
+        """``(H, W) bool``: the disputed regions (4-connected) of which no cell is seen yet. Objects
+        are solid, so one seen cell of a region shows what it is; looking further into a goal seen red
+        would only keep the agent beside it."""
+        lab = self._disputed_lab
+        shown = np.unique(lab[seen & (lab > 0)])
+        return (lab > 0) & ~np.isin(lab, shown)
 
     def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
         mode = self.mode[idx]
@@ -189,8 +240,8 @@ class MTRLBayesAgent(BeliefAgent):
             out[j] = -p.Q[p.lookup(np.array([self.own_belief[idx[j]]]))[0]].astype(np.float32)
         f = np.flatnonzero(mode == MODE_FRONTIER)
         if f.size:
-            out[f] = self._frontier_q(obs["image"][f], obs["mask"][f], idx[f])
+            out[f] = self._frontier_q(obs["image"][f], obs["mask"][f], np.asarray(obs["position"])[f], idx[f])
         return out
 
 
-__all__ = ["MTRLBayesAgent", "model_hypotheses"]
+__all__ = ["MTRLBayesAgent", "model_hypotheses", "overlay_seen"]

@@ -132,9 +132,79 @@ def _match(score: np.ndarray) -> np.ndarray:
     return out
 
 
+def _soft_em(
+    obs: np.ndarray, seen: np.ndarray, maps: np.ndarray, var: np.ndarray, n_codes: int, iters: int,
+    *, noise: float = 0.05, alpha: float = 0.5,
+) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    """Classification EM over the variable cells ``var`` with per-cell colour frequencies, started at
+    ``maps``; returns ``(maps, assignments (n, S), iterations, converged)``.
+
+    Why, after the majority-vote EM: a sample tied between states (it saw a goal but no marker)
+    splits its vote evenly, so a goal cell seen red in three variants and blue in one comes out red
+    in all four states, and the majority vote keeps it so (steps4 with 1000 episodes: the magenta
+    state drawn with no blue goal). Here each state keeps the frequency of every colour its samples
+    showed in a cell, and a sample goes to the state(s) under which what it saw is most likely: the
+    few samples that saw the marker with the goal tip the tied ones, and the states separate. Hard
+    assignment, not soft: with soft responsibilities a state with mixed frequencies explains every
+    partial view a little, absorbs them, and all states collapse into one (measured)."""
+    n, S = len(obs), len(maps)
+    cols = np.flatnonzero(var.ravel())
+    if n == 0 or cols.size == 0:
+        return maps, np.full((n, S), 1.0 / S), 0, True
+    o = obs.reshape(n, -1)[:, cols]
+    m = seen.reshape(n, -1)[:, cols]
+    onehot = np.stack([((o == c) & m).astype(np.float64) for c in range(n_codes)])  # (C, n, K)
+    theta = np.full((S, n_codes, cols.size), noise / (n_codes - 1))
+    np.put_along_axis(theta, maps.reshape(S, -1)[:, cols][:, None, :], 1.0 - noise, axis=1)
+    resp = np.full((n, S), -1.0)
+    ok = False
+    it = 0
+    for it in range(1, iters + 1):  # noqa: B007 (returned)
+        ll = np.einsum("cnk,sck->ns", onehot, np.log(theta))
+        best = ll >= ll.max(1, keepdims=True) - 1e-9
+        new = best / best.sum(1, keepdims=True)
+        ok = np.array_equal(new, resp)
+        resp = new
+        if ok:
+            break
+        counts = np.einsum("ns,cnk->sck", resp, onehot)
+        theta = (counts + alpha) / (counts.sum(1, keepdims=True) + n_codes * alpha)
+    out = maps.reshape(S, -1).copy()
+    out[:, cols] = theta.argmax(1)
+    return out.reshape(maps.shape), resp, it, ok
+
+
+def _mixing_weights(mism: np.ndarray, *, noise: float = 1e-3, iters: int = 1000, tol: float = 1e-10) -> np.ndarray:
+    """``(S,)`` maximum-likelihood state frequencies of the samples, given their mismatch counts
+    ``(n, S)`` against fixed state maps (``noise`` per wrong cell, the likelihood posterior's model).
+
+    Why not the share of each sample's best states: a sample that two states explain equally (it saw
+    a red goal that both draw) would count half to each whatever the other samples say, and a state
+    drawn slightly better everywhere would take all of them; the prior then skews the plans (tri, a
+    3-variant world with 4 states: 0.48 / 0.33 / 0.19 for equal variants, 1.29 x bayes's length).
+    With the maps fixed the likelihood is concave in the weights, so this EM finds its one optimum."""
+    n, S = mism.shape
+    if n == 0:
+        return np.full(S, 1.0 / S)
+    ll = mism * np.log(noise)
+    ll = ll - ll.max(1, keepdims=True)
+    lik = np.exp(ll)  # (n, S), the best state of each sample at 1
+    pi = np.full(S, 1.0 / S)
+    for _ in range(iters):
+        post = lik * pi
+        post /= post.sum(1, keepdims=True)
+        new = post.mean(0)
+        done = float(np.abs(new - pi).max()) < tol
+        pi = new
+        if done:
+            break
+    return (pi + 1e-6) / (1.0 + 1e-6 * S)  # no state at exactly 0: a log prior
+
+
 def tune_decoder_to_states(
     vae: MaskedConvVAE, rbm: GaussianBernoulliRBM, ds: Dataset, info: np.ndarray, codes: np.ndarray, *,
-    em_iters: int = 20, steps: int = 300, lr: float = 1e-2,
+    em_iters: int = 20, steps: int = 300, lr: float = 1e-2, max_steps: int = 3000, extra_round: int = 100,
+    soft_iters: int = 100,
 ) -> dict[str, Any]:
     """Make the decoded map of every RBM state mean ``b + W h`` (Algorithm 1's MAP latent) a map that
     the informative samples agree with; sets the RBM's state prior; returns a summary.
@@ -189,23 +259,46 @@ def tune_decoder_to_states(
         weight = new
         if not changed:
             break
+    maps, _, soft_it, soft_ok = _soft_em(obs, seen, maps, informative_cells(ds), n_codes, soft_iters)
+    mism = ((obs[:, None] != maps[None]) & seen[:, None]).sum((2, 3))  # (n, S) against the final maps
+    freq = _mixing_weights(mism)
     target = torch.from_numpy(PALETTE_F[maps].transpose(0, 3, 1, 2).astype(np.float32))  # (S, 3, H, W)
     params = [q for name, q in vae.named_parameters() if name.startswith("dec_")]
     opt = torch.optim.Adam(params, lr=lr)
-    vae.train()
-    for _ in range(steps):
-        loss = F.binary_cross_entropy_with_logits(vae.decode_logits(means), target, reduction="sum") / S
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-    vae.eval()
-    freq = (weight.sum(0) + 1e-3) / (weight.sum() + 1e-3 * S)
+
+    def decoded() -> np.ndarray:
+        vae.eval()
+        with torch.no_grad():
+            got = rgb_to_cells(vae.decode(means).numpy()).astype(np.int64)
+        got[got == START] = EMPTY
+        return got
+
+    def train_steps(n: int) -> torch.Tensor | None:
+        vae.train()
+        loss = None
+        for _ in range(n):
+            loss = F.binary_cross_entropy_with_logits(vae.decode_logits(means), target, reduction="sum") / S
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        vae.eval()
+        return loss
+
+    loss = train_steps(steps)
+    done = steps
+    got = decoded()
+    # A weakly trained decoder (few VAE epochs) can need many more steps to draw every target cell:
+    # measured on detour with 15 epochs, 36 goal cells were still walls after 300 steps, and every
+    # agent reading these maps saw no goal. Go on, in rounds, until the maps are drawn or max_steps.
+    while (got != maps).any() and done < max_steps:
+        loss = train_steps(extra_round) or loss
+        done += extra_round
+        got = decoded()
     rbm.log_prior.copy_(torch.from_numpy(np.log(freq)))
-    with torch.no_grad():
-        got = rgb_to_cells(vae.decode(means).numpy()).astype(np.int64)
-    got[got == START] = EMPTY
-    return {"em_iterations": it, "em_converged": not changed, "state_frequencies": freq.tolist(),
-            "cells_off_target": int((got != maps).sum()), "final_loss": float(loss.detach()) if steps else None,
+    return {"em_iterations": it, "em_converged": not changed, "soft_em_iterations": soft_it,
+            "soft_em_converged": soft_ok, "state_frequencies": freq.tolist(),
+            "cells_off_target": int((got != maps).sum()), "decoder_steps": done,
+            "final_loss": float(loss.detach()) if loss is not None else None,
             "seconds": time.perf_counter() - t0}
 
 
