@@ -385,7 +385,7 @@ def main() -> None:
     r.add_argument("--sizes", default="28,56,112")
     r.add_argument("--variants", default="2,4,8,16")
     r.add_argument("--seeds", default="0,1,2")
-    r.add_argument("--agents", default="oracle,bayes,mtrl0,mtrl-info")
+    r.add_argument("--agents", default="oracle,bayes,mtrl0,mtrl-info,mtrl-bayes")
     r.add_argument("--marker", default="behind")
     r.add_argument("--walls", type=int, default=0)
     r.add_argument("--episodes", type=int, default=100)
