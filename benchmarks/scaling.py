@@ -150,7 +150,9 @@ def _write(rows: list[dict[str, Any]], path: Path) -> None:
 
 def cmd_run(a: argparse.Namespace) -> None:
     from mtrlx.generate import FamilyParams, generate_world
+    from mtrlx.io_utils import git_commit
 
+    commit = git_commit()  # each row says which code made it (a resumed grid can span commits)
     out, runs = Path(a.out), Path(a.runs)
     out.mkdir(parents=True, exist_ok=True)
     path = out / a.csv
@@ -187,7 +189,7 @@ def cmd_run(a: argparse.Namespace) -> None:
                        vae_epochs=a.vae_epochs, quality_episodes=a.quality_episodes)
             res = run_stage(job, a.timeout)
             row = {"size": size, "variants": V, "seed": seed, "stage": stage, "agent": agent, "cells": size * size,
-                   "marker": a.marker, "walls": a.walls, "grid": note, **{k: v for k, v in res.items() if k != "trace"}}
+                   "marker": a.marker, "walls": a.walls, "grid": note, "commit": commit, **{k: v for k, v in res.items() if k != "trace"}}
             rows = [r for r in rows if tuple(str(r[k]) for k in KEYS) not in (key, key2)] + [row]
             _write(rows, path)
             print(f"{size}x{size} V={V} seed {seed} {stage} {agent}: {res.get('status')} "
