@@ -10,13 +10,12 @@ fingerprint and, where it reads a world, the digest of the world's cells in its 
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from ..collect import CollectConfig
+from ..identity import world_digest
 from . import fingerprint as fp
 from .agents import AgentSpec, agent_class
 from .spec import MODEL_AGENTS, Experiment
@@ -36,18 +35,6 @@ STEP_MODULES: dict[str, tuple[str, ...]] = {
     "ablation": ("mtrlx.experiments.ablation",),
     "sweep-report": ("mtrlx.experiments.ablation",),
 }
-
-
-def world_digest(world: Any) -> str:
-    """A hash of everything in a world that changes episodes (its variant maps, weights, limits)."""
-    import numpy as np
-
-    h = hashlib.sha256()
-    for a in (world.variants, np.asarray(world.weights, dtype=np.float64), np.asarray(world.start),
-              np.asarray(world.offsets)):
-        h.update(np.ascontiguousarray(a).tobytes())
-    h.update(json.dumps([list(world.variant_names), int(world.max_steps)]).encode())
-    return h.hexdigest()
 
 
 def needs_models(agent: str, options: Mapping[str, Any] | None = None) -> bool:
