@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -80,6 +81,10 @@ def write_timings(path: Path, records: Sequence[dict[str, Any]]) -> None:
             v = row.get(k)
             row[k] = "" if v is None or v != v else f"{float(v):.3f}"
         row["seed"] = "" if row.get("seed") is None else row["seed"]
+        out = str(row.get("output") or "")
+        if os.path.isabs(out):  # relative to where the run started, so the file says nothing of the machine
+            rel = os.path.relpath(out)
+            row["output"] = out if rel.startswith("..") else rel
         wr.writerow(row)
     atomic_write_text(path, buf.getvalue())
 
