@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import os
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -463,3 +464,36 @@ def test_quick_end_to_end(tmp_path: Path) -> None:
     assert "(figures/episode_bw-h_mtrl-info.gif)" in md and "quick smoke run" in md
     recs = reproduce(c, progress=None)
     assert statuses(recs) == {"skipped": n_tasks(c)}
+
+
+def killing_evaluate(task: Task, cfg: ReproduceConfig) -> dict[str, Any]:
+    """Dies the first time it runs one chosen task (its worker process exits), then works."""
+    mark = Path(str(task.output) + ".died")
+    if _key(task) == "evaluate bw-e seed 1 mtrl0" and not mark.exists():
+        mark.parent.mkdir(parents=True, exist_ok=True)
+        mark.write_text("x")
+        os._exit(1)
+    return fake_evaluate(task, cfg)
+
+
+def test_a_dead_local_worker_loses_only_its_tasks(tmp_path: Path) -> None:
+    import sys
+
+    try:
+        import cloudpickle
+    except ImportError:  # pragma: no cover
+        from joblib.externals import cloudpickle  # type: ignore[no-redef]
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        c = cfg(tmp_path, seeds=2, workers=2, agents=("random", "mtrl0"))
+        events: list[dict[str, Any]] = []
+        recs = reproduce(c, progress=events.append, steps={**FAKES, "evaluate": killing_evaluate})
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    retried = [e for e in events if str(e["status"]).startswith("retry")]
+    assert retried and any(e["agent"] == "mtrl0" and e["seed"] == 1 for e in retried)
+    assert statuses(recs) == {"done": n_tasks(c)}
+    csvs = sorted((c.results / "episodes").glob("*.csv"))
+    assert len(csvs) == 2 * 2 * 2 and not list(c.results.rglob("*.tmp"))
+    assert (c.results / "episodes" / "bw-e__mtrl0__seed1.csv.died").exists()

@@ -14,7 +14,9 @@ so every executor gives the same CSVs. On a failure no new task is submitted, th
 finish (their outputs and stamps are kept) and the first error is raised. On a Dask cluster a
 worker that dies mid-task loses only that task: the scheduler reruns it elsewhere (outputs are
 written atomically, so the dead attempt left nothing), and a task that raises is retried
-``DASK_RETRIES`` times.
+``DASK_RETRIES`` times. Locally, a worker process that dies (killed, out of memory) breaks the pool:
+every task that was running in it is submitted again to a fresh pool, up to ``LOCAL_RETRIES`` times
+each; a task that raises an ordinary error is not retried (it would raise again).
 """
 
 from __future__ import annotations
@@ -29,12 +31,17 @@ from ..errors import MtrlxError
 from .tasks import Progress, RunContext, Task, execute, skip_record, skippable
 
 DASK_RETRIES = 2
+LOCAL_RETRIES = 2
 
 
 class InlineExecutor:
     """Runs each task in this process when it is submitted."""
 
     name = "inline"
+    retries = 0
+
+    def lost_worker(self, error: BaseException) -> bool:
+        return False
 
     def submit(self, task: Task, ctx: RunContext) -> cf.Future[dict[str, Any]]:
         f: cf.Future[dict[str, Any]] = cf.Future()
@@ -55,10 +62,21 @@ class ProcessExecutor:
     """Tasks in ``workers`` local processes (loky: reused between runs, cloudpickle for functions)."""
 
     name = "local"
+    retries = LOCAL_RETRIES
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self.pool: Any = None  # started on the first task that is not fresh
+
+    def lost_worker(self, error: BaseException) -> bool:
+        """Whether ``error`` says the task's worker died (not that the task raised); the next
+        ``submit`` then starts a fresh pool."""
+        from concurrent.futures.process import BrokenProcessPool  # loky's TerminatedWorkerError is one
+
+        if isinstance(error, BrokenProcessPool):
+            self.pool = None
+            return True
+        return False
 
     def submit(self, task: Task, ctx: RunContext) -> cf.Future[dict[str, Any]]:
         if self.pool is None:
@@ -80,6 +98,10 @@ class DaskExecutor:
     """Tasks on an existing Dask distributed cluster (``pip install -e ".[dask]"``)."""
 
     name = "dask"
+    retries = 0  # the scheduler retries (``retries`` below is its count)
+
+    def lost_worker(self, error: BaseException) -> bool:
+        return False
 
     def __init__(self, scheduler: str, retries: int = DASK_RETRIES) -> None:
         try:
@@ -134,6 +156,7 @@ def run_graph(
     pending = list(range(len(tasks)))
     finished: set[int] = set()
     running: dict[Any, int] = {}
+    attempts = [0] * len(tasks)
     error: BaseException | None = None
 
     def emit(rec: dict[str, Any]) -> None:
@@ -145,6 +168,13 @@ def run_graph(
         try:
             rec = f.result()
         except Exception as e:
+            if error is None and executor.lost_worker(e) and attempts[i] < executor.retries:
+                attempts[i] += 1
+                t = tasks[i]
+                emit({"step": t.step, "world": t.world, "seed": t.seed, "agent": t.agent or "",
+                      "output": str(t.output), "status": f"retry {attempts[i]} (worker died)"})
+                running[executor.submit(t, ctx)] = i
+                return None
             return e
         records.append(rec)
         finished.add(i)
@@ -191,5 +221,5 @@ def run_graph(
         raise error
 
 
-__all__ = ["DASK_RETRIES", "DaskExecutor", "Executor", "InlineExecutor", "ProcessExecutor", "make_executor",
+__all__ = ["DASK_RETRIES", "LOCAL_RETRIES", "DaskExecutor", "Executor", "InlineExecutor", "ProcessExecutor", "make_executor",
            "run_graph"]

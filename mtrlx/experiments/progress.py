@@ -45,6 +45,11 @@ class RichProgress:
             seed = "" if ev.get("seed") is None else f"seed {ev['seed']}"
             who = Path(ev["output"]).name if ev["step"] in ("figures", "ablation") else ev.get("agent") or ""
             what = f"{ev['step']:<9} {ev['world']:<6} {seed:<7} {who:<10}"
+            if str(ev["status"]).startswith("retry"):  # a worker died: the step runs again (executors.py)
+                from rich.markup import escape
+
+                self.bar.console.print(f"[yellow]{escape(what)} {ev['status']}[/]", highlight=False)
+                return
             if ev["status"] == "start":
                 from rich.markup import escape
 
