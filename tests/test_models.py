@@ -404,3 +404,16 @@ def test_soft_em_separates_a_goal_that_tied_samples_voted_away() -> None:
     maps, resp, iters, ok = _soft_em(obs_a, seen_a, stuck, np.ones((1, 5), dtype=bool), 9, 200)
     assert ok and (maps == truth).all(), (maps, iters)
     assert np.allclose(resp.mean(0), 0.25, atol=0.02)
+
+
+def test_mixing_weights_are_the_maximum_likelihood_not_equal_shares() -> None:
+    """Decisive samples 60 / 20 / 20 of three states, and 200 samples that states 0 and 1 explain
+    equally (150 of them came from 0, 50 from 1, as the prior says they would): the ML weights find
+    the true frequencies; giving each tied sample half to each state would say 0.53 / 0.40."""
+    from mtrlx.models.train import _mixing_weights
+
+    mism = np.vstack([np.tile([0, 5, 5], (60, 1)), np.tile([5, 0, 5], (20, 1)), np.tile([5, 5, 0], (20, 1)),
+                      np.tile([0, 0, 5], (200, 1))])
+    pi = _mixing_weights(mism)
+    assert pi.sum() == pytest.approx(1.0)
+    assert np.allclose(pi, [210 / 300, 70 / 300, 20 / 300], atol=0.03), pi
