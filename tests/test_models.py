@@ -380,12 +380,12 @@ def test_decoder_tuning_gives_every_state_a_variant(tmp_path: Path) -> None:
     assert np.all(np.abs(prior - 0.25) < 0.1)
 
 
-def test_soft_em_separates_a_goal_that_tied_samples_voted_away() -> None:
+def test_classification_em_separates_a_goal_that_tied_samples_voted_away() -> None:
     """Four variants, marker in cell 0, goal k + 1 blue in variant k. Most samples see one goal and
     no marker (tied between states); a few see everything. Started at the hard EM's fixed point
     (measured on steps4: the magenta state drawn with no blue goal), the per-cell EM recovers it."""
     from mtrlx.cells import BLUE, CYAN, GREEN, MAGENTA, RED, YELLOW
-    from mtrlx.models.train import _soft_em
+    from mtrlx.models.train import _classification_em
 
     markers = [GREEN, YELLOW, CYAN, MAGENTA]
     truth = np.array([[[markers[k]] + [BLUE if j == k else RED for j in range(4)]] for k in range(4)])  # (4, 1, 5)
@@ -401,7 +401,7 @@ def test_soft_em_separates_a_goal_that_tied_samples_voted_away() -> None:
     obs_a, seen_a = np.stack(obs), np.stack(seen)
     stuck = truth.copy()
     stuck[3, 0, 4] = RED  # magenta's goal red: the majority of its tied votes
-    maps, resp, iters, ok = _soft_em(obs_a, seen_a, stuck, np.ones((1, 5), dtype=bool), 9, 200)
+    maps, resp, iters, ok = _classification_em(obs_a, seen_a, stuck, np.ones((1, 5), dtype=bool), 9, 200)
     assert ok and (maps == truth).all(), (maps, iters)
     assert np.allclose(resp.mean(0), 0.25, atol=0.02)
 

@@ -132,7 +132,7 @@ def _match(score: np.ndarray) -> np.ndarray:
     return out
 
 
-def _soft_em(
+def _classification_em(
     obs: np.ndarray, seen: np.ndarray, maps: np.ndarray, var: np.ndarray, n_codes: int, iters: int,
     *, noise: float = 0.05, alpha: float = 0.5,
 ) -> tuple[np.ndarray, np.ndarray, int, bool]:
@@ -204,7 +204,7 @@ def _mixing_weights(mism: np.ndarray, *, noise: float = 1e-3, iters: int = 1000,
 def tune_decoder_to_states(
     vae: MaskedConvVAE, rbm: GaussianBernoulliRBM, ds: Dataset, info: np.ndarray, codes: np.ndarray, *,
     em_iters: int = 20, steps: int = 300, lr: float = 1e-2, max_steps: int = 3000, extra_round: int = 100,
-    soft_iters: int = 100,
+    cem_iters: int = 100,
 ) -> dict[str, Any]:
     """Make the decoded map of every RBM state mean ``b + W h`` (Algorithm 1's MAP latent) a map that
     the informative samples agree with; sets the RBM's state prior; returns a summary.
@@ -259,7 +259,7 @@ def tune_decoder_to_states(
         weight = new
         if not changed:
             break
-    maps, _, soft_it, soft_ok = _soft_em(obs, seen, maps, informative_cells(ds), n_codes, soft_iters)
+    maps, _, cem_it, cem_ok = _classification_em(obs, seen, maps, informative_cells(ds), n_codes, cem_iters)
     mism = ((obs[:, None] != maps[None]) & seen[:, None]).sum((2, 3))  # (n, S) against the final maps
     freq = _mixing_weights(mism)
     target = torch.from_numpy(PALETTE_F[maps].transpose(0, 3, 1, 2).astype(np.float32))  # (S, 3, H, W)
@@ -295,8 +295,8 @@ def tune_decoder_to_states(
         done += extra_round
         got = decoded()
     rbm.log_prior.copy_(torch.from_numpy(np.log(freq)))
-    return {"em_iterations": it, "em_converged": not changed, "soft_em_iterations": soft_it,
-            "soft_em_converged": soft_ok, "state_frequencies": freq.tolist(),
+    return {"em_iterations": it, "em_converged": not changed, "cem_iterations": cem_it,
+            "cem_converged": cem_ok, "state_frequencies": freq.tolist(),
             "cells_off_target": int((got != maps).sum()), "decoder_steps": done,
             "final_loss": float(loss.detach()) if loss is not None else None,
             "seconds": time.perf_counter() - t0}
