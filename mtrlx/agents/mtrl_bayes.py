@@ -201,9 +201,9 @@ class MTRLBayesAgent(BeliefAgent):
 
     def _frontier_q(self, images: np.ndarray, masks: np.ndarray, pos: np.ndarray, eps: np.ndarray) -> np.ndarray:
         """Fallback step 2 for episodes ``eps`` at once: value iteration on each seen map with the
-        unseen cells that the model's hypotheses dispute counted as a success (+1, terminal) and the
-        other unseen cells as open; where none of those is in reach, every unseen cell a success.
-        ``2 (H + W)`` sweeps, so that any cell is in reach."""
+        disputed regions it has seen nothing of (``_unresolved``) counted as a success (+1,
+        terminal) and the other unseen cells as open; where none of those is in reach, every unseen
+        cell a success. ``2 (H + W)`` sweeps, so that any cell is in reach."""
         H, W = self.world.shape
         seen_maps = [self._seen_cells(images[j], masks[j], int(i)) for j, i in enumerate(eps)]
         focus = np.stack([np.where(sn, c, np.where(self._unresolved(sn), BLUE, EMPTY)) for c, sn in seen_maps])
