@@ -205,20 +205,19 @@ class MTRLBayesAgent(BeliefAgent):
         terminal) and the other unseen cells as open; where none of those is in reach, every unseen
         cell a success. ``2 (H + W)`` sweeps, so that any cell is in reach."""
         H, W = self.world.shape
+        n = len(eps)
+
+        def solve(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            mdp = mdp_from_cells(codes)
+            V = value_iteration(*mdp, gamma=GAMMA, iters=2 * (H + W))
+            return q_table(V, *mdp, gamma=GAMMA).astype(np.float32), V.reshape(len(codes), H, W)
+
         seen_maps = [self._seen_cells(images[j], masks[j], int(i)) for j, i in enumerate(eps)]
         focus = np.stack([np.where(sn, c, np.where(self._unresolved(sn), BLUE, EMPTY)) for c, sn in seen_maps])
-        wide = np.stack([np.where(sn, c, BLUE) for c, sn in seen_maps])
-        out = np.empty((len(eps), 4, H, W), dtype=np.float32)
-        use_wide = np.ones(len(eps), dtype=bool)
-        for codes, pick in ((focus, None), (wide, use_wide)):
-            rows = np.arange(len(eps)) if pick is None else np.flatnonzero(pick)
-            if not rows.size:
-                continue
-            mdp = mdp_from_cells(codes[rows])
-            V = value_iteration(*mdp, gamma=GAMMA, iters=2 * (H + W))
-            out[rows] = q_table(V, *mdp, gamma=GAMMA).astype(np.float32)
-            if pick is None:
-                use_wide[:] = V.reshape(len(eps), H, W)[rows, pos[:, 0], pos[:, 1]] <= 0
+        out, V = solve(focus)
+        far = V[np.arange(n), pos[:, 0], pos[:, 1]] <= 0  # no unseen disputed region in reach
+        if far.any():
+            out[far] = solve(np.stack([np.where(seen_maps[j][1], seen_maps[j][0], BLUE) for j in np.flatnonzero(far)]))[0]
         return out
 
     def _unresolved(self, seen: np.ndarray) -> np.ndarray:
