@@ -7,7 +7,7 @@
   included: this is what `mtrlx evaluate` costs); agents whose trained models are missing are
   skipped with the reason;
 * value iteration (maps x sweeps per second, 28 x 28, 40 sweeps) of ``planning.value_iteration``
-  (numpy, cache-blocked; and torch) beside a plain per-map loop (``planning.value_iteration_loop``:
+  (numpy, cache-blocked; and torch) beside a plain per-map loop (``planning.naive.value_iteration_loop``:
   Python loop over maps, numpy within a map), measured in the same run.
 
 ``--baseline REV`` also measures the agents as the git revision REV has them (its ``mtrlx`` package,
@@ -37,9 +37,10 @@ from typing import TypeVar
 
 import numpy as np
 
-from mtrlx import planning
 from mtrlx.errors import MtrlxError
-from mtrlx.evaluate import evaluate, make_agent
+from mtrlx.evaluate.runner import evaluate, make_agent
+from mtrlx.planning import naive
+from mtrlx.planning import valueiter as planning
 from mtrlx.registry import agents, get_world
 
 T = TypeVar("T")
@@ -161,7 +162,7 @@ def bench_vi(n_maps: int, n_loop: int, repeats: int) -> list[tuple[str, int, flo
         return planning.value_iteration(*m, backend="torch")
 
     def loop_vi(m: planning.MDP) -> np.ndarray:
-        return planning.value_iteration_loop(*m)
+        return naive.value_iteration_loop(*m)
 
     cases: list[tuple[str, Callable[[planning.MDP], np.ndarray], int]] = [
         ("value_iteration (numpy, blocked)", numpy_vi, n_maps),

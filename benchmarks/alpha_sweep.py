@@ -2,7 +2,7 @@
 
     python benchmarks/alpha_sweep.py --episodes 300 --seed 0          # writes results/sweep_alpha.{csv,md}
 
-Every row is one ``mtrlx.evaluate.evaluate`` run (all episodes in one batch) with the trained
+Every row is one ``mtrlx.evaluate.runner.evaluate`` run (all episodes in one batch) with the trained
 models of ``--runs`` (seed ``--seed``); ``alpha = 0`` is MTRL-0 as the reference. The choice rule,
 stated before looking: the alpha with the highest mean success over the worlds, ties (within 0.005)
 broken by the shortest mean length over the worlds.
@@ -19,7 +19,7 @@ import pandas as pd
 import torch
 
 from mtrlx.agents.mtrl import MTRLAlphaAgent
-from mtrlx.evaluate import evaluate, format_cell, parse_options, summarize
+from mtrlx.evaluate.runner import evaluate, format_cell, parse_options, summarize
 from mtrlx.io_utils import atomic_write_text, provenance
 
 

@@ -3,7 +3,7 @@
     python benchmarks/claims.py --from-csv results/episodes     # from a reproduction's CSVs
     python benchmarks/claims.py --seeds 0,1,2,3,4 --episodes 500  # evaluate again (all episodes in one batch)
 
-The claims are ``mtrlx.claims.decide``, the same that ``mtrlx report`` writes: comparisons of two
+The claims are ``mtrlx.analysis.claims.decide``, the same that ``mtrlx report`` writes: comparisons of two
 agents are paired tests over seeds (per-seed differences of means, paired t and exact sign-flip p),
 never over pooled episodes; see README "Statistics". ``--ablations N`` adds one row per design
 choice changed (``ABLATIONS``) on the first seed, and a model check per (world, seed).
@@ -22,9 +22,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from model_check import check as model_check  # noqa: E402
 
-from mtrlx.claims import claims_frame, claims_markdown, decide
-from mtrlx.episodes import episode_files, read_episodes, with_specs
-from mtrlx.evaluate import evaluate, format_cell, seed_means, summarize
+from mtrlx.analysis.claims import claims_frame, claims_markdown, decide
+from mtrlx.evaluate.episodes import episode_files, read_episodes, with_specs
+from mtrlx.evaluate.runner import evaluate, format_cell, seed_means, summarize
 from mtrlx.io_utils import atomic_write_text, provenance
 
 #: (world, agent, options): what each design choice is worth, measured beside the claims.

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from mtrlx.collect import CollectConfig, collect, dataset_path, save_dataset
+from mtrlx.data.collect import CollectConfig, collect, dataset_path, save_dataset
 from mtrlx.io_utils import atomic_write_text, provenance
 from mtrlx.models.checkpoint import rbm_path
 from mtrlx.models.train import train_models
@@ -47,7 +47,7 @@ def ensure_model(runs: Path, world: str, seed: int, episodes: int, vae_epochs: i
 
 
 def run(worlds_: list[str], seeds: int, episodes: int, runs: Path, collect_n: int, vae_epochs: int | None) -> pd.DataFrame:
-    from mtrlx.evaluate import evaluate
+    from mtrlx.evaluate.runner import evaluate
 
     rows = []
     for world in worlds_:

@@ -2,7 +2,7 @@
 
 Builds every case of the issue as real files in a temporary folder (an 87 MB, 3,000,000-row ASCII
 variant is 87 MB on disk here; the tests use sparse files instead), runs ``mtrlx worlds show`` and
-``mtrlx evaluate --agent bayes --episodes 5`` on each as a user would (``python -m mtrlx.cli``), and
+``mtrlx evaluate --agent bayes --episodes 5`` on each as a user would (``python -m mtrlx.cli.app``), and
 prints a markdown table of exit code, wall and CPU seconds (CPU time is what the refusal costs;
 wall time adds whatever else loads the machine), peak resident memory (the child's own
 ``ru_maxrss`` from ``os.wait4``, interpreter and imports included) and the first line of stderr.
@@ -132,7 +132,7 @@ IN_PROCESS = """
 import resource, sys, time
 from mtrlx.errors import MtrlxError
 from mtrlx.registry import get_world
-import mtrlx.evaluate  # what `evaluate` has imported by then
+import mtrlx.evaluate.runner  # what `evaluate` has imported by then
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t0 = time.perf_counter()
 try:

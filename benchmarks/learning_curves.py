@@ -4,14 +4,14 @@
 
 For each world and seed: ``train_policy`` (PPO, count bonus unless ``--bonus``) with checkpoints at
 ``--points`` evenly spaced step counts; each checkpoint is evaluated like any agent
-(``mtrlx.evaluate``, ``--episodes`` episodes, epsilon 0.1, evaluation seed = the training seed).
+(``mtrlx.evaluate.runner``, ``--episodes`` episodes, epsilon 0.1, evaluation seed = the training seed).
 The model agents (mtrl0, mtrl-alpha, mtrl-info, strl) are points at the env steps of their random
 collection (the default ``collect``: 2000 episodes, its dataset's lengths summed) with their success
 and length from ``results/episodes`` (the committed evaluation); ``bayes`` (exact posterior over
 the true variants, the length floor) and ``oracle`` are reference lines.
 
 Writes ``results/learning/curves_<world>.csv`` (one row per algo, seed, checkpoint),
-``results/learning/summary.csv`` (mean and 95% interval over seeds, ``mtrlx.stats.mean_interval``),
+``results/learning/summary.csv`` (mean and 95% interval over seeds, ``mtrlx.evaluate.stats.mean_interval``),
 ``results/learning/model_points_<world>.csv`` and ``results/figures/learning_curves.png``.
 """
 
@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mtrlx.collect import CollectConfig, collect
-from mtrlx.evaluate import evaluate, read_csv
+from mtrlx.data.collect import CollectConfig, collect
+from mtrlx.evaluate.runner import evaluate, read_csv
+from mtrlx.evaluate.stats import mean_interval
 from mtrlx.io_utils import atomic_path, atomic_write_text
 from mtrlx.learned.train import TrainConfig, policy_path, train_policy
 from mtrlx.registry import get_world
-from mtrlx.stats import mean_interval
 
 MODEL_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info")
 REFERENCES = ("bayes", "oracle", "strl")  # no collected data: drawn as lines

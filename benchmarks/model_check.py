@@ -17,7 +17,7 @@ import numpy as np
 
 from mtrlx.agents.mtrl import load_sampler
 from mtrlx.registry import get_world
-from mtrlx.world import BLUE, RED
+from mtrlx.worlds.world import BLUE, RED
 
 
 def check(world_name: str, runs: Path, seed: int, posterior: str = "alg1") -> dict[str, object]:

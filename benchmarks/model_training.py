@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from mtrlx.collect import CollectConfig, collect
+from mtrlx.data.collect import CollectConfig, collect
 from mtrlx.models.rbm import RBMConfig
 from mtrlx.models.train import fit_rbm_to_dataset
 from mtrlx.models.vae import VAEConfig, train_vae

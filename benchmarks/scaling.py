@@ -55,7 +55,7 @@ def _stage(job: dict[str, Any], q: Any) -> None:
         import torch
 
         torch.set_num_threads(1)
-        from mtrlx.world import load_world
+        from mtrlx.worlds.world import load_world
 
         base = _rss_mb()
         runs, seed = Path(job["runs"]), job["seed"]
@@ -63,7 +63,13 @@ def _stage(job: dict[str, Any], q: Any) -> None:
         out: dict[str, Any] = {}
         t0, c0 = time.perf_counter(), time.process_time()  # CPU time: less sensitive to a loaded machine
         if job["stage"] == "collect":
-            from mtrlx.collect import CollectConfig, collect, coverage_summary, dataset_path, save_dataset
+            from mtrlx.data.collect import (
+                CollectConfig,
+                collect,
+                coverage_summary,
+                dataset_path,
+                save_dataset,
+            )
 
             ds = collect(w, CollectConfig().episodes, seed)
             save_dataset(ds, dataset_path(runs, w.name, seed))
@@ -96,7 +102,7 @@ def _stage(job: dict[str, Any], q: Any) -> None:
                                              "informed_right", "uninformed_n", "uninformed_pure",
                                              "uninformed_share_min", "start_pure", "start_share_min")}
         else:
-            from mtrlx.evaluate import evaluate
+            from mtrlx.evaluate.runner import evaluate
 
             agent = job["agent"]
             opts = {"iters": iters_for(*w.shape)} if agent in PLANNERS else {}
@@ -149,8 +155,8 @@ def _write(rows: list[dict[str, Any]], path: Path) -> None:
 
 
 def cmd_run(a: argparse.Namespace) -> None:
-    from mtrlx.generate import FamilyParams, generate_world
     from mtrlx.io_utils import git_commit
+    from mtrlx.worlds.generate import FamilyParams, generate_world
 
     commit = git_commit()  # each row says which code made it (a resumed grid can span commits)
     out, runs = Path(a.out), Path(a.runs)
@@ -203,9 +209,9 @@ def cmd_run(a: argparse.Namespace) -> None:
 
 def cmd_coverage(a: argparse.Namespace) -> None:
     """Coverage of the default collector and of its documented remedies at each size."""
-    from mtrlx.collect import CollectConfig, collect, coverage_summary
-    from mtrlx.generate import FamilyParams, generate_world
-    from mtrlx.world import load_world
+    from mtrlx.data.collect import CollectConfig, collect, coverage_summary
+    from mtrlx.worlds.generate import FamilyParams, generate_world
+    from mtrlx.worlds.world import load_world
 
     runs, out = Path(a.runs), Path(a.out)
     rows = []

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .env import BatchedGridEnv, GridWorldEnv, register_envs  # noqa: E402
-from .errors import MtrlxError  # noqa: E402
-from .world import World, load_world  # noqa: E402
+from mtrlx.env import BatchedGridEnv, GridWorldEnv, register_envs  # noqa: E402
+from mtrlx.errors import MtrlxError  # noqa: E402
+from mtrlx.worlds.world import World, load_world  # noqa: E402
 
 register_envs()
 

@@ -43,7 +43,7 @@ def world_ref(world: Any) -> str:
     if path is None:  # made in code and registered (e.g. a plugin): only the name can find it
         return name
     try:
-        from .registry import get_world
+        from mtrlx.registry import get_world
 
         if get_world(name).path == path:
             return name

@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .errors import MtrlxError
+from mtrlx.errors import MtrlxError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -94,7 +94,7 @@ def provenance() -> dict[str, str]:
             info[mod] = __import__(mod).__version__
         except ImportError:  # pragma: no cover
             info[mod] = "missing"
-    from . import __version__
+    from mtrlx import __version__
 
     info["mtrlx"] = __version__
     return info
@@ -117,7 +117,7 @@ def read_bounded(
     (a FIFO or a device would block or never end); the read itself stops at ``limit + 1`` bytes, so a
     file that grows, or lies about its size (``/proc``), still costs no more than the limit.
     """
-    from .limits import check_file_size
+    from mtrlx.limits import check_file_size
 
     p = Path(path)
     try:
@@ -145,7 +145,7 @@ def read_toml_bounded(
     Every fault is one line naming the file: too large, not UTF-8, invalid TOML (with tomllib's line
     and column), or nested too deeply for the parser (tomllib recurses per level).
     """
-    from .limits import ENV_TOML_BYTES, max_toml_bytes
+    from mtrlx.limits import ENV_TOML_BYTES, max_toml_bytes
 
     p = Path(path)
     raw = read_bounded(p, max_toml_bytes() if limit is None else limit, ENV_TOML_BYTES, what="TOML file", error=error)

@@ -13,7 +13,7 @@ import math
 import os
 from dataclasses import dataclass
 
-from .errors import MtrlxError, WorldError
+from mtrlx.errors import MtrlxError, WorldError
 
 #: A world's rows and columns, each. 256 is 9 x the paper's 28 and above the 112 x 112 generated
 #: family; the env, the models and value iteration all grow with H x W.

@@ -26,7 +26,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
-from .errors import RegistryError, WorldError
+from mtrlx.errors import RegistryError, WorldError
 
 T = TypeVar("T")
 
@@ -201,7 +201,7 @@ _register_folder_worlds()
 
 def get_world(name_or_path: str | os.PathLike[str]) -> Any:
     """A World by registered name or by folder path."""
-    from .world import World, load_world
+    from mtrlx.worlds.world import World, load_world
 
     p = Path(name_or_path)
     s = str(name_or_path)

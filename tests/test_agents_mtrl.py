@@ -11,10 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import play
 
-from mtrlx import planning as P
 from mtrlx.agents.bonus import (
-    ExactPosteriorSampler,
     bonus_mdp,
     jacobian_bonus,
     maps_to_cells,
@@ -27,9 +26,11 @@ from mtrlx.agents.info import MTRLInfoAgent, is_settled
 from mtrlx.agents.mtrl import MTRL0Agent, MTRLAlphaAgent
 from mtrlx.env import BatchedGridEnv
 from mtrlx.errors import MtrlxError
-from mtrlx.evaluate import evaluate, write_csv
+from mtrlx.evaluate.runner import evaluate, write_csv
+from mtrlx.models.exact import ExactPosteriorSampler
+from mtrlx.planning import valueiter as P
 from mtrlx.registry import agents
-from mtrlx.world import CHARS, World, load_world, rgb_to_cells
+from mtrlx.worlds.world import CHARS, World, load_world, rgb_to_cells
 
 # A BW-H in miniature: the marker (row 0) and the goals (row 8) are both out of the start window.
 TINY_A = "..GG...\n.......\n.......\n.......\n...S...\n.......\n.......\n.......\nR.....B\n"
@@ -44,14 +45,6 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> World:
     (d / "b_yellow.txt").write_text(TINY_B)
     return load_world(d, name="tiny")
 
-
-def play(agent: object, world: World, episodes: int, seed: int = 0) -> BatchedGridEnv:
-    env = BatchedGridEnv(world, episodes)
-    obs, info = env.reset(seed=seed)
-    agent.reset(episodes, np.random.default_rng(seed))  # type: ignore[attr-defined]
-    while not env.done.all():
-        obs, *_, info = env.step(agent.act(obs, info, ~env.done))  # type: ignore[attr-defined]
-    return env
 
 
 def grid(*rows: str) -> np.ndarray:
@@ -301,7 +294,7 @@ def bw_h_sampler(tmp_path_factory: pytest.TempPathFactory) -> object:
     ~12 s on an idle 2-core machine (measured; 1,200 episodes as in the default collection of
     runs/bw-h seed 0, because 400 left the marker/goal association weaker).
     """
-    from mtrlx.collect import collect, dataset_path, save_dataset
+    from mtrlx.data.collect import collect, dataset_path, save_dataset
     from mtrlx.models.sampler import PosteriorSampler
     from mtrlx.models.train import train_models
 
@@ -312,8 +305,8 @@ def bw_h_sampler(tmp_path_factory: pytest.TempPathFactory) -> object:
 
 
 def test_jacobian_bonus_is_largest_on_the_marker_of_a_trained_bw_h_model(bw_h_sampler: object) -> None:
+    from mtrlx.analysis.render import bonus_map
     from mtrlx.registry import get_world
-    from mtrlx.render import bonus_map
 
     w = get_world("bw-h")
     b = bonus_map(w, bw_h_sampler, alpha=1.0)
@@ -333,7 +326,7 @@ def test_cli_bonus_flags(tiny: World, tmp_path: Path) -> None:
     import pandas as pd
     from typer.testing import CliRunner
 
-    from mtrlx.cli import app
+    from mtrlx.cli.app import app
 
     out = tmp_path / "e.csv"
     args = ["evaluate", "--agent", "mtrl-alpha", "--world", str(tiny.path), "-n", "4", "--out", str(out),

@@ -7,15 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import play
 
 from mtrlx.agents.bayes import BayesAgent
 from mtrlx.agents.mtrl import MTRL0Agent
 from mtrlx.agents.mtrl_bayes import MODE_FRONTIER, MODE_REDRAWN, MTRLBayesAgent
-from mtrlx.cells import BLUE, EMPTY, RED, START, cells_to_rgb
-from mtrlx.env import BatchedGridEnv
-from mtrlx.evaluate import evaluate
+from mtrlx.evaluate.runner import evaluate
 from mtrlx.registry import get_world
-from mtrlx.world import World, load_world
+from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, cells_to_rgb
+from mtrlx.worlds.world import World, load_world
 
 # 7 x 11, view 5: the marker two cells below the start; goals in the top corners.
 A = ["R.........B", "...........", "...........", ".....S.....", "...........", ".....G.....", "..........."]
@@ -62,14 +62,6 @@ class HypothesisSampler:
 
     encode = hidden_probs = posterior
 
-
-def play(agent: object, world: World, episodes: int, seed: int = 0) -> BatchedGridEnv:
-    env = BatchedGridEnv(world, episodes)
-    obs, info = env.reset(seed=seed)
-    agent.reset(episodes, np.random.default_rng(seed))  # type: ignore[attr-defined]
-    while not env.done.all():
-        obs, *_, info = env.step(agent.act(obs, info, ~env.done))  # type: ignore[attr-defined]
-    return env
 
 
 def test_a_right_model_gives_bayes_itself(small: World) -> None:
@@ -182,7 +174,7 @@ def test_frontier_looks_first_where_the_model_disputes() -> None:
     """A detour model whose green map has both goals drawn as walls (a 15-epoch VAE did this). When
     the belief breaks, the frontier step must go to the goal site the model disputes and it has not
     seen, not round every unseen cell (0.81 success), nor stay beside the goal it has seen red."""
-    from mtrlx.cells import WALL
+    from mtrlx.worlds.cells import WALL
 
     w = get_world("detour")
     cells = variants(w)

@@ -11,8 +11,8 @@ from mtrlx.agents.bayes import BayesAgent
 from mtrlx.agents.simple import OracleAgent, RandomAgent
 from mtrlx.agents.strl import STRLAgent
 from mtrlx.errors import MtrlxError
-from mtrlx.evaluate import evaluate
-from mtrlx.world import load_world
+from mtrlx.evaluate.runner import evaluate
+from mtrlx.worlds.world import load_world
 
 
 def make_world(folder: Path, variants: dict[str, list[str]], view_size: int = 3) -> Path:

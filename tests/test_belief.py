@@ -1,4 +1,4 @@
-"""The shared belief-space planner (mtrlx.belief): merging, closure, 16 hypotheses, limits."""
+"""The shared belief-space planner (mtrlx.planning.belief): merging, closure, 16 hypotheses, limits."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from mtrlx.agents.bayes import BayesAgent
-from mtrlx.belief import BeliefPlanner, merge_duplicates, success_reachable
 from mtrlx.errors import MtrlxError
-from mtrlx.evaluate import evaluate
+from mtrlx.evaluate.runner import evaluate
+from mtrlx.planning.belief import BeliefPlanner, merge_duplicates, success_reachable
 from mtrlx.registry import get_world
-from mtrlx.world import BLUE, EMPTY, RED, WALL, load_world
+from mtrlx.worlds.world import BLUE, EMPTY, RED, WALL, load_world
 
 
 def world_cells(name: str) -> tuple[np.ndarray, np.ndarray, object]:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 
 TOY_A = """\
 ..........
@@ -116,7 +116,7 @@ def test_render_without_out_and_plain_tables(toy: Path, runner: CliRunner) -> No
 def test_world_ref_names_a_path_world_by_its_path(toy: Path) -> None:
     from mtrlx.identity import command, world_digest, world_ref
     from mtrlx.registry import get_world
-    from mtrlx.world import load_world
+    from mtrlx.worlds.world import load_world
 
     assert world_ref(get_world("bw-h")) == "bw-h"
     w = load_world(toy)

@@ -13,7 +13,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 
 FILE = "<a file>"  # an existing file where a folder (or a file of another kind) is expected
 DIR = "<a folder>"  # an existing folder where a file is expected
@@ -70,10 +70,10 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
 
 #: Functions that do a command's work; replaced by a tripwire, so a check that comes too late fails
 #: at once instead of running the work.
-WORK = ["mtrlx.collect:collect", "mtrlx.models.train:train_vae_for", "mtrlx.models.train:train_rbm_for",
-        "mtrlx.evaluate:evaluate", "mtrlx.render:render_episode", "mtrlx.report:report",
-        "mtrlx.experiments:run", "mtrlx.models.quality:quality_rows", "mtrlx.world:export_world",
-        "mtrlx.figures:world_figure", "mtrlx.models.plugin:train_model", "mtrlx.learned.train:train_policy"]
+WORK = ["mtrlx.data.collect:collect", "mtrlx.models.train:train_vae_for", "mtrlx.models.train:train_rbm_for",
+        "mtrlx.evaluate.runner:evaluate", "mtrlx.analysis.render:render_episode", "mtrlx.analysis.report:report",
+        "mtrlx.experiments:run", "mtrlx.models.quality:quality_rows", "mtrlx.worlds.world:export_world",
+        "mtrlx.analysis.figures:world_figure", "mtrlx.models.plugin:train_model", "mtrlx.learned.train:train_policy"]
 
 
 def _commands(group: object, prefix: str = "") -> list[str]:
@@ -134,7 +134,7 @@ def test_bad_flag_is_refused_before_any_work(
 
 def test_version_and_help_defaults(runner: CliRunner) -> None:
     import mtrlx
-    from mtrlx.collect import CollectConfig
+    from mtrlx.data.collect import CollectConfig
     from mtrlx.models.rbm import RBMConfig
     from mtrlx.models.vae import VAEConfig
 

@@ -10,9 +10,9 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from mtrlx.cli import app
-from mtrlx.figures import LABEL_HEIGHT
-from mtrlx.world import load_world
+from mtrlx.analysis.figures import LABEL_HEIGHT
+from mtrlx.cli.app import app
+from mtrlx.worlds.world import load_world
 
 
 def test_worlds_list(runner: CliRunner) -> None:

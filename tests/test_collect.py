@@ -12,15 +12,16 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import WORLDS
 from typer.testing import CliRunner
 
-import mtrlx.collect as collect_mod
-from mtrlx.cli import app
-from mtrlx.collect import collect, dataset_path, load_dataset, save_dataset
+import mtrlx.data.collect as collect_mod
+from mtrlx.cli.app import app
+from mtrlx.data.collect import collect, dataset_path, load_dataset, save_dataset
 from mtrlx.env import BUMP_REWARD, BatchedGridEnv
 from mtrlx.errors import DataError
 from mtrlx.registry import get_world
-from mtrlx.world import PALETTE, load_world
+from mtrlx.worlds.world import PALETTE, load_world
 
 SMALL = "#.......B\n..#.#....\n.S#.#.R..\n..###....\n.........\n"
 KEYS = ("images", "masks", "variants", "lengths", "outcomes")
@@ -155,7 +156,7 @@ def test_inconsistent_or_mismatched_dataset(tmp_path: Path) -> None:
     save_dataset(ds, good)
     assert len(load_dataset(good, get_world("bw-h"))) == 5
     with pytest.raises(DataError, match="world quad"):
-        load_dataset(good, load_world(Path(__file__).resolve().parent.parent / "worlds" / "quad"))
+        load_dataset(good, load_world(WORLDS / "quad"))
     bad = tmp_path / "bad.npz"
     np.savez(bad, images=ds.images, masks=ds.masks[:3], variants=ds.variants, lengths=ds.lengths,
              outcomes=ds.outcomes, meta=np.array(json.dumps(ds.meta)))
@@ -181,9 +182,9 @@ def test_cli_collect_bad_world_is_one_line(runner: CliRunner, tmp_path: Path) ->
 def test_persistent_walk_sees_marker_and_goal_together_far_more_often() -> None:
     # Why the default collector keeps its last action (CollectConfig docstring): a uniform walk
     # almost never shows BW-H's marker and a goal in one episode, so no model can tie them.
-    from mtrlx.collect import collect
+    from mtrlx.data.collect import collect
     from mtrlx.registry import get_world
-    from mtrlx.world import MARKERS
+    from mtrlx.worlds.world import MARKERS
 
     w = get_world("bw-h")
     diff = w.distinguishing_mask()
@@ -200,7 +201,7 @@ def test_persistent_walk_sees_marker_and_goal_together_far_more_often() -> None:
 
 
 def test_persistence_out_of_range_is_refused() -> None:
-    from mtrlx.collect import collect
+    from mtrlx.data.collect import collect
     from mtrlx.errors import DataError
 
     with pytest.raises(DataError, match="persistence"):

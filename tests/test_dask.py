@@ -61,7 +61,7 @@ def _csvs(folder: Path) -> dict[str, bytes]:
 
 
 def test_dask_sweep_equals_local_and_runs_in_workers(cluster: LocalCluster, tmp_path: Path, runner: Any) -> None:
-    from mtrlx.cli import app
+    from mtrlx.cli.app import app
 
     local = _experiment(tmp_path, "local", TINY)
     dask = _experiment(tmp_path, "dask", TINY)

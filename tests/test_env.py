@@ -9,16 +9,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import WORLDS
 from gymnasium.utils.env_checker import check_env
 
 import mtrlx  # noqa: F401  (registers the gymnasium ids)
 from mtrlx.env import BUMP_REWARD, BatchedGridEnv, GridWorldEnv
 from mtrlx.errors import MtrlxError
 from mtrlx.registry import get_world, worlds
-from mtrlx.world import BLUE, PALETTE_F, RED, WALL, World, load_world
+from mtrlx.worlds.world import BLUE, PALETTE_F, RED, WALL, World, load_world
 
 N, S, E, W_ = 0, 1, 2, 3  # north, south, east, west
-WORLDS = Path(__file__).resolve().parent.parent / "worlds"
 
 # 5 x 9 with walls; start (2, 1); red (2, 6); blue (0, 8).
 SMALL = "#.......B\n..#.#....\n.S#.#.R..\n..###....\n.........\n"

@@ -9,9 +9,17 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 from mtrlx.errors import DataError, MtrlxError
-from mtrlx.evaluate import BASE_COLUMNS, episodes_path, evaluate, format_cell, read_csv, summarize, write_csv
+from mtrlx.evaluate.runner import (
+    BASE_COLUMNS,
+    episodes_path,
+    evaluate,
+    format_cell,
+    read_csv,
+    summarize,
+    write_csv,
+)
 
 
 def test_columns_and_options() -> None:

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mtrlx.collect import collect, dataset_path, save_dataset
-from mtrlx.evaluate import evaluate
+from mtrlx.data.collect import collect, dataset_path, save_dataset
+from mtrlx.evaluate.runner import evaluate
 from mtrlx.models.train import train_models
 from mtrlx.models.vae import VAEConfig
 from mtrlx.registry import get_world, worlds

@@ -1,4 +1,4 @@
-"""Generated world families (mtrlx.generate, `mtrlx worlds generate`) and the size-derived VAE."""
+"""Generated world families (mtrlx.worlds.generate, `mtrlx worlds generate`) and the size-derived VAE."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 from mtrlx.errors import WorldError
-from mtrlx.generate import PLACEMENTS, FamilyParams, check_cells, check_world, generate, generate_world
 from mtrlx.models.rbm import default_hidden
 from mtrlx.models.vae import MaskedConvVAE, VAEConfig
-from mtrlx.world import BLUE, MARKERS, RED, START, WALL, load_world
+from mtrlx.worlds.generate import PLACEMENTS, FamilyParams, check_cells, check_world, generate, generate_world
+from mtrlx.worlds.world import BLUE, MARKERS, RED, START, WALL, load_world
 
 params_st = st.builds(
     FamilyParams,
@@ -132,7 +132,7 @@ def test_check_cells_catches_broken_worlds() -> None:
 
 
 def load_world_offsets() -> np.ndarray:
-    from mtrlx.world import view_offsets
+    from mtrlx.worlds.world import view_offsets
 
     return view_offsets(5)
 
@@ -259,7 +259,7 @@ def test_generation_respects_the_limits(monkeypatch: pytest.MonkeyPatch, tmp_pat
 
 @pytest.mark.parametrize(("size", "agent", "suffix"), [(56, "mtrl-info", ".gif"), (112, "oracle", ".png")])
 def test_render_at_large_sizes(tmp_path: Path, size: int, agent: str, suffix: str) -> None:
-    from mtrlx.render import render_episode
+    from mtrlx.analysis.render import render_episode
 
     generate_world(FamilyParams(height=size, width=size, variants=2, marker="behind", seed=1), tmp_path / "w")
     w = load_world(tmp_path / "w")
@@ -283,7 +283,7 @@ def test_bayes_at_many_variants_on_a_generated_world(tmp_path: Path, variants: i
 
     Two goal blocks (``goals=2``): with one goal per variant the goals tell the variants apart one at a
     time and the reachable beliefs exceed the planner's subset budget (a one-line refusal)."""
-    from mtrlx.evaluate import evaluate
+    from mtrlx.evaluate.runner import evaluate
 
     generate_world(FamilyParams(height=28, width=28, variants=variants, goals=2, marker="behind", seed=3),
                    tmp_path / "w")

@@ -14,16 +14,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import WORLDS
 from typer.testing import CliRunner
 
 from mtrlx import limits
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 from mtrlx.errors import MtrlxError, WorldError
 from mtrlx.io_utils import read_bounded, read_toml_bounded
-from mtrlx.visibility import dilate_view, informative_cells, start_component
-from mtrlx.world import WALL, indistinguishable_pair, load_world, view_offsets
+from mtrlx.worlds.visibility import dilate_view, informative_cells, start_component
+from mtrlx.worlds.world import WALL, indistinguishable_pair, load_world, view_offsets
 
-WORLDS = Path(__file__).resolve().parent.parent / "worlds"
 MB = 1 << 20
 
 
@@ -204,7 +204,7 @@ def test_shipped_worlds_within_limits_and_distinct(name: str) -> None:
 
 
 def test_world_made_in_code_is_held_to_the_same_rules() -> None:
-    from mtrlx.world import World
+    from mtrlx.worlds.world import World
 
     base = load_world(WORLDS / "bw-h")
     twice = np.stack([base.variants[0], base.variants[0]])
@@ -251,7 +251,7 @@ def test_report_refuses_enormous_and_foreign_csv(runner: CliRunner, tmp_path: Pa
 
 
 def test_evaluate_read_csv_bounded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from mtrlx.evaluate import read_csv
+    from mtrlx.evaluate.runner import read_csv
 
     p = tmp_path / "x.csv"
     p.write_text("name,price\nwidget,3\n")

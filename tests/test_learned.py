@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 from mtrlx.env import BatchedGridEnv, GridWorldEnv
-from mtrlx.evaluate import evaluate
+from mtrlx.evaluate.runner import evaluate
 from mtrlx.learned.features import FeatureSpec, featurize, seen_categories
 from mtrlx.learned.train import TrainConfig, load_policy, train_policy
 from mtrlx.learned.vecenv import FeatureGridEnv, GridVecEnv
-from mtrlx.world import load_world
+from mtrlx.worlds.world import load_world
 
 
 def _tiny(tmp_path: Path) -> Path:

@@ -10,15 +10,16 @@ import numpy as np
 import pytest
 import torch
 
-from mtrlx.collect import collect, dataset_path, save_dataset
+from mtrlx.data.collect import collect, dataset_path, save_dataset
 from mtrlx.errors import DataError, MtrlxError
 from mtrlx.models.checkpoint import load_vae, rbm_path, tuned_vae_path, vae_path
 from mtrlx.models.quality import classify_maps, measure
 from mtrlx.models.rbm import RBMConfig, default_hidden, hidden_states, train_rbm
 from mtrlx.models.sampler import PosteriorSampler
-from mtrlx.models.train import fit_rbm_to_dataset, informative_mask, train_models, train_rbm_for
+from mtrlx.models.state_maps import informative_mask
+from mtrlx.models.train import fit_rbm_to_dataset, train_models, train_rbm_for
 from mtrlx.models.vae import MaskedConvVAE, VAEConfig, train_vae
-from mtrlx.world import load_world
+from mtrlx.worlds.world import load_world
 
 TOY_A = """\
 ..........
@@ -308,7 +309,7 @@ def test_quality_rows_report_the_three_posteriors_side_by_side(toy, tmp_path: Pa
 def test_cli_train_commands(toy, tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
-    from mtrlx.cli import app
+    from mtrlx.cli.app import app
 
     world, ds = toy
     runs = tmp_path / "runs"
@@ -384,8 +385,8 @@ def test_classification_em_separates_a_goal_that_tied_samples_voted_away() -> No
     """Four variants, marker in cell 0, goal k + 1 blue in variant k. Most samples see one goal and
     no marker (tied between states); a few see everything. Started at the hard EM's fixed point
     (measured on steps4: the magenta state drawn with no blue goal), the per-cell EM recovers it."""
-    from mtrlx.cells import BLUE, CYAN, GREEN, MAGENTA, RED, YELLOW
-    from mtrlx.models.train import _classification_em
+    from mtrlx.models.state_maps import _classification_em
+    from mtrlx.worlds.cells import BLUE, CYAN, GREEN, MAGENTA, RED, YELLOW
 
     markers = [GREEN, YELLOW, CYAN, MAGENTA]
     truth = np.array([[[markers[k]] + [BLUE if j == k else RED for j in range(4)]] for k in range(4)])  # (4, 1, 5)
@@ -410,7 +411,7 @@ def test_mixing_weights_are_the_maximum_likelihood_not_equal_shares() -> None:
     """Decisive samples 60 / 20 / 20 of three states, and 200 samples that states 0 and 1 explain
     equally (150 of them came from 0, 50 from 1, as the prior says they would): the ML weights find
     the true frequencies; giving each tied sample half to each state would say 0.53 / 0.40."""
-    from mtrlx.models.train import _mixing_weights
+    from mtrlx.models.state_maps import _mixing_weights
 
     mism = np.vstack([np.tile([0, 5, 5], (60, 1)), np.tile([5, 0, 5], (20, 1)), np.tile([5, 5, 0], (20, 1)),
                       np.tile([0, 0, 5], (200, 1))])

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mtrlx import planning as P
 from mtrlx.agents.bonus import maps_to_cells
-from mtrlx.distinct import distinct, distinct_per_row
 from mtrlx.errors import MtrlxError
-from mtrlx.world import BLUE, CHARS, EMPTY, GREEN, RED, START, WALL, cells_to_rgb
+from mtrlx.planning import naive as N
+from mtrlx.planning import valueiter as P
+from mtrlx.planning.distinct import distinct, distinct_per_row
+from mtrlx.worlds.world import BLUE, CHARS, EMPTY, GREEN, RED, START, WALL, cells_to_rgb
 
 G = P.GAMMA
 
@@ -84,7 +85,7 @@ def test_batched_numpy_torch_and_loop_agree() -> None:
     rng = np.random.default_rng(0)
     cells = rng.choice([EMPTY, EMPTY, EMPTY, WALL, RED, BLUE, GREEN, START], size=(3, 5, 9, 11)).astype(np.int8)
     mdp = P.mdp_from_cells(cells)
-    ref = P.value_iteration_loop(*mdp)
+    ref = N.value_iteration_loop(*mdp)
     assert ref.shape == (3, 5, 9, 11)
     np.testing.assert_allclose(P.value_iteration(*mdp, backend="numpy"), ref, atol=1e-5)
     np.testing.assert_allclose(P.value_iteration(*mdp, backend="torch"), ref, atol=1e-5)
@@ -165,7 +166,7 @@ def _sampled_mdp(rng: np.random.Generator, B: int, K: int, n_distinct: int) -> P
 def test_deduplicated_aggregate_q_is_bit_identical_to_the_naive_mean(n_distinct: int) -> None:
     rng = np.random.default_rng(n_distinct)
     mdp = _sampled_mdp(rng, B=6, K=10 if n_distinct < 12 else 12, n_distinct=n_distinct)
-    naive = P.aggregate_q_naive(*mdp)
+    naive = N.aggregate_q_naive(*mdp)
     assert _bits_equal(P.aggregate_q(*mdp), naive)
     # The same through a caller's own grouping (the model agents pass each episode's distinct maps).
     kept, slots = distinct_per_row(np.stack(mdp, axis=2))
@@ -179,7 +180,7 @@ def test_deduplicated_aggregate_q_is_bit_identical_to_the_naive_mean(n_distinct:
 def test_flat_sweep_equals_the_per_map_loop_exactly() -> None:
     # Exactly equal values (the loop writes +0.0 where the sweep may leave -0.0 on a dead cell).
     mdp = _sampled_mdp(np.random.default_rng(5), B=4, K=3, n_distinct=3)
-    assert np.array_equal(P.value_iteration(*mdp), P.value_iteration_loop(*mdp))
+    assert np.array_equal(P.value_iteration(*mdp), N.value_iteration_loop(*mdp))
 
 
 def test_distinct_groups_by_bytes_and_survives_hash_collisions(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -193,7 +194,7 @@ def test_distinct_groups_by_bytes_and_survives_hash_collisions(monkeypatch: pyte
     assert all(keys[first[inverse[i]]] == keys[i] for i in range(40))
     assert [keys.index(k) for k in keys] == list(first[inverse])
     # Every hash equal: the full comparison catches it and the exact byte sort decides instead.
-    monkeypatch.setattr("mtrlx.distinct._multipliers", lambda n: np.zeros(n, dtype=np.uint64))
+    monkeypatch.setattr("mtrlx.planning.distinct._multipliers", lambda n: np.zeros(n, dtype=np.uint64))
     f2, i2 = distinct(x, y)
     np.testing.assert_array_equal(f2, first)
     np.testing.assert_array_equal(i2, inverse)

@@ -15,7 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 import mtrlx.registry as reg
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 from mtrlx.errors import MtrlxError
 
 DEMO = Path(__file__).resolve().parent.parent / "examples" / "plugin-demo"

@@ -11,9 +11,9 @@ import pytest
 from typer.testing import CliRunner
 
 import mtrlx.registry as reg
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 from mtrlx.errors import RegistryError, WorldError
-from mtrlx.world import World, load_world
+from mtrlx.worlds.world import World, load_world
 
 BUILTIN_AGENTS = {"random", "oracle", "strl", "mtrl0", "mtrl-alpha", "mtrl-info", "bayes"}
 
@@ -46,7 +46,7 @@ def plugin_module(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, make_world: C
     name = "mtrlx_fake_plugin_mod"
     (tmp_path / f"{name}.py").write_text(
         "from pathlib import Path\n"
-        "from mtrlx.world import load_world\n"
+        "from mtrlx.worlds.world import load_world\n"
         f"FOLDER = Path({str(folder)!r})\n"
         "CALLS = []\n"
         "def maze_folder():\n    return FOLDER\n"

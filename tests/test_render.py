@@ -8,11 +8,18 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mtrlx.agents.bonus import ExactPosteriorSampler
-from mtrlx.cli import app
-from mtrlx.evaluate import evaluate
-from mtrlx.render import bonus_figure, bonus_map, episode_gif, path_figure, render_episode, run_episode
-from mtrlx.world import World, load_world
+from mtrlx.analysis.render import (
+    bonus_figure,
+    bonus_map,
+    episode_gif,
+    path_figure,
+    render_episode,
+    run_episode,
+)
+from mtrlx.cli.app import app
+from mtrlx.evaluate.runner import evaluate
+from mtrlx.models.exact import ExactPosteriorSampler
+from mtrlx.worlds.world import World, load_world
 
 TINY_A = "..GG...\n.......\n.......\n.......\n...S...\n.......\n.......\n.......\nR.....B\n"
 TINY_B = TINY_A.replace("G", "Y").replace("R.....B", "B.....R")

@@ -9,10 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mtrlx.episodes import read_episode_csv
+from mtrlx.analysis.report import report
 from mtrlx.errors import DataError
-from mtrlx.report import report
-from mtrlx.stats import mean_interval
+from mtrlx.evaluate.episodes import read_episode_csv
+from mtrlx.evaluate.stats import mean_interval
 
 HEADER = "world,agent,seed,episode,variant,variant_name,steps,outcome,final_reward,return,epsilon"
 
@@ -132,7 +132,7 @@ def test_report_markdown_contents(episodes: Path, tmp_path: Path) -> None:
 
 
 def test_cli_report(episodes: Path, tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]
-    from mtrlx.cli import app
+    from mtrlx.cli.app import app
 
     res = runner.invoke(app, ["report", "--episodes-dir", str(episodes), "--out", str(tmp_path / "o")])
     assert res.exit_code == 0, res.output

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import WORLDS
 
 import mtrlx.experiments as rp
 import mtrlx.experiments.runner as rp_runner
@@ -267,7 +268,7 @@ def test_world_change_redoes_its_world(tmp_path: Path) -> None:
     import shutil
 
     wdir = tmp_path / "mine"
-    shutil.copytree(Path(__file__).resolve().parent.parent / "worlds" / "bw-e", wdir)
+    shutil.copytree(WORLDS / "bw-e", wdir)
     c = cfg(tmp_path, worlds=(str(wdir),), seeds=1, agents=("random",), figures=False)
     reproduce(c, progress=None, steps=FAKES)
     assert set(CALLS) == {"evaluate mine seed 0 random"}
@@ -329,7 +330,7 @@ def test_parallel_workers_through_joblib(tmp_path: Path) -> None:
 
 
 def test_cli_reproduce_with_fake_steps(tmp_path: Path, runner: Any, monkeypatch: pytest.MonkeyPatch) -> None:
-    from mtrlx.cli import app
+    from mtrlx.cli.app import app
 
     for k, fn in FAKES.items():
         monkeypatch.setitem(rp.STEPS, k, fn)
@@ -384,7 +385,7 @@ def test_edited_world_cell_redoes_that_world_only(tmp_path: Path) -> None:
     import shutil
 
     wdir = tmp_path / "mine"
-    shutil.copytree(Path(__file__).resolve().parent.parent / "worlds" / "bw-e", wdir)
+    shutil.copytree(WORLDS / "bw-e", wdir)
     c = cfg(tmp_path, worlds=(str(wdir), "bw-h"), seeds=1, agents=("random", "mtrl0"), figures=False)
     reproduce(c, progress=None, steps=FAKES)
     CALLS.clear()
@@ -436,7 +437,7 @@ def _real_modules_available() -> bool:
     import importlib
 
     try:
-        for m in ("mtrlx.evaluate", "mtrlx.models.vae", "mtrlx.models.rbm", "mtrlx.models.checkpoint",
+        for m in ("mtrlx.evaluate.runner", "mtrlx.models.vae", "mtrlx.models.rbm", "mtrlx.models.checkpoint",
                   "mtrlx.agents.mtrl"):
             importlib.import_module(m)
     except ImportError:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import stats as st
 
-from mtrlx.stats import clopper_pearson, mean_interval, paired_test, t_interval
+from mtrlx.evaluate.stats import clopper_pearson, mean_interval, paired_test, t_interval
 
 SIMS = 20_000
 EPISODES = 500

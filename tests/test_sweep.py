@@ -13,8 +13,6 @@ from mtrlx.errors import MtrlxError
 from mtrlx.experiments.agents import AgentSpec, split_specs
 from mtrlx.experiments.spec import from_dict, load_experiment
 
-REPO = Path(__file__).resolve().parent.parent
-
 
 def test_agent_specs_and_labels() -> None:
     s = AgentSpec.parse("mtrl0 [posterior=likelihood, samples=3]")
@@ -73,7 +71,7 @@ BAD_FILES = [
 
 @pytest.mark.parametrize(("text", "msg"), BAD_FILES)
 def test_bad_experiment_files_are_one_line_exit_2(tmp_path: Path, runner: Any, text: str, msg: str) -> None:
-    from mtrlx.cli import app
+    from mtrlx.cli.app import app
 
     f = tmp_path / "bad.toml"
     f.write_text(text)
@@ -87,7 +85,7 @@ def test_bad_experiment_files_are_one_line_exit_2(tmp_path: Path, runner: Any, t
 
 
 def test_tiny_sweep_end_to_end_and_resume(tmp_path: Path, runner: Any) -> None:
-    from mtrlx.cli import app
+    from mtrlx.cli.app import app
 
     f = tmp_path / "tiny.toml"
     f.write_text(f"""

@@ -13,8 +13,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from mtrlx.collect import collect, dataset_path, save_dataset
-from mtrlx.evaluate import evaluate
+from mtrlx.data.collect import collect, dataset_path, save_dataset
+from mtrlx.evaluate.runner import evaluate
 from mtrlx.models.rbm import RBMConfig
 from mtrlx.models.train import train_models
 from mtrlx.models.vae import VAEConfig
@@ -43,7 +43,7 @@ def test_paper_agents_solve_bw_e_with_a_trained_model(bw_e_runs: Path, agent: st
 def test_cli_evaluate_runs_algorithm_1_by_default(bw_e_runs: Path, tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
-    from mtrlx.cli import app
+    from mtrlx.cli.app import app
 
     out = tmp_path / "e.csv"
     r = CliRunner().invoke(app, ["evaluate", "--agent", "mtrl0", "--world", "bw-e", "--seed", "3", "-n", "4",

@@ -11,14 +11,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import WORLDS
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 from typer.testing import CliRunner
 
-from mtrlx.cli import app
+from mtrlx.cli.app import app
 from mtrlx.errors import WorldError
-from mtrlx.world import (
+from mtrlx.worlds.world import (
     BLUE,
     CHARS,
     CYAN,
@@ -36,8 +37,6 @@ from mtrlx.world import (
     load_world,
     rgb_to_cells,
 )
-
-WORLDS = Path(__file__).resolve().parent.parent / "worlds"
 
 # ----------------------------------------------------------------------------- independent layouts
 
@@ -308,7 +307,7 @@ def test_file_instead_of_folder_refused(runner: CliRunner, tmp_path: Path) -> No
 
 
 def test_broken_world_via_subprocess(make_world: Callable[..., Path]) -> None:
-    # The installed entry point path (python -m mtrlx.cli) behaves the same as the CliRunner.
+    # The installed entry point path (python -m mtrlx.cli.app) behaves the same as the CliRunner.
     import subprocess
     import sys
 
@@ -425,7 +424,7 @@ def test_mixed_txt_and_png_variants(make_world: Callable[..., Path]) -> None:
 
 
 def test_export_of_world_made_in_code_keeps_settings(tmp_path: Path) -> None:
-    from mtrlx.world import World
+    from mtrlx.worlds.world import World
 
     base = load_world(WORLDS / "bw-h")
     w = World(name="made", variants=base.variants.copy(), variant_names=base.variant_names,

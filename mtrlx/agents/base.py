@@ -34,10 +34,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..env import resolve_world
-from ..errors import MtrlxError
-from ..planning import epsilon_greedy, q_at
-from ..world import World
+from mtrlx.env import resolve_world
+from mtrlx.errors import MtrlxError
+from mtrlx.planning.valueiter import epsilon_greedy, q_at
+from mtrlx.worlds.world import World
 
 Obs = dict[str, np.ndarray]
 #: ``PlanningAgent`` option ``persist_mode``: what persists for ``persist`` steps (default first).

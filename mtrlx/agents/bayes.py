@@ -1,6 +1,6 @@
 """The exact Bayes-optimal reference agent over the world's own variant files (``bayes``).
 
-The planning is :class:`mtrlx.belief.BeliefPlanner` (belief = subset of hypotheses consistent with
+The planning is :class:`mtrlx.planning.belief.BeliefPlanner` (belief = subset of hypotheses consistent with
 every seen cell; values over (position, subset) solved with the epsilon noise; see its module
 docstring). ``bayes`` gives it the world's variant maps and weights as the hypotheses, so its expected
 length is the floor for any agent under the same epsilon and view. Values are solved to convergence
@@ -19,10 +19,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..belief import BeliefPlanner
-from ..errors import MtrlxError
-from ..world import World
-from .base import Info, Obs, PlanningAgent, non_negative
+from mtrlx.agents.base import Info, Obs, PlanningAgent, non_negative
+from mtrlx.errors import MtrlxError
+from mtrlx.planning.belief import BeliefPlanner
+from mtrlx.worlds.world import World
 
 
 class BeliefAgent(PlanningAgent):

@@ -1,4 +1,4 @@
-"""Exploration signals from a posterior sampler, and an exact test double of the sampler.
+"""Exploration signals from a posterior sampler.
 
 Everything here is batched numpy over ``(B, H, W)`` (or ``(B, K, H, W)``) maps: no Python loop over
 cells or samples (the only loop, in :func:`view_dilate`, runs over the 21 offsets of the view window).
@@ -9,9 +9,8 @@ cells or samples (the only loop, in :func:`view_dilate`, runs over the 21 offset
   cells traps the agent) or on every cell (the paper's literal wording).
 - :func:`sample_disagreement` and :func:`view_bonus` make ``mtrl-info``'s signal: how much the K
   sampled maps disagree at each unseen cell, paid on the cells from which that cell comes into view.
-- :class:`ExactPosteriorSampler` is a **test double**: the sampler interface of
-  ``mtrlx.models.sampler.PosteriorSampler`` answered exactly from a world's own variant files, so the
-  agents can be tested (and compared with a perfect model) without training anything.
+
+The exact posterior test double that the ``exact`` posterior uses lives in :mod:`mtrlx.models.exact`.
 """
 
 from __future__ import annotations
@@ -20,10 +19,10 @@ from typing import Literal
 
 import numpy as np
 
-from ..distinct import distinct
-from ..errors import MtrlxError
-from ..planning import MDP, with_bonus
-from ..world import PALETTE_F, START, World, cells_to_rgb
+from mtrlx.errors import MtrlxError
+from mtrlx.planning.distinct import distinct
+from mtrlx.planning.valueiter import MDP, with_bonus
+from mtrlx.worlds.world import PALETTE_F
 
 BonusMode = Literal["max", "add"]
 BonusCells = Literal["unseen", "all"]
@@ -106,7 +105,7 @@ def overlay_seen(samples: np.ndarray, images: np.ndarray, masks: np.ndarray) -> 
 def maps_to_cells(maps: np.ndarray, chunk: int = 1 << 14) -> np.ndarray:
     """Nearest palette colour of every cell of ``(..., 3, H, W)`` maps -> int8 codes ``(..., H, W)``.
 
-    Same answer as :func:`mtrlx.world.rgb_to_cells` (ties aside) but through ``|x|^2 - 2 x.p + |p|^2``
+    Same answer as :func:`mtrlx.worlds.world.rgb_to_cells` (ties aside) but through ``|x|^2 - 2 x.p + |p|^2``
     in cache-sized chunks of cells (measured ~6x faster than one big broadcast, which would need
     ~0.4 GB for 500 episodes x 10 samples).
     """
@@ -131,63 +130,10 @@ def maps_to_cells(maps: np.ndarray, chunk: int = 1 << 14) -> np.ndarray:
 # ----------------------------------------------------------------------------- test double
 
 
-class ExactPosteriorSampler:
-    """TEST DOUBLE with the interface of ``PosteriorSampler``, answered exactly from the world files.
-
-    The posterior over variants given an observation is the world's weights restricted to the variants
-    whose colours match every seen cell. ``sample`` draws K whole variant maps from it (so, like the
-    RBM's samples, each is a pure variant, never a mixture). ``encode`` and ``hidden_probs`` both
-    return the posterior ``(B, V)``: it is one-hot exactly when the observation has settled the
-    variant, which is the test ``mtrl-info`` applies to real hidden probabilities too.
-    ``jacobian_norm`` is a deterministic stand-in for the model's Jacobian: 1 on the cells that differ
-    between variants (the world's decisive cells), 0 elsewhere.
-    """
-
-    def __init__(self, world: World) -> None:
-        self.world = world
-        cells = world.variants.astype(np.int8).copy()
-        cells[cells == START] = 0
-        self._rgb = cells_to_rgb(cells).astype(np.float32)  # (V, 3, H, W)
-        self._decisive = world.distinguishing_mask().astype(np.float32)
-
-    def posterior(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        img = np.asarray(images, dtype=np.float32)
-        seen = np.asarray(masks, dtype=bool)
-        diff = np.abs(img[:, None] - self._rgb[None]).sum(axis=2)  # (B, V, H, W)
-        consistent = ~((diff > 1e-3) & seen[:, None]).any(axis=(2, 3))
-        p = consistent * self.world.weights[None, :]
-        total = p.sum(axis=1, keepdims=True)
-        if (total <= 0).any():
-            raise MtrlxError("observation matches no variant of the world (exact test sampler)")
-        return (p / total).astype(np.float64)
-
-    def encode(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        return self.posterior(images, masks).astype(np.float32)
-
-    def hidden_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        return self.posterior(images, masks).astype(np.float32)
-
-    def sample(self, images: np.ndarray, masks: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
-        p = self.posterior(images, masks)
-        cdf = np.cumsum(p, axis=1)
-        u = rng.random((p.shape[0], k))
-        idx = np.minimum((u[..., None] >= cdf[:, None, :]).sum(-1), p.shape[1] - 1)  # (B, k)
-        return self._rgb[idx]
-
-    def map_estimate(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        """``(B, 3, H, W)`` the most probable variant's map (first one on ties)."""
-        return self._rgb[self.posterior(images, masks).argmax(axis=1)]
-
-    def jacobian_norm(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        B = np.asarray(images).shape[0]
-        return np.broadcast_to(self._decisive, (B,) + self._decisive.shape).copy()
-
-
 __all__ = [
     "BONUS_CELLS",
     "BONUS_MODES",
     "JACOBIAN_EPS",
-    "ExactPosteriorSampler",
     "check_bonus_options",
     "bonus_mdp",
     "jacobian_bonus",

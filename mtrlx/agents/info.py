@@ -30,11 +30,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..planning import GAMMA, MDP, aggregate_q, mdp_from_cells, with_bonus
-from ..world import EMPTY, START
-from .base import Info, Obs, probability
-from .bonus import maps_to_cells, overlay_seen, sample_disagreement, view_bonus
-from .mtrl import MTRL0Agent
+from mtrlx.agents.base import Info, Obs, probability
+from mtrlx.agents.bonus import maps_to_cells, overlay_seen, sample_disagreement, view_bonus
+from mtrlx.agents.mtrl import MTRL0Agent
+from mtrlx.planning.valueiter import GAMMA, MDP, aggregate_q, mdp_from_cells, with_bonus
+from mtrlx.worlds.world import EMPTY, START
 
 
 def is_settled(hidden_probs: np.ndarray, tol: float) -> np.ndarray:

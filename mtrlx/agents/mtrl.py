@@ -19,7 +19,7 @@ the built-in posterior is computed (``mtrlx.models.sampler``; ignored by a model
   mean -> ``h ~ p(h | z)`` -> MAP ``z`` -> decode, with the VAE as ``train-vae`` made it;
 - ``"likelihood"`` (the project's; default of ``mtrl-info``): Bayes' rule over the decoded maps of
   the RBM's hidden states, with the decoder ``train-rbm`` tuned to them;
-- ``"exact"``: :class:`~mtrlx.agents.bonus.ExactPosteriorSampler`, the exact posterior over the
+- ``"exact"``: :class:`~mtrlx.models.exact.ExactPosteriorSampler`, the exact posterior over the
   world's own variant files: a diagnostic of "the same agent with a perfect model" (it reads the
   variant files, as ``bayes`` does), never a default.
 
@@ -35,20 +35,20 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-from ..distinct import distinct_per_row
-from ..planning import GAMMA, ITERS, MDP, aggregate_q, mdp_from_cells
-from ..world import World
-from .base import Info, Obs, PlanningAgent, choice, non_negative, positive_int
-from .bonus import (
+from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, non_negative, positive_int
+from mtrlx.agents.bonus import (
     BONUS_CELLS,
     BONUS_MODES,
     JACOBIAN_EPS,
-    ExactPosteriorSampler,
     bonus_mdp,
     jacobian_bonus,
     maps_to_cells,
     overlay_seen,
 )
+from mtrlx.models.exact import ExactPosteriorSampler
+from mtrlx.planning.distinct import distinct_per_row
+from mtrlx.planning.valueiter import GAMMA, ITERS, MDP, aggregate_q, mdp_from_cells
+from mtrlx.worlds.world import World
 
 
 class Sampler(Protocol):
@@ -73,14 +73,14 @@ def load_sampler(world: World, runs: Path, seed: int, posterior: str, model: str
     ``"likelihood"``) or, for ``posterior="exact"``, the test double (whatever the model)."""
     if posterior == "exact":
         return ExactPosteriorSampler(world)
-    from ..models.plugin import load_model  # torch is imported only by agents that need it
+    from mtrlx.models.plugin import load_model  # torch is imported only by agents that need it
 
     return load_model(model, world, runs, seed, posterior)  # type: ignore[return-value]
 
 
 def check_capabilities(agent: str, sampler: object, model: str, needs: tuple[str, ...]) -> None:
     """One line naming agent, model and capability when the loaded model lacks one the agent needs."""
-    from ..models.plugin import require
+    from mtrlx.models.plugin import require
 
     for cap in needs:
         require(sampler, cap, agent=agent, model=model)

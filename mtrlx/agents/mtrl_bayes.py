@@ -4,7 +4,7 @@ What it knows: the trained model of ``runs/<world>/*_seed<k>.pt`` and what the a
 does not: the world's variant files (nor ``info["variant"]``). The hypotheses are the decoded maps of
 the RBM's ``2^n_hidden`` hidden states with the ``likelihood`` posterior's prior (``rbm.log_prior``,
 the state frequencies of the informative training maps); identical maps are merged. They go to the
-same :class:`mtrlx.belief.BeliefPlanner` as ``bayes``'s variant files: a belief is the set of
+same :class:`mtrlx.planning.belief.BeliefPlanner` as ``bayes``'s variant files: a belief is the set of
 hypotheses consistent with every seen cell, planned exactly with the epsilon noise, so with a model
 whose decoded maps are the variants ``mtrl-bayes`` *is* ``bayes`` (same actions, same CSV).
 
@@ -46,14 +46,14 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy import ndimage
 
-from ..belief import BeliefPlanner, success_reachable
-from ..cells import BLUE, EMPTY, RED, START, WALL
-from ..env import MOVES
-from ..planning import GAMMA, mdp_from_cells, q_table, value_iteration
-from ..world import World
-from .base import Info, Obs, choice, probability
-from .bayes import BayesAgent, BeliefAgent
-from .bonus import maps_to_cells
+from mtrlx.agents.base import Info, Obs, choice, probability
+from mtrlx.agents.bayes import BayesAgent, BeliefAgent
+from mtrlx.agents.bonus import maps_to_cells
+from mtrlx.env import MOVES
+from mtrlx.planning.belief import BeliefPlanner, success_reachable
+from mtrlx.planning.valueiter import GAMMA, mdp_from_cells, q_table, value_iteration
+from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, WALL
+from mtrlx.worlds.world import World
 
 MODE_MODEL, MODE_REDRAWN, MODE_FRONTIER = 0, 1, 2
 #: Smallest weight a re-drawn hypothesis keeps, relative to the most likely one.
@@ -124,7 +124,10 @@ class MTRLBayesAgent(BeliefAgent):
         elif self._options["posterior"] == "exact":
             self._hyp = BayesAgent.hypotheses(self)  # type: ignore[arg-type]  # the variant files: a diagnostic
         else:
-            from ..models.plugin import load_model, require  # torch is imported only by agents that need it
+            from mtrlx.models.plugin import (  # torch is imported only by agents that need it
+                load_model,
+                require,
+            )
 
             m = self._options["model"]  # any model with the "hypotheses" capability (vae-rbm by default)
             sm = load_model(m, self.world, self.runs, self.seed, self._options["posterior"])

@@ -7,9 +7,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..planning import GAMMA, ITERS, mdp_from_cells, q_table, value_iteration
-from ..world import World
-from .base import Agent, Info, Obs, PlanningAgent
+from mtrlx.agents.base import Agent, Info, Obs, PlanningAgent
+from mtrlx.planning.valueiter import GAMMA, ITERS, mdp_from_cells, q_table, value_iteration
+from mtrlx.worlds.world import World
 
 
 class RandomAgent(Agent):

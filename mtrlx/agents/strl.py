@@ -35,9 +35,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..planning import GAMMA, ITERS, aggregate_q, mdp_from_cells, with_bonus
-from ..world import EMPTY, rgb_to_cells
-from .base import Info, Obs, PlanningAgent, choice, non_negative, positive_int, probability
+from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, non_negative, positive_int, probability
+from mtrlx.planning.valueiter import GAMMA, ITERS, aggregate_q, mdp_from_cells, with_bonus
+from mtrlx.worlds.world import EMPTY, rgb_to_cells
 
 
 class STRLAgent(PlanningAgent):

@@ -4,20 +4,21 @@ the sweep's table and ablation figures), stamps, the executors that run it and t
 
 from __future__ import annotations
 
-from .agents import AgentSpec
-from .graph import episodes_csv_path, needs_models, plan, world_digest
-from .progress import RichProgress, write_timings
-from .runner import reproduce, run, sweep, write_provenance
-from .spec import (
+from mtrlx.experiments.agents import AgentSpec
+from mtrlx.experiments.graph import episodes_csv_path, needs_models, plan, world_digest
+from mtrlx.experiments.progress import RichProgress, write_timings
+from mtrlx.experiments.runner import reproduce, run, sweep, write_provenance
+from mtrlx.experiments.spec import (
     DEFAULT_AGENTS,
     DEFAULT_WORLDS,
     MODEL_AGENTS,
+    STEP_VERSIONS,
     Experiment,
     ReproduceConfig,
     load_experiment,
 )
-from .steps import STEPS
-from .tasks import STAMP_SUFFIX, STEP_VERSIONS, Task, is_fresh, read_stamp, stamp_path
+from mtrlx.experiments.steps import STEPS
+from mtrlx.experiments.tasks import STAMP_SUFFIX, Task, is_fresh, read_stamp, stamp_path
 
 __all__ = [
     "DEFAULT_AGENTS", "DEFAULT_WORLDS", "MODEL_AGENTS", "STAMP_SUFFIX", "STEPS", "STEP_VERSIONS", "AgentSpec",

@@ -5,7 +5,7 @@ success, failure, timeout, reward, length, return`` and then every agent option 
 (the value the agent ran with, read from the episode CSV; empty where an agent lacks the option).
 
 Intervals: the 95% interval of a cell is over the seed means (each seed is its own collect, train
-and evaluate), the project's table interval ``mtrlx.stats.mean_interval`` (Student's t with n - 1
+and evaluate), the project's table interval ``mtrlx.evaluate.stats.mean_interval`` (Student's t with n - 1
 degrees of freedom, skewness-corrected; see that module); with one seed there is none (NaN).
 """
 
@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..errors import DataError
-from ..io_utils import atomic_path, atomic_write_text
+from mtrlx.errors import DataError
+from mtrlx.io_utils import atomic_path, atomic_write_text
 
 METRICS = ("success", "failure", "timeout", "reward", "length", "return")
 _BASE = ("world", "agent", "seed", "episode", "variant", "variant_name", "steps", "outcome", "final_reward", "return")
@@ -72,7 +72,7 @@ def write_sweep_table(files: Sequence[Path], out: Path) -> pd.DataFrame:
 
 def interval(x: Sequence[float]) -> tuple[float, float, float]:
     """``(mean, low, high)`` of the 95% interval over ``x`` (seed means): ``stats.mean_interval``."""
-    from ..stats import mean_interval
+    from mtrlx.evaluate.stats import mean_interval
 
     m, lo, hi = mean_interval(np.asarray(x, dtype=np.float64))
     return float(m), float(lo), float(hi)
@@ -192,7 +192,7 @@ def write_sweep_report(table: Path, out: Path, *, name: str, swept: Sequence[str
     s = over_seeds(pd.read_csv(table))
     L = [f"# Sweep: {name}", "",
          "Rows: each agent with one option changed (the others at the agent's defaults). Cells: mean over "
-         "seeds [95% interval over the seed means: `mtrlx.stats.mean_interval`, Student t with n − 1 degrees "
+         "seeds [95% interval over the seed means: `mtrlx.evaluate.stats.mean_interval`, Student t with n − 1 degrees "
          "of freedom, skewness-corrected; success intervals clipped to [0, 1]; \"no spread over seeds\": every seed gave "
          "the same value]. "
          f"`{FLOOR_AGENT}` is the reference. Per-seed numbers: `sweep.csv`.", ""]

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import MtrlxError
+from mtrlx.errors import MtrlxError
 
 _SAFE = re.compile(r"^[A-Za-z0-9._=,+-]*$")
 _MAX_LABEL = 80
@@ -34,7 +34,7 @@ def format_value(v: Any) -> str:
 
 def parse_value(text: str) -> Any:
     """``"0.3"`` -> 0.3, ``"true"`` -> True, ``"3"`` -> 3, anything else stays a string."""
-    from ..evaluate import parse_options
+    from mtrlx.evaluate.runner import parse_options
 
     return parse_options([f"v={text}"])["v"]
 
@@ -123,7 +123,7 @@ def split_specs(text: str) -> list[str]:
 
 def agent_class(name: str) -> Any:
     """The registry's class or factory for ``name`` (an unknown name lists the known ones)."""
-    from ..registry import agents
+    from mtrlx.registry import agents
 
     return agents.get(name)
 

@@ -27,8 +27,8 @@ import uuid
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from ..errors import MtrlxError
-from .tasks import Progress, RunContext, Task, execute, skip_record, skippable
+from mtrlx.errors import MtrlxError
+from mtrlx.experiments.tasks import Progress, RunContext, Task, execute, skip_record, skippable
 
 DASK_RETRIES = 2
 LOCAL_RETRIES = 2

@@ -28,7 +28,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent  # .../mtrlx
 
 
 def _version() -> str:
-    from .. import __version__
+    from mtrlx import __version__
 
     return str(__version__)
 

@@ -14,23 +14,23 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..collect import CollectConfig
-from ..identity import world_digest
-from . import fingerprint as fp
-from .agents import AgentSpec, agent_class
-from .spec import MODEL_AGENTS, Experiment
-from .tasks import STEP_VERSIONS, StepFn, Task
+from mtrlx.data.collect import CollectConfig
+from mtrlx.experiments import fingerprint as fp
+from mtrlx.experiments.agents import AgentSpec, agent_class
+from mtrlx.experiments.spec import MODEL_AGENTS, STEP_VERSIONS, Experiment
+from mtrlx.experiments.tasks import StepFn, Task
+from mtrlx.identity import world_digest
 
 #: Modules each kind of step runs (besides the step function's own file); see fingerprint.py.
 STEP_MODULES: dict[str, tuple[str, ...]] = {
-    "collect": ("mtrlx.collect",),
+    "collect": ("mtrlx.data.collect",),
     "train-vae": ("mtrlx.models.train", "mtrlx.models.vae"),
     "train-rbm": ("mtrlx.models.train", "mtrlx.models.rbm"),
     "train-model": ("mtrlx.models.plugin",),  # + the plugin's train and load (see _Planner.deps)
-    "evaluate": ("mtrlx.evaluate",),
-    "figures": ("mtrlx.render",),  # bonus, path and gif figures (render draws them)
-    "figures variants": ("mtrlx.figures",),
-    "report": ("mtrlx.report",),
+    "evaluate": ("mtrlx.evaluate.runner",),
+    "figures": ("mtrlx.analysis.render",),  # bonus, path and gif figures (render draws them)
+    "figures variants": ("mtrlx.analysis.figures",),
+    "report": ("mtrlx.analysis.report",),
     "sweep-table": ("mtrlx.experiments.ablation",),
     "ablation": ("mtrlx.experiments.ablation",),
     "sweep-report": ("mtrlx.experiments.ablation",),
@@ -60,8 +60,8 @@ def needs_models(agent: str, options: Mapping[str, Any] | None = None) -> bool:
 
 def _model_configs(exp: Experiment) -> tuple[dict[str, Any], dict[str, Any]]:
     """The VAE and RBM configs as plain dicts (the trainers' defaults with the overrides applied)."""
-    from ..models.rbm import RBMConfig
-    from ..models.vae import VAEConfig
+    from mtrlx.models.rbm import RBMConfig
+    from mtrlx.models.vae import VAEConfig
 
     vae = VAEConfig.from_dict({**VAEConfig().to_dict(), **exp.vae}).to_dict()
     rbm = RBMConfig.from_dict({**RBMConfig().to_dict(), **exp.rbm}).to_dict()
@@ -94,7 +94,7 @@ class _Planner:
         if key not in self._deps:
             extra: list[Any] = [agent_class(agent)] if agent else []
             if step == "train-model":  # kind is the model's name
-                from ..models.plugin import get_model
+                from mtrlx.models.plugin import get_model
 
                 extra = [get_model(kind).train, get_model(kind).load]
             roots = STEP_MODULES.get(f"{step} {kind}", STEP_MODULES.get(step, ()))
@@ -112,9 +112,9 @@ class _Planner:
 def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] | None = None,
          ) -> tuple[list[list[Task]], list[Task]]:
     """The per-(world, seed) chains and the final tasks of ``exp``."""
-    from ..models.plugin import DEFAULT_MODEL, get_model, recipe_path
-    from ..registry import get_world
-    from .steps import STEPS
+    from mtrlx.experiments.steps import STEPS
+    from mtrlx.models.plugin import DEFAULT_MODEL, get_model, recipe_path
+    from mtrlx.registry import get_world
 
     if mode not in ("reproduce", "sweep"):
         raise ValueError(f"mode must be 'reproduce' or 'sweep', got {mode!r}")
@@ -123,7 +123,7 @@ def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] |
     P = _Planner(exp, {**STEPS, **(steps or {})})
     vae_cfg, rbm_cfg = _model_configs(exp)
     if exp.batch_size is None:
-        from ..evaluate import DEFAULT_BATCH_SIZE
+        from mtrlx.evaluate.runner import DEFAULT_BATCH_SIZE
 
         batch_size = DEFAULT_BATCH_SIZE
     else:

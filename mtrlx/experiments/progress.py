@@ -9,9 +9,9 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..errors import MtrlxError
-from ..io_utils import atomic_write_text
-from .tasks import Progress
+from mtrlx.errors import MtrlxError
+from mtrlx.experiments.tasks import Progress
+from mtrlx.io_utils import atomic_write_text
 
 # ----------------------------------------------------------------------------- progress
 

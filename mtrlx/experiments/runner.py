@@ -18,14 +18,14 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ..io_utils import atomic_write_json, atomic_write_text, file_sha256, provenance
-from .executors import make_executor, run_graph
-from .fingerprint import tree_fingerprint
-from .graph import plan
-from .progress import progress_context, write_timings
-from .spec import Experiment
-from .steps import STEPS
-from .tasks import Progress, RunContext, StepFn, Task, read_stamp, stamp_path
+from mtrlx.experiments.executors import make_executor, run_graph
+from mtrlx.experiments.fingerprint import tree_fingerprint
+from mtrlx.experiments.graph import plan
+from mtrlx.experiments.progress import progress_context, write_timings
+from mtrlx.experiments.spec import Experiment
+from mtrlx.experiments.steps import STEPS
+from mtrlx.experiments.tasks import Progress, RunContext, StepFn, Task, read_stamp, stamp_path
+from mtrlx.io_utils import atomic_write_json, atomic_write_text, file_sha256, provenance
 
 
 def write_provenance(config: Experiment, chains: Sequence[Sequence[Task]], software: Mapping[str, Any] | None = None,

@@ -34,9 +34,9 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from ..errors import MtrlxError
-from .agents import AgentSpec, resolve, split_specs
-from .tasks import STEP_VERSIONS
+from mtrlx.errors import MtrlxError
+from mtrlx.experiments.agents import AgentSpec, resolve, split_specs
+from mtrlx.experiments.files import EXPERIMENTS_DIR, find_experiment, read_toml
 
 DEFAULT_WORLDS: tuple[str, ...] = ("bw-e", "bw-h")
 #: The default reproduction's rows (issue 8): the paper's three as written, the same two with the
@@ -49,8 +49,10 @@ DEFAULT_AGENTS: tuple[str, ...] = (
 #: Agents that plan with the VAE + RBM of their seed (so their evaluation depends on training).
 MODEL_AGENTS: frozenset[str] = frozenset({"mtrl0", "mtrl-alpha", "mtrl-info", "mtrl-bayes"})
 EXECUTORS = ("local", "dask")
+#: Bump to force every step of that kind to be redone after a change of its output format.
+STEP_VERSIONS: dict[str, int] = {"collect": 1, "train-vae": 1, "train-rbm": 1, "train-model": 1, "evaluate": 1, "figures": 1,
+                                 "report": 1, "sweep-table": 1, "ablation": 1, "sweep-report": 1}
 #: Committed experiment files live here (``mtrlx reproduce`` runs ``reproduce.toml``).
-EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent.parent / "experiments"
 _TOP_KEYS = {
     "name", "description", "extends", "worlds", "seeds", "seed", "episodes", "epsilon", "agents", "batch_size",
     "runs", "results", "figures", "threads", "workers", "quick", "executor", "scheduler", "collect", "vae", "rbm",
@@ -137,7 +139,7 @@ class Experiment:
         if dup:
             raise MtrlxError(f"{where}worlds: world given twice: {', '.join(dup)}")
         _check_model_config(self.vae, self.rbm, where)
-        from ..registry import get_world
+        from mtrlx.registry import get_world
 
         for i, w in enumerate(self.worlds):
             try:
@@ -164,7 +166,7 @@ class Experiment:
         return d
 
 
-#: The old name (``mtrlx.reproduce.ReproduceConfig``).
+#: The old name (``mtrlx.experiments.reproduce.ReproduceConfig``).
 ReproduceConfig = Experiment
 
 
@@ -183,8 +185,8 @@ def _merge_duplicates(specs: Sequence[AgentSpec]) -> list[AgentSpec]:
 
 
 def _check_model_config(vae: Mapping[str, Any], rbm: Mapping[str, Any], where: str) -> None:
-    from ..models.rbm import RBMConfig
-    from ..models.vae import VAEConfig
+    from mtrlx.models.rbm import RBMConfig
+    from mtrlx.models.vae import VAEConfig
 
     for key, cls, given in (("vae", VAEConfig, vae), ("rbm", RBMConfig, rbm)):
         try:
@@ -201,48 +203,6 @@ def _check_model_config(vae: Mapping[str, Any], rbm: Mapping[str, Any], where: s
         if int(dict(given).get("epochs", 1)) < 1:
             raise MtrlxError(f"{where}{key}.epochs: must be >= 1, got {given['epochs']!r}")
 
-
-# ----------------------------------------------------------------------------- reading files
-
-
-def find_experiment(name: str | os.PathLike[str]) -> Path:
-    """A path, or a committed experiment's name (``reproduce``, ``quick``, ``ablations``)."""
-    p = Path(name)
-    if p.is_file():
-        return p
-    for d in (Path.cwd() / "experiments", EXPERIMENTS_DIR):
-        for cand in (d / p, d / f"{p}.toml"):
-            if cand.is_file():
-                return cand
-    known = sorted(q.stem for q in EXPERIMENTS_DIR.glob("*.toml"))
-    raise MtrlxError(f"{p}: no such experiment file (committed ones: {', '.join(known) or 'none'})")
-
-
-def read_toml(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """The file's table with its ``extends`` chain merged in (tables merge, other values replace).
-    Read with ``io_utils.read_toml_bounded`` (size-checked before reading; one-line errors)."""
-    from ..io_utils import read_toml_bounded
-
-    path = Path(path)
-    if path.resolve() in _seen:
-        raise MtrlxError(f"{path}: extends itself (through {', '.join(str(s) for s in _seen)})")
-    data = read_toml_bounded(path)
-    base = data.pop("extends", None)
-    if base is None:
-        return data
-    if not isinstance(base, str):
-        raise MtrlxError(f"{path}: extends: must be a file name, got {base!r}")
-    parent = path.parent / base
-    if not parent.is_file():
-        raise MtrlxError(f"{path}: extends: no such file {parent}")
-    return _merge(read_toml(parent, _seen + (path.resolve(),)), data)
-
-
-def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
-    return out
 
 
 def apply_sets(data: dict[str, Any], sets: Sequence[str] = (), values: Mapping[str, Any] | None = None,
@@ -372,7 +332,7 @@ def expand_agents(entries: Any, where: str = "", epsilon: float | None = None) -
 
 
 def _agent_defaults(name: str, at: str) -> dict[str, Any]:
-    from .agents import agent_class
+    from mtrlx.experiments.agents import agent_class
 
     try:
         d = getattr(agent_class(name), "defaults", None)
@@ -403,6 +363,7 @@ def load_experiment(name: str | os.PathLike[str] = "reproduce", sets: Sequence[s
 
 
 __all__ = [
+    "STEP_VERSIONS",
     "DEFAULT_AGENTS", "DEFAULT_WORLDS", "EXPERIMENTS_DIR", "Experiment", "MODEL_AGENTS", "ReproduceConfig",
     "apply_sets", "expand_agents", "find_experiment", "from_dict", "load_experiment", "read_toml",
 ]

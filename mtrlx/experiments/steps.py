@@ -9,21 +9,21 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..errors import MtrlxError
-from .spec import Experiment
-from .tasks import StepFn, Task
+from mtrlx.errors import MtrlxError
+from mtrlx.experiments.spec import Experiment
+from mtrlx.experiments.tasks import StepFn, Task
 
 # ----------------------------------------------------------------------------- the real steps
 
 
 def _world(task: Task) -> Any:
-    from ..registry import get_world
+    from mtrlx.registry import get_world
 
     return get_world(task.source or task.world)
 
 
 def step_collect(task: Task, config: Experiment) -> dict[str, Any]:
-    from ..collect import collect, save_dataset
+    from mtrlx.data.collect import collect, save_dataset
 
     ds = collect(_world(task), int(task.config["episodes"]), int(task.seed or 0))
     save_dataset(ds, task.output)
@@ -31,8 +31,8 @@ def step_collect(task: Task, config: Experiment) -> dict[str, Any]:
 
 
 def step_train_vae(task: Task, config: Experiment) -> dict[str, Any]:
-    from ..models.train import train_vae_for
-    from ..models.vae import VAEConfig
+    from mtrlx.models.train import train_vae_for
+    from mtrlx.models.vae import VAEConfig
 
     _, hist, out = train_vae_for(Path(config.runs), _world(task), int(task.seed or 0),
                                  VAEConfig.from_dict(dict(task.config["vae"])))
@@ -41,8 +41,8 @@ def step_train_vae(task: Task, config: Experiment) -> dict[str, Any]:
 
 
 def step_train_rbm(task: Task, config: Experiment) -> dict[str, Any]:
-    from ..models.rbm import RBMConfig
-    from ..models.train import train_rbm_for
+    from mtrlx.models.rbm import RBMConfig
+    from mtrlx.models.train import train_rbm_for
 
     _, hist, out = train_rbm_for(Path(config.runs), _world(task), int(task.seed or 0),
                                  RBMConfig.from_dict(dict(task.config["rbm"])))
@@ -52,7 +52,7 @@ def step_train_rbm(task: Task, config: Experiment) -> dict[str, Any]:
 
 def step_train_model(task: Task, config: Experiment) -> dict[str, Any]:
     """A plugin model (``mtrlx.models.plugin``): its trainer, then its recipe JSON (``task.output``)."""
-    from ..models.plugin import train_model
+    from mtrlx.models.plugin import train_model
 
     c = task.config
     r = train_model(str(c["model"]), _world(task), int(task.seed or 0), Path(config.runs), dict(c["config"]))
@@ -67,7 +67,7 @@ def _same_path(out: Path, task: Task) -> None:
 
 
 def step_evaluate(task: Task, config: Experiment) -> dict[str, Any]:
-    from ..evaluate import evaluate, write_csv
+    from mtrlx.evaluate.runner import evaluate, write_csv
 
     c = task.config
     df = evaluate(_world(task), str(c["agent"]), episodes=int(c["episodes"]), seed=int(task.seed or 0),
@@ -82,14 +82,14 @@ def step_figures(task: Task, config: Experiment) -> dict[str, Any]:
     w = _world(task)
     kind = c.get("kind", "variants")
     if kind == "variants":
-        from ..figures import world_figure
+        from mtrlx.analysis.figures import world_figure
 
         world_figure(w, list(range(w.n_variants)), task.output)
         return {}
-    from .. import render
+    from mtrlx.analysis import render
 
     if kind == "bonus":
-        from ..agents.mtrl import MTRLAlphaAgent, load_sampler
+        from mtrlx.agents.mtrl import MTRLAlphaAgent, load_sampler
 
         alpha = float(MTRLAlphaAgent.defaults["alpha"] if c.get("alpha") is None else c["alpha"])
         b = render.bonus_map(w, load_sampler(w, Path(config.runs), int(c["seed"]), "alg1"), alpha)
@@ -107,7 +107,7 @@ def step_figures(task: Task, config: Experiment) -> dict[str, Any]:
 
 
 def step_report(task: Task, config: Experiment) -> dict[str, Any]:
-    from ..report import report
+    from mtrlx.analysis.report import report
 
     files = [Path(config.results) / p for p in task.config["files"]]
     r = report(Path(config.results) / "episodes", Path(config.results), files=files,
@@ -116,20 +116,20 @@ def step_report(task: Task, config: Experiment) -> dict[str, Any]:
 
 
 def step_sweep_table(task: Task, config: Experiment) -> dict[str, Any]:
-    from .ablation import write_sweep_table
+    from mtrlx.experiments.ablation import write_sweep_table
 
     df = write_sweep_table([Path(config.results) / p for p in task.config["files"]], task.output)
     return {"rows": len(df)}
 
 
 def step_ablation(task: Task, config: Experiment) -> dict[str, Any]:
-    from .ablation import ablation_figure
+    from mtrlx.experiments.ablation import ablation_figure
 
     return ablation_figure(task.inputs[0], str(task.config["option"]), dict(task.config["rows"]), task.output)
 
 
 def step_sweep_report(task: Task, config: Experiment) -> dict[str, Any]:
-    from .ablation import write_sweep_report
+    from mtrlx.experiments.ablation import write_sweep_report
 
     c = task.config
     write_sweep_report(task.inputs[0], task.output, name=str(c["name"]), swept=list(c["swept"]),

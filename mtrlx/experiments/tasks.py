@@ -27,16 +27,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..errors import DataError, MtrlxError
-from ..io_utils import atomic_write_json, file_sha256
+from mtrlx.errors import DataError, MtrlxError
+from mtrlx.io_utils import atomic_write_json, file_sha256
 
 if TYPE_CHECKING:
-    from .spec import Experiment
+    from mtrlx.experiments.spec import Experiment
 
 STAMP_SUFFIX = ".stamp.json"
-#: Bump to force every step of that kind to be redone after a change of its output format.
-STEP_VERSIONS: dict[str, int] = {"collect": 1, "train-vae": 1, "train-rbm": 1, "train-model": 1, "evaluate": 1, "figures": 1,
-                                 "report": 1, "sweep-table": 1, "ablation": 1, "sweep-report": 1}
 
 
 @dataclass(frozen=True)
@@ -293,7 +290,7 @@ class PeakRSS:
 
 
 __all__ = [
-    "STAMP_SUFFIX", "STEP_VERSIONS", "PeakRSS", "Progress", "RunContext", "StepFn", "Task", "execute",
+    "STAMP_SUFFIX", "PeakRSS", "Progress", "RunContext", "StepFn", "Task", "execute",
     "hash_json", "input_identities", "is_fresh", "read_stamp", "set_threads", "skip_record", "skippable",
     "stamp_path", "worker_identity",
 ]

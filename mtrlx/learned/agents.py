@@ -13,11 +13,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..agents.base import Agent, Info, Obs, probability
-from ..errors import MtrlxError
-from ..planning import epsilon_greedy
-from ..world import World
-from .features import FeatureSpec, featurize
+from mtrlx.agents.base import Agent, Info, Obs, probability
+from mtrlx.errors import MtrlxError
+from mtrlx.learned.features import FeatureSpec, featurize
+from mtrlx.planning.valueiter import epsilon_greedy
+from mtrlx.worlds.world import World
 
 
 class _PolicyAgent(Agent):
@@ -27,7 +27,7 @@ class _PolicyAgent(Agent):
 
     def __init__(self, world: World | str, *, runs: Path = Path("runs"), seed: int = 0, **options: Any) -> None:
         super().__init__(world, runs=runs, seed=seed, **options)
-        from .train import load_policy, policy_path
+        from mtrlx.learned.train import load_policy, policy_path
 
         path = Path(self._options["policy"]) if self._options["policy"] else policy_path(
             self.runs, self.world.name, self.algo, self.seed)

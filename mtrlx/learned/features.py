@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..cells import PALETTE_F, START, WALL
-from ..errors import MtrlxError
+from mtrlx.errors import MtrlxError
+from mtrlx.worlds.cells import PALETTE_F, START, WALL
 
 N_CATS = 10  # 0 unseen, 1 + cell code (empty .. magenta)
 LAYOUTS = ("compact", "full")

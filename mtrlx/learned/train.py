@@ -23,12 +23,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..env import resolve_world
-from ..errors import MtrlxError
-from ..io_utils import atomic_path, atomic_write_json, provenance
-from ..world import World
-from .features import FeatureSpec
-from .vecenv import BONUSES, GridVecEnv
+from mtrlx.env import resolve_world
+from mtrlx.errors import MtrlxError
+from mtrlx.io_utils import atomic_path, atomic_write_json, provenance
+from mtrlx.learned.features import FeatureSpec
+from mtrlx.learned.vecenv import BONUSES, GridVecEnv
+from mtrlx.worlds.world import World
 
 ALGOS = ("ppo", "recurrent-ppo")
 FORMAT_VERSION = 1

@@ -28,10 +28,10 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from ..env import BatchedGridEnv, resolve_world
-from ..errors import MtrlxError
-from ..world import World
-from .features import FeatureSpec, featurize, featurize_categories
+from mtrlx.env import BatchedGridEnv, resolve_world
+from mtrlx.errors import MtrlxError
+from mtrlx.learned.features import FeatureSpec, featurize, featurize_categories
+from mtrlx.worlds.world import World
 
 BONUSES = ("none", "count", "count-map")
 
@@ -161,7 +161,7 @@ class FeatureGridEnv(gym.Env):
     ``DummyVecEnv`` baseline of ``benchmarks/rl_throughput.py``."""
 
     def __init__(self, world: World | str, *, layout: str = "compact", crop: int = 9) -> None:
-        from ..env import GridWorldEnv
+        from mtrlx.env import GridWorldEnv
 
         self.inner = GridWorldEnv(world)
         H, W = self.inner.world.shape

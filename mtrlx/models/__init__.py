@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from .rbm import GaussianBernoulliRBM, RBMConfig, train_rbm
-from .sampler import PosteriorSampler
-from .train import train_models, train_rbm_for, train_vae_for
-from .vae import MaskedConvVAE, VAEConfig, train_vae
+from mtrlx.models.rbm import GaussianBernoulliRBM, RBMConfig, train_rbm
+from mtrlx.models.sampler import PosteriorSampler
+from mtrlx.models.train import train_models, train_rbm_for, train_vae_for
+from mtrlx.models.vae import MaskedConvVAE, VAEConfig, train_vae
 
 __all__ = [
     "GaussianBernoulliRBM", "MaskedConvVAE", "PosteriorSampler", "RBMConfig", "VAEConfig",

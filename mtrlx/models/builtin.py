@@ -12,21 +12,21 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..collect import Dataset
-from ..world import World
-from .plugin import MapSampler, ModelPlugin
-from .rbm import RBMConfig
-from .vae import VAEConfig
+from mtrlx.data.collect import Dataset
+from mtrlx.models.plugin import MapSampler, ModelPlugin
+from mtrlx.models.rbm import RBMConfig
+from mtrlx.models.vae import VAEConfig
+from mtrlx.worlds.world import World
 
 
 def train(dataset: Dataset, config: dict[str, Any], seed: int, out_dir: Path, world: World) -> dict[str, Any]:
     """``train_models`` on ``out_dir``'s dataset file (the one ``dataset`` was loaded from: the
     checkpoints record its sha256, so they read it themselves)."""
-    from .train import train_models
+    from mtrlx.models.train import train_models
 
     unknown = sorted(set(config) - {"vae", "rbm"})
     if unknown:
-        from ..errors import MtrlxError
+        from mtrlx.errors import MtrlxError
 
         raise MtrlxError(f"model vae-rbm: unknown config key {unknown[0]!r} (keys: vae, rbm)")
     vcfg = VAEConfig.from_dict({**VAEConfig().to_dict(), **dict(config.get("vae") or {})})
@@ -34,7 +34,7 @@ def train(dataset: Dataset, config: dict[str, Any], seed: int, out_dir: Path, wo
     vcfg.validate()
     rcfg.validate()
     out = train_models(Path(out_dir).parent, world, seed, vae_config=vcfg, rbm_config=rcfg)
-    from .checkpoint import tuned_vae_path
+    from mtrlx.models.checkpoint import tuned_vae_path
 
     files = [out["vae"], tuned_vae_path(Path(out_dir).parent, world.name, seed), out["rbm"]]
     return {"files": [str(f) for f in files], "vae_seconds": out["vae_seconds"], "rbm_seconds": out["rbm_seconds"],
@@ -44,8 +44,8 @@ def train(dataset: Dataset, config: dict[str, Any], seed: int, out_dir: Path, wo
 def write_train_vae_recipe(runs: Path, world: World, seed: int, vae: VAEConfig, rbm: RBMConfig) -> Path:
     """The recipe ``train`` writes, for ``mtrlx train-vae`` (the design card's command for this model,
     which trains through the same ``train_models`` steps with a progress bar each)."""
-    from .checkpoint import rbm_path, tuned_vae_path, vae_path
-    from .plugin import write_recipe
+    from mtrlx.models.checkpoint import rbm_path, tuned_vae_path, vae_path
+    from mtrlx.models.plugin import write_recipe
 
     files = [vae_path(runs, world.name, seed), tuned_vae_path(runs, world.name, seed), rbm_path(runs, world.name, seed)]
     r = write_recipe("vae-rbm", world, seed, runs, {"vae": vae.to_dict(), "rbm": rbm.to_dict()},
@@ -54,7 +54,7 @@ def write_train_vae_recipe(runs: Path, world: World, seed: int, vae: VAEConfig, 
 
 
 def load(out_dir: Path, world: World, seed: int, posterior: str | None) -> MapSampler:
-    from .sampler import PosteriorSampler
+    from mtrlx.models.sampler import PosteriorSampler
 
     return PosteriorSampler.load(Path(out_dir).parent, world, seed, posterior=posterior or "likelihood")
 

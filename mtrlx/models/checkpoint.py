@@ -20,11 +20,11 @@ from typing import Any
 
 import torch
 
-from ..errors import DataError
-from ..identity import world_digest
-from ..io_utils import atomic_path, atomic_write_json, file_sha256, provenance
-from .rbm import GaussianBernoulliRBM, RBMConfig
-from .vae import MaskedConvVAE, VAEConfig
+from mtrlx.errors import DataError
+from mtrlx.identity import world_digest
+from mtrlx.io_utils import atomic_path, atomic_write_json, file_sha256, provenance
+from mtrlx.models.rbm import GaussianBernoulliRBM, RBMConfig
+from mtrlx.models.vae import MaskedConvVAE, VAEConfig
 
 FORMAT_VERSION = 1
 

@@ -9,12 +9,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..collect import Dataset
-from ..io_utils import atomic_path
-from ..world import World
-from .rbm import GaussianBernoulliRBM, RBMConfig
-from .train import encode_dataset, fit_rbm_to_dataset, informative_mask
-from .vae import MaskedConvVAE, VAEConfig, train_vae
+from mtrlx.data.collect import Dataset
+from mtrlx.io_utils import atomic_path
+from mtrlx.models.rbm import GaussianBernoulliRBM, RBMConfig
+from mtrlx.models.state_maps import informative_mask
+from mtrlx.models.train import encode_dataset, fit_rbm_to_dataset
+from mtrlx.models.vae import MaskedConvVAE, VAEConfig, train_vae
+from mtrlx.worlds.world import World
 
 
 def _plt() -> Any:
@@ -35,7 +36,7 @@ def _save(fig: Any, path: Path) -> None:
 
 def loss_curve_figure(meta: dict[str, Any], path: Path, *, title: str = "") -> Path:
     """The VAE's loss per epoch (total, reconstruction, KL) from a checkpoint's JSON ``history``."""
-    from ..errors import DataError
+    from mtrlx.errors import DataError
 
     h = meta.get("history") or {}
     loss = list(h.get("loss") or [])

@@ -5,7 +5,7 @@ A model is a :class:`ModelPlugin` registered in ``mtrlx.registry.models`` (built
 It has two functions and says what it can do:
 
 - ``train(dataset, config, seed, out_dir, world) -> dict``: fit the model to a collected
-  :class:`~mtrlx.collect.Dataset` and write its artifacts under ``out_dir`` (= ``runs/<world>/``),
+  :class:`~mtrlx.data.collect.Dataset` and write its artifacts under ``out_dir`` (= ``runs/<world>/``),
   each file named with the seed so seeds never collide. It returns a JSON-able dict: ``files`` (the
   paths it wrote) and anything else worth keeping (losses, times). :func:`train_model` then writes the
   recipe ``runs/<world>/model_<name>_seed<k>.json`` (model, config, seed, dataset sha256, files,
@@ -30,11 +30,11 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..errors import DataError, MtrlxError, RegistryError
+from mtrlx.errors import DataError, MtrlxError, RegistryError
 
 if TYPE_CHECKING:
-    from ..collect import Dataset
-    from ..world import World
+    from mtrlx.data.collect import Dataset
+    from mtrlx.worlds.world import World
 
 #: The default model of every model agent and of ``mtrlx train``.
 DEFAULT_MODEL = "vae-rbm"
@@ -109,7 +109,7 @@ class ModelPlugin:
 def get_model(name: str) -> ModelPlugin:
     """The registered model ``name``; a registry entry that is not a ModelPlugin (a plugin with the
     wrong signature) is a one-line RegistryError naming it and its entry point."""
-    from ..registry import models
+    from mtrlx.registry import models
 
     obj = models.get(name)
     if callable(obj) and not isinstance(obj, ModelPlugin):
@@ -145,8 +145,8 @@ def train_model(
     name: str, world: World | str, seed: int, runs: Path = Path("runs"), config: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train model ``name`` on ``runs/<world>/dataset_seed<k>.npz`` and write its recipe; returns it."""
-    from ..collect import dataset_path, load_dataset
-    from ..env import resolve_world
+    from mtrlx.data.collect import dataset_path, load_dataset
+    from mtrlx.env import resolve_world
 
     plugin = get_model(name)
     w = resolve_world(world)
@@ -168,8 +168,8 @@ def write_recipe(name: str, world: World, seed: int, runs: Path, config: Mapping
                  info: Mapping[str, Any]) -> dict[str, Any]:
     """Write ``runs/<world>/model_<name>_seed<k>.json`` for artifacts just trained from
     ``runs/<world>/dataset_seed<k>.npz``; returns the recipe with its own path under ``"recipe"``."""
-    from ..collect import dataset_path
-    from ..io_utils import atomic_write_json
+    from mtrlx.data.collect import dataset_path
+    from mtrlx.io_utils import atomic_write_json
 
     dpath = dataset_path(runs, world.name, seed)
     recipe: dict[str, Any] = {

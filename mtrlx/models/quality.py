@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from ..collect import collect
-from ..env import BatchedGridEnv
-from ..world import EMPTY, MARKERS, START, World, rgb_to_cells
-from .sampler import PosteriorSampler
+from mtrlx.data.collect import collect
+from mtrlx.env import BatchedGridEnv
+from mtrlx.models.sampler import PosteriorSampler
+from mtrlx.worlds.world import EMPTY, MARKERS, START, World, rgb_to_cells
 
 PURE_FRACTION = 0.95
 #: What ``model-quality`` reports, side by side: the agents' three ``posterior`` values.
@@ -155,9 +155,9 @@ def measure(
 
 def ensure_models(runs: Path, world: World, seed: int, *, episodes: int | None = None) -> dict[str, float]:
     """Collect (default episodes) and train (default configs) whatever is missing; returns seconds."""
-    from ..collect import CollectConfig, dataset_path, save_dataset
-    from .checkpoint import rbm_path, vae_path
-    from .train import train_rbm_for, train_vae_for
+    from mtrlx.data.collect import CollectConfig, dataset_path, save_dataset
+    from mtrlx.models.checkpoint import rbm_path, vae_path
+    from mtrlx.models.train import train_rbm_for, train_vae_for
 
     times: dict[str, float] = {}
     dp = dataset_path(runs, world.name, seed)
@@ -182,8 +182,8 @@ def quality_rows(
 ) -> list[dict[str, Any]]:
     """Measure every seed (training missing models when ``train``) under each posterior, on
     ``episodes`` held-out random maps."""
-    from ..agents.bonus import ExactPosteriorSampler
-    from .checkpoint import rbm_path, vae_path
+    from mtrlx.models.checkpoint import rbm_path, vae_path
+    from mtrlx.models.exact import ExactPosteriorSampler
 
     rows = []
     for seed in seeds:
@@ -204,7 +204,7 @@ def write_quality_csv(rows: list[dict[str, Any]], path: Path) -> None:
     """Merge ``rows`` into ``path``: rows of the same (world, seed, posterior) are replaced."""
     import pandas as pd
 
-    from ..io_utils import atomic_path
+    from mtrlx.io_utils import atomic_path
 
     new = pd.DataFrame(rows)
     if Path(path).exists():

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import MtrlxError
+from mtrlx.errors import MtrlxError
 
 
 def default_hidden(n_variants: int) -> int:

@@ -25,7 +25,7 @@ into that table (exact, and ~1000x cheaper than decoding B x K latents). ``hypot
 that finite set with its prior, for planners over the model's own hypotheses (``mtrl-bayes``).
 
 The third value of the agents' option, ``"exact"``, is not a model posterior: it is the test
-double :class:`mtrlx.agents.bonus.ExactPosteriorSampler`, which reads the world's variant files.
+double :class:`mtrlx.models.exact.ExactPosteriorSampler`, which reads the world's variant files.
 
 Numpy in, numpy out; the Bernoulli/categorical draws use the caller's ``np.random.Generator``.
 """
@@ -38,11 +38,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..errors import DataError, MtrlxError
-from ..world import EMPTY, START, World, rgb_to_cells
-from .checkpoint import load_rbm, load_vae, rbm_path, tuned_vae_path, vae_path
-from .rbm import GaussianBernoulliRBM, hidden_states
-from .vae import MaskedConvVAE
+from mtrlx.errors import DataError, MtrlxError
+from mtrlx.models.checkpoint import load_rbm, load_vae, rbm_path, tuned_vae_path, vae_path
+from mtrlx.models.rbm import GaussianBernoulliRBM, hidden_states
+from mtrlx.models.vae import MaskedConvVAE
+from mtrlx.worlds.world import EMPTY, START, World, rgb_to_cells
 
 #: The model posteriors, in the order ``model-quality`` reports them.
 POSTERIORS = ("alg1", "likelihood")
@@ -82,9 +82,9 @@ class PosteriorSampler:
         ``vae_tuned_seed<k>.pt`` (``"likelihood"``); a missing or bad file is a DataError naming the
         command that makes it. Given a ``World`` (not just its name), models trained on another
         version of it (its files changed since) are refused too."""
-        from ..collect import dataset_path
-        from ..identity import command
-        from .checkpoint import check_world
+        from mtrlx.data.collect import dataset_path
+        from mtrlx.identity import command
+        from mtrlx.models.checkpoint import check_world
 
         if posterior not in POSTERIORS:
             raise MtrlxError(f"posterior must be one of {', '.join(POSTERIORS)}, got {posterior!r}")

@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..errors import MtrlxError
+from mtrlx.errors import MtrlxError
 
 
 @dataclass

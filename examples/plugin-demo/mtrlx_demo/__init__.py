@@ -14,7 +14,7 @@ WORLD_DIR = Path(__file__).resolve().parent / "worlds" / "demo-cross"
 
 
 def world_folder() -> Path:
-    """A world factory may return a folder of variant files (or a ``mtrlx.world.World``)."""
+    """A world factory may return a folder of variant files (or a ``mtrlx.worlds.world.World``)."""
     return WORLD_DIR
 
 

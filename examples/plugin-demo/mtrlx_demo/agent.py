@@ -14,8 +14,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from mtrlx.agents.base import Info, Obs, PlanningAgent, non_negative
-from mtrlx.cells import EMPTY, rgb_to_cells
-from mtrlx.planning import GAMMA, ITERS, aggregate_q, mdp_from_cells, with_bonus
+from mtrlx.planning.valueiter import GAMMA, ITERS, aggregate_q, mdp_from_cells, with_bonus
+from mtrlx.worlds.cells import EMPTY, rgb_to_cells
 
 
 class FrontierAgent(PlanningAgent):

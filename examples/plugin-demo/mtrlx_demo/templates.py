@@ -22,13 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from mtrlx.cells import EMPTY, START, cells_to_rgb, rgb_to_cells
-from mtrlx.collect import Dataset
+from mtrlx.data.collect import Dataset
 from mtrlx.errors import DataError, MtrlxError
 from mtrlx.models.plugin import ModelPlugin, train_command
-from mtrlx.world import World
+from mtrlx.worlds.cells import EMPTY, START, cells_to_rgb, rgb_to_cells
+from mtrlx.worlds.world import World
 
-N_CODES = 9  # palette size (mtrlx.world.PALETTE)
+N_CODES = 9  # palette size (mtrlx.worlds.world.PALETTE)
 
 
 def artifact_path(out_dir: Path, seed: int) -> Path:

@@ -1,0 +1,126 @@
+"""Tables, summary, claims and ``REPORT.md`` from the per-episode CSVs.
+
+``report(episodes_dir, out_dir)`` reads every ``*.csv`` under ``episodes_dir`` (what ``mtrlx
+evaluate`` / ``mtrlx reproduce`` write), checked by ``episodes.read_episode_csv``, and writes into
+``out_dir``:
+
+- ``table_reward.csv`` / ``table_length.csv``: the paper's two tables (its Tables 1 and 2) with
+  rows = agent specs and columns = worlds: mean final reward per episode (+1 success, -1 failure,
+  0 timeout) and mean episode length in steps;
+- ``summary.csv``: ``evaluate.summarize`` (the same summary ``mtrlx evaluate`` prints): per world
+  and agent spec the episodes and seeds, success / failure / timeout rates, mean final reward,
+  return and length, each with its 95% interval over seeds, the rates' Clopper-Pearson interval
+  over the pooled episodes, and the scores normalised from ``random`` (0) to ``bayes`` (1);
+- ``claims.csv`` / ``claims.md``: the paper's and the project's claims decided by paired tests over
+  seeds (``claims.decide``);
+- ``REPORT.md`` (``report_md.render_markdown``).
+
+Row keys come from the CSVs' option columns (``episodes.agent_specs``), never from file names.
+When the CSVs' stamps (``<csv>.stamp.json``, key ``"code"``) name more than one version of the
+code, one warning line is printed to stderr and written at the top of ``REPORT.md``. The output
+has no randomness and is byte-for-byte reproducible.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from mtrlx.analysis.claims import claims_frame, claims_markdown, decide
+from mtrlx.analysis.markdown import render_markdown
+from mtrlx.errors import DataError
+from mtrlx.evaluate.episodes import code_stamps, code_warning, episode_files, read_episode_csv, read_episodes
+from mtrlx.evaluate.runner import METRICS, seed_means, summarize
+from mtrlx.io_utils import atomic_write_text
+
+
+def tables(summary: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The paper's two tables: rows are agent specs (summary order), columns are worlds."""
+    worlds = list(dict.fromkeys(summary["world"]))
+    specs = list(dict.fromkeys(summary["agent"]))
+    out = []
+    for metric in ("final_reward", "length"):
+        t = summary.pivot(index="agent", columns="world", values=metric).reindex(index=specs, columns=worlds)
+        t.index.name = "agent"
+        t.columns.name = None
+        out.append(t)
+    return out[0], out[1]
+
+
+def _csv_text(df: pd.DataFrame, *, index: bool) -> str:
+    buf = io.StringIO()
+    df.to_csv(buf, index=index, float_format="%.6f", lineterminator="\n")
+    return buf.getvalue()
+
+
+@dataclass
+class ReportResult:
+    summary: pd.DataFrame
+    table_reward: pd.DataFrame
+    table_length: pd.DataFrame
+    written: list[Path]
+    claims: pd.DataFrame = field(default_factory=pd.DataFrame)
+    warnings: list[str] = field(default_factory=list)
+
+
+def report(
+    episodes_dir: str | Path = Path("results/episodes"), out_dir: str | Path = Path("results"), *,
+    files: Sequence[str | Path] | None = None, provenance_path: str | Path | None = None,
+    bootstrap_seed: int | None = None, quiet: bool = False,
+) -> ReportResult:
+    """Read the episode CSVs and write the tables, summary, claims and ``REPORT.md`` into ``out_dir``.
+
+    ``files`` restricts the input to the given CSVs (``reproduce`` passes exactly the ones its
+    config made, so stale files of an older config in the same folder are not mixed in); by
+    default every ``*.csv`` in ``episodes_dir``. ``provenance_path`` defaults to
+    ``out_dir/provenance.json`` when that exists. ``bootstrap_seed`` is accepted for older callers
+    and unused: no statistic here is random. ``quiet`` keeps the code-version warning off stderr
+    (it is still in ``REPORT.md`` and the result).
+    """
+    del bootstrap_seed
+    out = Path(out_dir)
+    paths = [Path(p) for p in files] if files is not None else episode_files(episodes_dir)
+    df = read_episodes(paths)  # with the spec columns
+    summary = summarize(df)
+    t_reward, t_length = tables(summary)
+    claims = decide(seed_means(df), summary)
+    stamps = code_stamps(paths)
+    warnings = [w for w in (code_warning(stamps),) if w]
+    if not quiet:
+        for w in warnings:
+            print(w, file=sys.stderr)
+    prov: dict[str, Any] | None = None
+    pp = Path(provenance_path) if provenance_path is not None else out / "provenance.json"
+    if pp.exists():
+        try:
+            prov = json.loads(pp.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as e:
+            raise DataError(f"{pp}: not valid JSON ({e})") from None
+    elif provenance_path is not None:
+        raise DataError(f"{pp}: provenance file not found")
+    cf = claims_frame(claims)
+    written = []
+    for name, text in (
+        ("table_reward.csv", _csv_text(t_reward, index=True)),
+        ("table_length.csv", _csv_text(t_length, index=True)),
+        ("summary.csv", _csv_text(summary, index=False)),
+        ("claims.csv", _csv_text(cf, index=False)),
+        ("claims.md", "\n".join(["# Claims, decided over seeds", "", *warnings, *([""] if warnings else []),
+                                 *claims_markdown(claims)])),
+        ("REPORT.md", render_markdown(summary, df, paths, out, prov, claims, warnings, stamps)),
+    ):
+        atomic_write_text(out / name, text)
+        written.append(out / name)
+    return ReportResult(summary, t_reward, t_length, written, cf, warnings)
+
+
+__all__ = [
+    "METRICS", "ReportResult", "episode_files", "read_episode_csv", "read_episodes", "report", "summarize", "tables",
+]

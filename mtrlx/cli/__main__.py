@@ -1,0 +1,5 @@
+"""``python -m mtrlx.cli``: the ``mtrlx`` command."""
+
+from mtrlx.cli.app import main
+
+main()

@@ -1,0 +1,205 @@
+"""The ``mtrlx`` command line: thin Typer wrappers over importable functions.
+
+Every command catches the project's own errors and prints them as one line, exit code 2. Shared
+pieces are in ``cli_base.py``; the model commands in ``cli_models.py``, evaluate/render in
+``cli_eval.py`` (imported here so that they register on ``app``).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.markup import escape
+
+from mtrlx.cli import checks as chk
+from mtrlx.cli.base import (
+    SEED_OPT,
+    agents_app,
+    app,
+    console,
+    err_console,
+    friendly,
+    print_table,
+    worlds_app,
+    wrote,
+)
+from mtrlx.errors import MtrlxError
+
+# ============================================================================ worlds
+
+
+@worlds_app.command("list")
+@friendly
+def worlds_list() -> None:
+    """List the registered worlds."""
+    from rich.table import Table
+
+    from mtrlx.registry import get_world, worlds
+
+    t = Table("name", "size", "variants", "start", "description")
+    for name in worlds.names():
+        try:
+            w = get_world(name)
+            t.add_row(name, f"{w.shape[0]}x{w.shape[1]}", ", ".join(w.variant_names), str(w.start), w.description)
+        except MtrlxError as e:
+            t.add_row(name, "-", "-", "-", f"[red]{escape(str(e))}[/]")
+    print_table(t)
+
+
+@worlds_app.command("show")
+@friendly
+def worlds_show(
+    name: str = typer.Argument(..., help="World name or folder."),
+    variant: str | None = typer.Option(None, "--variant", "-v", help="Variant index or name (default: all)."),
+    png: Path | None = typer.Option(None, "--png", help="Also write an upscaled PNG like the paper's figure."),
+    scale: int = typer.Option(16, "--scale", help="Pixels per cell in the PNG."),
+) -> None:
+    """Draw a world's variants in the terminal in colour."""
+    from mtrlx.analysis.figures import draw_world_terminal, world_figure
+    from mtrlx.registry import get_world
+
+    chk.at_least("--scale", scale, 1)
+    chk.out_file("--png", png, (".png",))
+    w = get_world(name)
+    vs = _variant_indices(w, variant)
+    for v in vs:
+        console.print(f"[bold]{w.name}[/] variant {v} ({w.variant_names[v]})")
+        console.print(draw_world_terminal(w.variants[v]))
+    if png is not None:
+        world_figure(w, vs, png, scale=scale)
+        wrote([png])
+
+
+def _variant_indices(w: Any, variant: str | None) -> list[int]:
+    if variant is None:
+        return list(range(w.n_variants))
+    if variant.isdigit() and int(variant) < w.n_variants:
+        return [int(variant)]
+    if variant in w.variant_names:
+        return [w.variant_names.index(variant)]
+    raise MtrlxError(f"world {w.name} has no variant {variant!r} (variants: {', '.join(w.variant_names)})")
+
+
+@worlds_app.command("export")
+@friendly
+def worlds_export(
+    name: str = typer.Argument(..., help="World name or folder."),
+    fmt: str = typer.Option("png", "--format", "-f", help="png or txt."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Destination folder (default: <name>-<format>)."),
+) -> None:
+    """Write a world's variants in another file format (into a folder of its own)."""
+    from mtrlx.registry import get_world
+    from mtrlx.worlds.world import export_world
+
+    if fmt not in ("png", "txt", "ascii"):
+        raise MtrlxError(f"--format: unknown export format {fmt!r} (known: png, txt)")
+    chk.out_dir("--out", out)
+    w = get_world(name)
+    dest = out or Path(f"{w.name}-{fmt}")
+    chk.out_dir("--out", dest)
+    if w.path is not None and dest.resolve() == w.path:
+        raise MtrlxError(f"{dest}: refusing to export into the world's own folder (one stem in both forms is refused)")
+    files = export_world(w, dest, fmt)
+    wrote([*files, dest / "world.toml"])
+
+
+@worlds_app.command("generate")
+@friendly
+def worlds_generate(
+    out: Path = typer.Option(..., "--out", "-o", help="World folder to write (refused if it holds world files, unless --force)."),
+    size: int = typer.Option(28, "--size", help="Height and width (28, 56, 112, ...); --height/--width override."),
+    height: int | None = typer.Option(None, "--height", help="Rows (default: --size)."),
+    width: int | None = typer.Option(None, "--width", help="Columns (default: --size)."),
+    variants: int = typer.Option(2, "--variants", "-V", help="Variants, 2..16 (one goal block per variant)."),
+    marker: str = typer.Option("on-the-way", "--marker", help="Marker placement: on-the-way, behind or side."),
+    walls: int = typer.Option(0, "--walls", help="Interior walls with doorways (0: none; -1: one per 28 rows)."),
+    goal_size: int | None = typer.Option(None, "--goal-size", help="Goal block side (default: 3 per 28 cells)."),
+    goals: int | None = typer.Option(None, "--goals", help="Goal blocks, 2..variants (default: one per variant)."),
+    max_steps: int | None = typer.Option(None, "--max-steps", help="Episode limit (default: 200 x (H + W) / 56)."),
+    seed: int = SEED_OPT,
+    force: bool = typer.Option(False, "--force", help="Replace the world files already in --out."),
+) -> None:
+    """Generate a world of the marker-goals family (mtrlx.worlds.generate): checked, reproducible, any size."""
+    from mtrlx.worlds.generate import FamilyParams, generate_world
+
+    chk.seed("--seed", seed)
+    chk.out_dir("--out", out)
+    p = FamilyParams(height=height or size, width=width or size, variants=variants, marker=marker, walls=walls,
+                     goal_size=goal_size, goals=goals, max_steps=max_steps, seed=seed)
+    files = generate_world(p, out, force=force)
+    console.print(f"wrote {out}: {p.height}x{p.width}, {p.variants} variants, {len(files)} files")
+
+
+# ============================================================================ agents
+
+
+@agents_app.command("list")
+@friendly
+def agents_list() -> None:
+    """List the registered agents."""
+    from rich.table import Table
+
+    from mtrlx.registry import agents
+
+    t = Table("name", "description")
+    for name in agents.names():
+        try:
+            obj = agents.get(name)
+            doc = (obj.__doc__ or "").strip().splitlines()[0] if obj.__doc__ else ""
+        except Exception as e:  # listing must not die on one broken agent
+            doc = f"[red]unavailable: {e}[/]"
+        t.add_row(name, escape(doc) if not doc.startswith("[red]") else doc)
+    print_table(t)
+
+
+
+# Imported for their commands' registration on ``app``, in the order help lists them.
+# isort: off
+from mtrlx.cli import models as cli_models  # noqa: E402, F401
+from mtrlx.cli import evaluate as cli_eval  # noqa: E402, F401
+from mtrlx.cli import plugins as cli_plugins  # noqa: E402, F401
+# isort: on
+
+# ============================================================================ report
+
+
+@app.command("report")
+@friendly
+def report_cmd(
+    episodes_dir: Path = typer.Option(Path("results/episodes"), "--episodes-dir", help="Folder of per-episode CSVs."),
+    out: Path = typer.Option(Path("results"), "--out", help="Folder for the tables, summary.csv and REPORT.md."),
+    seed: int = typer.Option(0, "--seed", help="Bootstrap seed (fixed, so the output is byte-reproducible)."),
+) -> None:
+    """Tables, summary with 95% bootstrap intervals over seeds, and REPORT.md from the episode CSVs."""
+    from mtrlx.analysis.report import report
+
+    chk.seed("--seed", seed)
+    chk.in_dir("--episodes-dir", episodes_dir)
+    if not episodes_dir.exists():
+        raise MtrlxError(f"{episodes_dir}: no such episodes folder (make it with `mtrlx evaluate` or `mtrlx reproduce`)")
+    chk.out_dir("--out", out)
+    r = report(episodes_dir, out, bootstrap_seed=seed)
+    console.print(r.table_reward.round(3).to_string(), markup=False, highlight=False, soft_wrap=True)
+    wrote(r.written)
+
+
+# ``reproduce`` and ``sweep`` live in cli_experiments.py.
+# isort: off
+from mtrlx.cli import experiments as cli_experiments  # noqa: E402, F401
+from mtrlx.cli import learned as cli_learned  # noqa: E402, F401  (train-policy)
+# isort: on
+
+
+def main() -> None:
+    try:
+        app()
+    except MtrlxError as e:  # errors raised outside a command body (e.g. option callbacks)
+        err_console.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

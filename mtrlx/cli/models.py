@@ -1,0 +1,287 @@
+"""Model commands: ``collect``, ``train-vae`` (VAE, then the RBM on its codes), ``train-rbm``,
+``model-quality``, ``model-figures``.
+
+Every per-world command defaults to ``bw-h`` (the paper's harder world, the one the README's first
+``evaluate`` uses), so ``mtrlx collect``, ``mtrlx train-vae``, ``mtrlx evaluate --agent mtrl-alpha
+--world bw-h`` work in that order with no other flag; ``mtrlx reproduce`` runs both paper worlds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from mtrlx.cli import checks as chk
+from mtrlx.cli.base import (
+    RUNS_OPT,
+    SEED_OPT,
+    THREADS_OPT,
+    LazyProgress,
+    app,
+    console,
+    epoch_progress,
+    friendly,
+    print_table,
+    torch_threads,
+    wrote,
+)
+from mtrlx.data.collect import CollectConfig
+
+WORLD_HELP = "World name or folder (default bw-h; `mtrlx worlds list` shows the names)."
+# The numbers in the help below are the configs' defaults; tests/test_cli_flags.py checks they agree.
+
+
+@app.command("collect")
+@friendly
+def collect_cmd(
+    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    episodes: int = typer.Option(CollectConfig.episodes, "--episodes", "-n", help="Random episodes to collect."),
+    seed: int = SEED_OPT,
+    runs: Path = RUNS_OPT,
+    out: Path | None = typer.Option(None, "--out", help="Dataset file (default: RUNS/<world>/dataset_seed<k>.npz)."),
+    persistence: float = typer.Option(
+        CollectConfig.persistence, "--persistence",
+        help="Probability of repeating the last action, in [0, 1) (0: the paper's uniform walk)."),
+    max_steps: int | None = typer.Option(
+        None, "--max-steps", help="Steps per collection walk (default: the world's max_steps); longer walks "
+        "cover large worlds better."),
+) -> None:
+    """Collect end-of-episode seen maps with the random collector (random actions, never off the grid)."""
+    from mtrlx.data.collect import collect, dataset_path, save_dataset
+    from mtrlx.registry import get_world
+
+    chk.seed("--seed", seed)
+    chk.at_least("--episodes", episodes, 1)
+    chk.probability("--persistence", persistence, below_one=True)
+    chk.at_least("--max-steps", max_steps, 1)
+    chk.out_dir("--runs", runs)
+    chk.out_file("--out", out, (".npz",))
+    w = get_world(world)
+    path = out or dataset_path(runs, w.name, seed)
+    chk.out_file("--runs", path)
+    with LazyProgress(f"collect {w.name}", episodes) as bar:
+        ds = collect(w, episodes, seed, persistence=persistence, max_steps=max_steps, progress=bar.advance)
+    save_dataset(ds, path)
+    counts = {name: int((ds.variants == v).sum()) for v, name in enumerate(w.variant_names)}
+    wrote([path], f"({len(ds)} episodes, mean length {ds.lengths.mean():.1f}, variants {counts})")
+
+
+# ============================================================================ train-vae, train-rbm
+
+
+def _vae_config(**over: Any) -> Any:
+    from dataclasses import replace
+
+    from mtrlx.models.vae import VAEConfig
+
+    cfg = replace(VAEConfig(), **{k: v for k, v in over.items() if v is not None})
+    cfg.validate()
+    return cfg
+
+
+def _rbm_config(**over: Any) -> Any:
+    from dataclasses import replace
+
+    from mtrlx.models.rbm import RBMConfig
+
+    cfg = replace(RBMConfig(), **{k: v for k, v in over.items() if v is not None})
+    cfg.validate()
+    return cfg
+
+
+def _fit_rbm(runs: Path, w: Any, seed: int, cfg: Any) -> tuple[dict[str, Any], Path]:
+    from mtrlx.models.train import train_rbm_for
+
+    with LazyProgress(f"train-rbm {w.name} seed {seed}", cfg.epochs * cfg.restarts) as bar:
+        _, hist, path = train_rbm_for(runs, w, seed, cfg, epoch_progress(bar, "loglik"))
+    cal = hist["calibration"]
+    console.print(
+        f"rbm: log-likelihood {hist['log_likelihood'][-1]:.3f} (restart {hist['best_restart']}), "
+        f"{cal['informative']} informative / {cal['uninformative']} uninformative codes, "
+        f"state frequencies {[round(f, 3) for f in cal['state_frequencies']]}, {hist['seconds']:.1f}s",
+        highlight=False, soft_wrap=True)
+    return hist, path
+
+
+def _model_files(runs: Path, world: str, seed: int, rbm: bool) -> list[Path]:
+    from mtrlx.models.checkpoint import rbm_path, tuned_vae_path, vae_path
+
+    out = [vae_path(runs, world, seed)]
+    if rbm:
+        out += [tuned_vae_path(runs, world, seed), rbm_path(runs, world, seed)]
+    return [q for p in out for q in (p, p.with_suffix(".json")) if q.exists()]
+
+
+@app.command("train-vae")
+@friendly
+def train_vae_cmd(
+    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    seed: int = SEED_OPT,
+    runs: Path = RUNS_OPT,
+    epochs: int | None = typer.Option(None, "--epochs", help="Training epochs (default: 40)."),
+    lr: float | None = typer.Option(None, "--lr", help="Adam learning rate (default: 0.003)."),
+    batch_size: int | None = typer.Option(None, "--batch-size", help="Minibatch size (default: 128)."),
+    latent_dim: int | None = typer.Option(None, "--latent-dim", help="Latent dimension (default: 2)."),
+    recon_sigma: float | None = typer.Option(None, "--recon-sigma", help="Reconstruction sigma (default: 0.1)."),
+    rbm: bool = typer.Option(True, "--rbm/--no-rbm", help="Then fit the RBM to the new VAE (as `train-rbm` does)."),
+    threads: int | None = THREADS_OPT,
+) -> None:
+    """Train the masked VAE on RUNS/<world>/dataset_seed<k>.npz, then fit the RBM to its codes
+    (the sampler needs both); writes vae_seed<k>.pt, vae_tuned_seed<k>.pt, rbm_seed<k>.pt (+ .json)."""
+    from mtrlx.models.train import train_vae_for
+    from mtrlx.registry import get_world
+
+    chk.seed("--seed", seed)
+    for flag, v in (("--epochs", epochs), ("--batch-size", batch_size), ("--latent-dim", latent_dim)):
+        chk.at_least(flag, v, 1)
+    chk.positive("--lr", lr)
+    chk.positive("--recon-sigma", recon_sigma)
+    chk.out_dir("--runs", runs)
+    n = chk.threads_from_env(threads)
+    w = get_world(world)
+    with torch_threads(n):
+        cfg = _vae_config(epochs=epochs, lr=lr, batch_size=batch_size, latent_dim=latent_dim, recon_sigma=recon_sigma)
+        rcfg = _rbm_config() if rbm else None
+        with LazyProgress(f"train-vae {w.name} seed {seed}", cfg.epochs) as bar:
+            _, hist, _ = train_vae_for(runs, w, seed, cfg, epoch_progress(bar, "loss"))
+        console.print(f"vae: final loss {hist['loss'][-1]:.2f} in {hist['seconds']:.1f}s", highlight=False)
+        if rcfg is not None:
+            _fit_rbm(runs, w, seed, rcfg)
+    made = _model_files(runs, w.name, seed, rbm)
+    if rcfg is not None:  # the model vae-rbm, trained as `mtrlx train` trains it: same recipe
+        from mtrlx.models.builtin import write_train_vae_recipe
+
+        made.append(write_train_vae_recipe(runs, w, seed, cfg, rcfg))
+    wrote(made)
+
+
+@app.command("train-rbm")
+@friendly
+def train_rbm_cmd(
+    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    seed: int = SEED_OPT,
+    runs: Path = RUNS_OPT,
+    epochs: int | None = typer.Option(None, "--epochs", help="CD epochs per restart (default: 60)."),
+    lr: float | None = typer.Option(None, "--lr", help="CD learning rate (default: 0.05)."),
+    sigma: float | None = typer.Option(None, "--sigma", help="Fixed visible sigma (default: 0.3)."),
+    n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units, 1..16 (default: ceil(log2(variants)))."),
+    k: int | None = typer.Option(None, "--cd-k", help="Gibbs steps of CD-k (default: 1)."),
+    restarts: int | None = typer.Option(None, "--restarts", help="Independent fits; the best likelihood is kept (default: 4)."),
+    fit_codes: str | None = typer.Option(None, "--fit-codes", help="informative (default) or all (paper)."),
+    no_calibrate: bool = typer.Option(False, "--no-calibrate", help="Keep the CD fit's hidden biases (paper)."),
+    threads: int | None = THREADS_OPT,
+) -> None:
+    """Refit only the RBM to the codes of the VAE in RUNS/<world>/vae_seed<k>.pt (`train-vae` already
+    fits one); writes rbm_seed<k>.pt and vae_tuned_seed<k>.pt (+ .json)."""
+    from mtrlx.registry import get_world
+
+    chk.seed("--seed", seed)
+    for flag, v in (("--epochs", epochs), ("--hidden", n_hidden), ("--cd-k", k), ("--restarts", restarts)):
+        chk.at_least(flag, v, 1)
+    chk.positive("--lr", lr)
+    chk.positive("--sigma", sigma)
+    chk.out_dir("--runs", runs)
+    n = chk.threads_from_env(threads)
+    w = get_world(world)
+    with torch_threads(n):
+        cfg = _rbm_config(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k, restarts=restarts,
+                          fit_codes=fit_codes, calibrate=False if no_calibrate else None)
+        _fit_rbm(runs, w, seed, cfg)
+    wrote([p for p in _model_files(runs, w.name, seed, True) if "vae_seed" not in p.name])
+
+
+def ensure_models(runs: Path, world: Any, seed: int) -> list[Path]:
+    """Collect and train (default settings) what the sampler of ``(world, seed)`` lacks; returns the
+    files written. A new VAE always gets a new RBM (an RBM belongs to the VAE it was fitted to)."""
+    from mtrlx.data.collect import collect, dataset_path, save_dataset
+    from mtrlx.models.checkpoint import rbm_path, tuned_vae_path, vae_path
+    from mtrlx.models.train import train_rbm_for, train_vae_for
+
+    made: list[Path] = []
+    dp = dataset_path(runs, world.name, seed)
+    if not dp.exists():
+        with LazyProgress(f"collect {world.name}", CollectConfig.episodes) as bar:
+            save_dataset(collect(world, CollectConfig.episodes, seed, progress=bar.advance), dp)
+        made.append(dp)
+    vp, rp, tp = vae_path(runs, world.name, seed), rbm_path(runs, world.name, seed), tuned_vae_path(runs, world.name, seed)
+    new_vae = not vp.exists()
+    if new_vae:
+        with LazyProgress(f"train-vae {world.name} seed {seed}", None) as bar:
+            train_vae_for(runs, world, seed, progress=epoch_progress(bar, "loss"))
+        made.append(vp)
+    if new_vae or not rp.exists() or not tp.exists():
+        with LazyProgress(f"train-rbm {world.name} seed {seed}", None) as bar:
+            train_rbm_for(runs, world, seed, progress=epoch_progress(bar, "loglik"))
+        made += [tp, rp]
+    return made
+
+
+# ============================================================================ model quality and figures
+
+
+@app.command("model-quality")
+@friendly
+def model_quality_cmd(
+    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    seeds: list[int] = typer.Option([0, 1, 2], "--seeds", help="Seeds to measure (repeat the option)."),
+    runs: Path = RUNS_OPT,
+    train: bool = typer.Option(True, "--train/--no-train", help="Collect and train missing models with the defaults."),
+    out: Path = typer.Option(Path("results/models/quality.csv"), "--out", help="CSV to merge the rows into."),
+    threads: int | None = THREADS_OPT,
+) -> None:
+    """Measure decoded-map accuracy and informed/uninformed posteriors of trained models."""
+    from rich.table import Table
+
+    from mtrlx.models.quality import quality_rows, write_quality_csv
+    from mtrlx.registry import get_world
+
+    chk.seeds("--seeds", seeds)
+    chk.out_dir("--runs", runs)
+    chk.out_file("--out", out, (".csv",))
+    n = chk.threads_from_env(threads)
+    w = get_world(world)
+    with torch_threads(n):
+        rows = quality_rows(runs, w, list(seeds), train=train)
+    write_quality_csv(rows, out)
+    cols = ["world", "seed", "posterior", "map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right",
+            "uninformed_pure", "uninformed_shares", "start_pure", "start_shares", "vae_seconds", "rbm_seconds"]
+    t = Table(*cols)
+    for r in rows:
+        t.add_row(*[f"{r[c]:.3f}" if isinstance(r.get(c), float) else str(r.get(c, "")) for c in cols])
+    print_table(t)
+    wrote([out])
+
+
+@app.command("model-figures")
+@friendly
+def model_figures_cmd(
+    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    seed: int = SEED_OPT,
+    runs: Path = RUNS_OPT,
+    out: Path = typer.Option(Path("results/figures"), "--out", help="Folder for the PNGs."),
+    threads: int | None = THREADS_OPT,
+) -> None:
+    """The VAE's training curve (from vae_seed<k>.json), its reconstructions after 30/60/90/120 epochs
+    and the RBM fit at several epochs."""
+    from mtrlx.data.collect import dataset_path, load_dataset
+    from mtrlx.identity import command
+    from mtrlx.models.checkpoint import load_vae, vae_path
+    from mtrlx.models.plots import loss_curve_figure, rbm_figure, reconstruction_figure
+    from mtrlx.registry import get_world
+
+    chk.seed("--seed", seed)
+    chk.in_dir("--runs", runs)
+    chk.out_dir("--out", out)
+    n = chk.threads_from_env(threads)
+    w = get_world(world)
+    with torch_threads(n):
+        ds = load_dataset(dataset_path(runs, w.name, seed), w)
+        vae, meta = load_vae(vae_path(runs, w.name, seed), shape=w.shape, make_cmd=command("train-vae", w, seed, runs))
+        p0 = loss_curve_figure(meta, out / f"vae_loss_{w.name}.png", title=f"{w.name} seed {seed}")
+        p1 = out / f"vae_reconstructions_{w.name}.png"
+        reconstruction_figure(w, ds, p1, seed=seed)
+        p2 = out / f"rbm_fit_{w.name}.png"
+        rbm_figure(w, ds, vae, p2, seed=seed)
+    wrote([p0, p1, p2])

@@ -1,0 +1,32 @@
+"""Planning: value iteration over batches of maps, the exact belief-space planner, action selection.
+
+- :mod:`mtrlx.planning.valueiter`: value iteration and Q-bar over K sampled maps (the paper's planner);
+- :mod:`mtrlx.planning.naive`: its per-map references (tests and benchmarks only);
+- :mod:`mtrlx.planning.belief`: the Bayes-optimal planner over the consistent-variant belief;
+- :mod:`mtrlx.planning.acting`: greedy and epsilon-greedy with random tie-breaking;
+- :mod:`mtrlx.planning.distinct`: exact deduplication of batches of maps.
+
+May import: the shared modules, :mod:`mtrlx.worlds`, :mod:`mtrlx.env`.
+"""
+
+from __future__ import annotations
+
+from mtrlx.planning.acting import epsilon_greedy, greedy
+from mtrlx.planning.valueiter import (
+    GAMMA,
+    ITERS,
+    MDP,
+    aggregate_q,
+    mdp_from_cells,
+    mdp_from_rgb,
+    q_at,
+    q_table,
+    q_values,
+    value_iteration,
+    with_bonus,
+)
+
+__all__ = [
+    "GAMMA", "ITERS", "MDP", "aggregate_q", "epsilon_greedy", "greedy", "mdp_from_cells", "mdp_from_rgb",
+    "q_at", "q_table", "q_values", "value_iteration", "with_bonus",
+]
