@@ -27,8 +27,11 @@ else:  # pragma: no cover
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temp path beside ``path``; rename it over ``path`` only if the block succeeds."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:  # a folder that cannot be made or written is the user's path, not a crash: one line
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise MtrlxError(f"{path}: cannot write there ({e.strerror or e})") from None
     os.close(fd)
     try:
         yield Path(tmp)
@@ -82,6 +85,19 @@ def git_commit() -> str:
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def builtin_dir(kind: str) -> Path | None:
+    """The folder of the committed ``worlds`` or ``experiments``: inside the installed package
+    (``mtrlx/_data/<kind>``, copied there by the wheel's build) or, in a checkout (an editable
+    install), the repository's top-level folder. ``None`` if neither exists."""
+    from importlib import resources
+
+    packaged = Path(str(resources.files("mtrlx") / "_data" / kind))
+    if packaged.is_dir():
+        return packaged
+    checkout = Path(__file__).resolve().parent.parent / kind
+    return checkout if checkout.is_dir() else None
 
 
 def provenance() -> dict[str, str]:

@@ -169,10 +169,15 @@ models = REGISTRIES.models
 
 
 def world_dirs() -> list[Path]:
-    """Folders searched for built-in worlds: $MTRLX_WORLDS (os.pathsep-separated), ./worlds, the repo's."""
+    """Folders searched for worlds: $MTRLX_WORLDS (os.pathsep-separated), ./worlds, then the committed
+    worlds (the installed package's copy, or the checkout's ``worlds/``)."""
     dirs = [Path(p) for p in os.environ.get("MTRLX_WORLDS", "").split(os.pathsep) if p]
     dirs.append(Path.cwd() / "worlds")
-    dirs.append(Path(__file__).resolve().parent.parent / "worlds")
+    from mtrlx.io_utils import builtin_dir
+
+    builtin = builtin_dir("worlds")
+    if builtin is not None:
+        dirs.append(builtin)
     out: list[Path] = []
     for d in dirs:
         if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:

@@ -18,6 +18,8 @@ from mtrlx.cli.app import app
 FILE = "<a file>"  # an existing file where a folder (or a file of another kind) is expected
 DIR = "<a folder>"  # an existing folder where a file is expected
 UNDER_FILE = "<below a file>"  # a path that can never be made: its parent is a file
+#: a folder no one can make, not even root (for whom os.access says yes everywhere): below /proc
+IMPOSSIBLE = "/proc/nonexistent/x"
 
 COMMON = [("--seed", "-1"), ("--seed", "abc"), ("--bogus-flag",)]
 THREADS = [("--threads", "0"), ("--threads", "-2")]
@@ -26,7 +28,7 @@ THREADS = [("--threads", "0"), ("--threads", "-2")]
 CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
     "collect": ([], COMMON + [
         ("--episodes", "0"), ("--episodes", "-5"), ("--persistence", "1"), ("--persistence", "-0.1"),
-        ("--runs", FILE), ("--runs", UNDER_FILE), ("--out", DIR), ("--out", UNDER_FILE), ("--out", "data.txt"),
+        ("--runs", FILE), ("--runs", UNDER_FILE), ("--out", DIR), ("--out", UNDER_FILE), ("--out", "data.txt"), ("--out", IMPOSSIBLE + ".npz"),
         ("--world", "no-such-world"), ("--world", "./no/such/folder")]),
     "train-vae": ([], COMMON + THREADS + [
         ("--epochs", "0"), ("--epochs", "-1"), ("--lr", "0"), ("--lr", "nan"), ("--batch-size", "0"),
@@ -37,7 +39,7 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
     "evaluate": (["--agent", "random", "--world", "bw-h"], COMMON + THREADS + [
         ("--episodes", "0"), ("--episodes", "-5"), ("--epsilon", "1.5"), ("--persist", "0"), ("--samples", "0"),
         ("--alpha", "-1"), ("--batch-size", "0"), ("--record", "-1"), ("--out", DIR), ("--out", UNDER_FILE),
-        ("--out", "episodes.txt"), ("--runs", FILE), ("--agent", "no-such-agent"), ("--option", "no-equals"),
+        ("--out", "episodes.txt"), ("--out", IMPOSSIBLE + ".csv"), ("--runs", FILE), ("--agent", "no-such-agent"), ("--option", "no-equals"),
         ("--option", "no_such_option=1"), ("--world", "no-such-world")]),
     "render": (["--agent", "random", "--world", "bw-h"], COMMON + THREADS + [
         ("--episode", "-1"), ("--scale", "0"), ("--out", DIR), ("--out", "episode.bmp"), ("--out", UNDER_FILE),
@@ -45,7 +47,8 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
     "report": ([], COMMON + [("--episodes-dir", FILE), ("--episodes-dir", "no-such-folder"), ("--out", FILE)]),
     "reproduce": ([], COMMON + THREADS + [
         ("--seeds", "0"), ("--episodes", "0"), ("--collect-episodes", "0"), ("--vae-epochs", "0"),
-        ("--workers", "-1"), ("--runs", FILE), ("--results", FILE), ("--results", UNDER_FILE)]),
+        ("--workers", "-1"), ("--runs", FILE), ("--results", FILE), ("--results", UNDER_FILE),
+        ("--results", IMPOSSIBLE)]),
     "sweep": (["experiments/ablations.toml"], COMMON + THREADS + [
         ("--workers", "-1"), ("--runs", FILE), ("--results", FILE), ("--results", UNDER_FILE)]),
     "model-quality": ([], [("--seeds", "-1"), ("--bogus-flag",), ("--out", DIR), ("--out", "q.txt"),

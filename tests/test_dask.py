@@ -15,7 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from distributed import Client, LocalCluster
+
+# The `dask` extra; CI installs every extra, so this skips only on a machine without it.
+pytest.importorskip("distributed", reason="needs the `dask` extra: pip install -e '.[dask]'")
+from distributed import Client, LocalCluster  # noqa: E402
 
 import mtrlx.experiments as ex
 from mtrlx.experiments.spec import load_experiment

@@ -8,6 +8,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+# The `rl` extra; CI installs every extra, so this skips only on a machine without it.
+pytest.importorskip("stable_baselines3", reason="needs the `rl` extra: pip install -e '.[rl]'")
+pytest.importorskip("sb3_contrib", reason="needs the `rl` extra: pip install -e '.[rl]'")
+
 from mtrlx.cli.app import app
 from mtrlx.env import BatchedGridEnv, GridWorldEnv
 from mtrlx.evaluate.runner import evaluate

@@ -317,3 +317,25 @@ def test_claims_per_option_set_and_unknown_agents(tmp_path: Path) -> None:
     assert "BW-H: mtrl-alpha [epsilon=0.2] shorter than mtrl0 [epsilon=0.2] (paper 45.8 vs 54.0)" in claims
     assert not any("mtrl-alpha [epsilon=0.2] shorter than mtrl0 (" in c for c in claims)
     assert {"plug-in [epsilon=0.1]", "plug-in [epsilon=0.2]"} <= set(r.summary["agent"])
+
+
+def test_evaluate_with_options_writes_its_own_file_and_report_shows_both(
+    tmp_path: Path, runner, monkeypatch: pytest.MonkeyPatch,  # type: ignore[no-untyped-def]
+) -> None:
+    from mtrlx.cli.app import app
+
+    monkeypatch.chdir(tmp_path)
+    base = ["evaluate", "--agent", "oracle", "--world", "bw-e", "--episodes", "6"]
+    assert runner.invoke(app, base).exit_code == 0
+    default = tmp_path / "results" / "episodes" / "bw-e__oracle__seed0.csv"
+    first = default.read_bytes()
+    r = runner.invoke(app, [*base, "--option", "epsilon=0.5"])
+    assert r.exit_code == 0, r.stderr
+    variant = tmp_path / "results" / "episodes" / "bw-e__oracle[epsilon=0.5]__seed0.csv"
+    assert variant.is_file() and default.read_bytes() == first  # the default run is untouched
+    # an option equal to the default is the default run, by the same name
+    assert runner.invoke(app, [*base, "--option", "epsilon=0.1"]).exit_code == 0
+    assert sorted(p.name for p in (tmp_path / "results" / "episodes").glob("*.csv")) == [
+        "bw-e__oracle[epsilon=0.5]__seed0.csv", "bw-e__oracle__seed0.csv"]
+    res = report(tmp_path / "results" / "episodes", tmp_path / "out", quiet=True)
+    assert {"oracle", "oracle [epsilon=0.5]"} <= set(res.table_reward.index.astype(str))

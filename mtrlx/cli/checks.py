@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -62,6 +63,13 @@ def _creatable(flag: str, shown: Path, folder: Path) -> None:
         raise MtrlxError(f"{flag} {shown}: {anc} is a file, not a folder")
     if not os.access(anc, os.W_OK | os.X_OK):
         raise MtrlxError(f"{flag} {shown}: {anc} is not writable")
+    # os.access says yes to root everywhere (/proc included): try it, with a file removed at once
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".mtrlx-probe.", dir=anc)
+    except OSError as e:
+        raise MtrlxError(f"{flag} {shown}: cannot write in {anc} ({e.strerror or e})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] = ()) -> None:

@@ -85,7 +85,7 @@ def evaluate_cmd(
     option: list[str] | None = typer.Option(None, "--option", "-o", help=OPTION_HELP),
     batch_size: int = typer.Option(100, "--batch-size", help="Episodes stepped together (part of the seed)."),
     out: Path | None = typer.Option(
-        None, "--out", help="Episode CSV (default: results/episodes/<world>__<agent>__seed<k>.csv)."
+        None, "--out", help="Episode CSV (default: results/episodes/<world>__<agent spec>__seed<k>.csv, e.g. mtrl0[posterior=likelihood])."
     ),
     runs: Path = RUNS_OPT,
     record: int = typer.Option(0, "--record", help="Also write GIFs of the first N episodes (replayed one at a time)."),
@@ -113,7 +113,12 @@ def evaluate_cmd(
     opts = _agent_options(option, epsilon=epsilon, persist=persist, samples=samples, alpha=alpha,
                           bonus_mode=bonus_mode, bonus_cells=bonus_cells)
     w = get_world(world)
-    path = out or episodes_path(Path("results"), w.name, agent, seed)
+    # Named like reproduce's files: options that differ from the agent's defaults are part of the
+    # name (mtrl0[posterior=likelihood]), so a variant never overwrites the default run's CSV.
+    from mtrlx.experiments.agents import AgentSpec, resolve
+
+    label = resolve(AgentSpec.make(agent, opts)).label
+    path = out or episodes_path(Path("results"), w.name, label, seed)
     chk.out_file("--out", path)
     with torch_threads(n):
         ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing)

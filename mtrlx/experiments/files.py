@@ -9,8 +9,10 @@ from pathlib import Path
 from typing import Any
 
 from mtrlx.errors import MtrlxError
+from mtrlx.io_utils import builtin_dir
 
-EXPERIMENTS_DIR = Path(__file__).resolve().parent.parent.parent / "experiments"
+#: The committed experiment files (the installed package's copy, or the checkout's ``experiments/``).
+EXPERIMENTS_DIR = builtin_dir("experiments") or Path(__file__).resolve().parent.parent.parent / "experiments"
 
 
 
