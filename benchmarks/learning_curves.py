@@ -28,7 +28,8 @@ import pandas as pd
 
 from mtrlx.data.collect import CollectConfig, collect
 from mtrlx.evaluate.runner import evaluate, read_csv
-from mtrlx.evaluate.stats import mean_interval
+from mtrlx.evaluate.runner import world_max_steps
+from mtrlx.evaluate.stats import clip_interval, mean_interval
 from mtrlx.io_utils import atomic_path, atomic_write_text
 from mtrlx.learned.train import TrainConfig, policy_path, train_policy
 from mtrlx.registry import get_world
@@ -80,6 +81,8 @@ def model_points(world: str, episodes_dir: Path) -> list[dict]:
         length = np.array([d["steps"].mean() for d in per_seed])
         ms, ls, hs = mean_interval(succ)
         ml, ll, hl = mean_interval(length)
+        ls, hs = clip_interval(ls, hs, (0.0, 1.0))  # intervals shown stay in the possible range
+        ll, hl = clip_interval(ll, hl, (0.0, world_max_steps(world)))
         out.append({"world": world, "agent": agent, "collect_steps": steps if agent in MODEL_AGENTS else 0,
                     "seeds": len(files), "success": float(ms), "success_low": float(ls), "success_high": float(hs),
                     "length": float(ml), "length_low": float(ll), "length_high": float(hl)})
@@ -91,6 +94,8 @@ def summarize(curves: pd.DataFrame) -> pd.DataFrame:
     for (world, algo, steps), g in curves.groupby(["world", "algo", "steps"]):
         ms, ls, hs = mean_interval(g["success"].to_numpy())
         ml, ll, hl = mean_interval(g["length"].to_numpy())
+        ls, hs = clip_interval(ls, hs, (0.0, 1.0))
+        ll, hl = clip_interval(ll, hl, (0.0, world_max_steps(world)))
         vals = {"success": ms, "success_low": ls, "success_high": hs, "length": ml, "length_low": ll,
                 "length_high": hl}
         rows.append({"world": world, "algo": algo, "steps": steps, "seeds": len(g),

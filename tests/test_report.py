@@ -67,7 +67,7 @@ def test_known_means_and_intervals(episodes: Path, tmp_path: Path) -> None:
     assert row["failure_rate"] + row["success_rate"] + row["timeout_rate"] == pytest.approx(1.0)
     # The interval is over the three seed means (not the 12 episodes), clipped to the metric's range.
     for m, x, bounds in (("success_rate", seed_success, (0, 1)), ("final_reward", seed_reward, (-1, 1)),
-                         ("length", seed_len, (-np.inf, np.inf))):
+                         ("length", seed_len, (0, 200))):  # bw-h: max_steps 200
         _, lo, hi = mean_interval(x)
         assert (row[f"{m}_lo"], row[f"{m}_hi"]) == pytest.approx(tuple(np.clip([lo, hi], *bounds)), abs=1e-6)
     # Tables: rows are agent specs, columns are worlds.

@@ -124,3 +124,32 @@ def test_paired_test_size_and_pairing() -> None:
     assert paired > 0.7 and unpaired < 0.2
     r = paired_test(a[0], b[0])
     assert r.p == pytest.approx(float(st.ttest_rel(a[0], b[0]).pvalue))
+
+
+def test_every_interval_shown_stays_in_its_range(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """One seed with 3 failures in 50 episodes, and three seeds far apart: the rates stay in
+    [0, 1], the reward in [-1, 1], the length in [0, max_steps] (bw-e: 200)."""
+    import pandas as pd
+
+    from mtrlx.evaluate.runner import summarize
+    from mtrlx.experiments.ablation import over_seeds
+
+    rows = []
+    for seed, (fails, steps) in enumerate([(3, 30), (0, 190), (40, 199)]):
+        for e in range(50):
+            bad = e < fails
+            rows.append({"world": "bw-e", "agent": "random", "seed": seed, "episode": e, "variant": e % 2,
+                         "variant_name": "a", "steps": steps if not bad else 5,
+                         "outcome": "failure" if bad else "success", "final_reward": -1.0 if bad else 1.0,
+                         "return": -1.0 if bad else 1.0})
+    df = pd.DataFrame(rows)
+    for frame in (df[df["seed"] == 0], df):
+        s = summarize(frame).iloc[0]
+        for m, (lo, hi) in {"success_rate": (0, 1), "final_reward": (-1, 1), "length": (0, 200)}.items():
+            assert lo <= s[f"{m}_lo"] <= s[m] <= s[f"{m}_hi"] <= hi, (m, s[f"{m}_lo"], s[f"{m}_hi"])
+    one = summarize(df[df["seed"] == 0]).iloc[0]
+    assert one["final_reward_lo"] > 0.6  # the plain t over episodes, not the skew-corrected overshoot
+    tidy = pd.DataFrame({"world": "bw-e", "row": "x", "agent": "x", "seed": [0, 1, 2],
+                         "success": [0.0, 1.0, 0.05], "length": [199.0, 20.0, 195.0]})
+    o = over_seeds(tidy).iloc[0]
+    assert 0 <= o["success_lo"] and o["success_hi"] <= 1 and 0 <= o["length_lo"] and o["length_hi"] <= 200

@@ -9,6 +9,7 @@ give a byte-identical CSV; a different batch size regroups the agent's random dr
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -101,6 +102,9 @@ def evaluate(
         raise MtrlxError(f"batch size must be >= 1, got {batch_size}")
     if agent is None:
         agent = make_agent(w, agent_name, runs=runs, seed=seed, options=options)
+    note = getattr(agent, "horizon_warning", None)
+    if callable(note) and (line := note()):
+        print(line, file=sys.stderr)  # one line: the goals lie beyond the agent's sweeps (option iters)
     parts: list[dict[str, np.ndarray]] = []
     for first in range(0, episodes, batch_size):
         n = min(batch_size, episodes - first)
@@ -177,6 +181,17 @@ _BOUNDS = {"success_rate": (0.0, 1.0), "failure_rate": (0.0, 1.0), "timeout_rate
            "final_reward": (-1.0, 1.0)}
 
 
+def world_max_steps(world: str) -> float:
+    """The step limit of a world by name (an episode's length lies in [0, max_steps]); infinity
+    when the name no longer finds a world (a CSV of a world since removed)."""
+    from mtrlx.registry import get_world
+
+    try:
+        return float(get_world(world).max_steps)
+    except Exception:  # any fault of the lookup leaves the upper bound open, never a wrong one
+        return float("inf")
+
+
 def _order(values: Any, preferred: tuple[str, ...]) -> list[str]:
     vals = set(values)
     return [v for v in preferred if v in vals] + sorted(vals - set(preferred))
@@ -224,7 +239,7 @@ def summarize(df: pd.DataFrame) -> pd.DataFrame:
     (within-model uncertainty only), the honest interval when every seed gave the same rate. Scores
     put ``random`` at 0 and ``bayes`` (their default specs) at 1 in each world.
     """
-    from mtrlx.evaluate.stats import clopper_pearson, mean_interval
+    from mtrlx.evaluate.stats import clip_interval, clopper_pearson, mean_interval, t_interval
 
     d = _specs(df)
     sm = seed_means(d)
@@ -248,7 +263,10 @@ def summarize(df: pd.DataFrame) -> pd.DataFrame:
             else:
                 ep = _metric_frame(d[(d["world"] == world) & (d["spec"] == spec)]).to_numpy(float)
                 if len(ep) >= 2:
-                    _, lo, hi = mean_interval(ep, axis=0)
+                    # Episodes of one model are {-1, 0, 1} rewards and the like: the skewness
+                    # correction, made for seed means, overshoots there (3 failures in 50 gave
+                    # reward [0.31, 0.98] beside success [0.84, 0.99]); the plain t is used.
+                    _, lo, hi = t_interval(ep, axis=0)
                     lo[:3], hi[:3] = cp_lo, cp_hi
                     how = "episodes (1 seed): within-model only"
                 else:
@@ -260,8 +278,9 @@ def summarize(df: pd.DataFrame) -> pd.DataFrame:
                 "interval": how,
             }
             for j, m in enumerate(METRICS):
-                b = _BOUNDS.get(m, (-np.inf, np.inf))
-                row[m], row[f"{m}_lo"], row[f"{m}_hi"] = point[j], np.clip(lo[j], *b), np.clip(hi[j], *b)
+                b = _BOUNDS.get(m, (0.0, world_max_steps(world)) if m == "length" else None)
+                c_lo, c_hi = clip_interval(lo[j], hi[j], b)
+                row[m], row[f"{m}_lo"], row[f"{m}_hi"] = point[j], float(c_lo), float(c_hi)
             for j, m in enumerate(RATES):
                 row[f"{m}_cp_lo"], row[f"{m}_cp_hi"] = float(cp_lo[j]), float(cp_hi[j])
             rows.append(row)

@@ -154,4 +154,15 @@ def paired_test(a: np.ndarray, b: np.ndarray, seeds: tuple[int, ...] | None = No
     )
 
 
-__all__ = ["LEVEL", "PairedTest", "clopper_pearson", "mean_interval", "paired_test", "t_interval"]
+def clip_interval(lo: np.ndarray | float, hi: np.ndarray | float, bounds: tuple[float, float] | None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """An interval cut to the values the quantity can take (a rate in [0, 1], a length in
+    [0, max_steps]): an interval reaching past them only says the sample was small, and a reader
+    would take it for a possible value. NaN bounds stay NaN."""
+    lo_a, hi_a = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    if bounds is None:
+        return lo_a, hi_a
+    return np.clip(lo_a, bounds[0], bounds[1]), np.clip(hi_a, bounds[0], bounds[1])
+
+
+__all__ = ["LEVEL", "PairedTest", "clip_interval", "clopper_pearson", "mean_interval", "paired_test", "t_interval"]

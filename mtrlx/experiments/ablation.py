@@ -70,12 +70,25 @@ def write_sweep_table(files: Sequence[Path], out: Path) -> pd.DataFrame:
     return df
 
 
-def interval(x: Sequence[float]) -> tuple[float, float, float]:
-    """``(mean, low, high)`` of the 95% interval over ``x`` (seed means): ``stats.mean_interval``."""
-    from mtrlx.evaluate.stats import mean_interval
+def interval(x: Sequence[float], bounds: tuple[float, float] | None = None) -> tuple[float, float, float]:
+    """``(mean, low, high)`` of the 95% interval over ``x`` (seed means): ``stats.mean_interval``,
+    cut to ``bounds`` (the values the metric can take)."""
+    from mtrlx.evaluate.stats import clip_interval, mean_interval
 
     m, lo, hi = mean_interval(np.asarray(x, dtype=np.float64))
-    return float(m), float(lo), float(hi)
+    c_lo, c_hi = clip_interval(lo, hi, bounds)
+    return float(m), float(c_lo), float(c_hi)
+
+
+def metric_bounds(metric: str, world: str) -> tuple[float, float] | None:
+    """A rate lies in [0, 1], a length in [0, the world's max_steps]."""
+    from mtrlx.evaluate.runner import world_max_steps
+
+    if metric in ("success", "failure", "timeout") or metric.endswith("_rate"):
+        return (0.0, 1.0)
+    if metric in ("length", "steps"):
+        return (0.0, world_max_steps(world))
+    return None
 
 
 def over_seeds(df: pd.DataFrame, metrics: Sequence[str] = ("success", "length")) -> pd.DataFrame:
@@ -84,7 +97,7 @@ def over_seeds(df: pd.DataFrame, metrics: Sequence[str] = ("success", "length"))
     for (w, r), g in df.groupby(["world", "row"], sort=True):
         d: dict[str, Any] = {"world": w, "row": r, "agent": g["agent"].iloc[0], "seeds": len(g)}
         for m in metrics:
-            d[m], d[f"{m}_lo"], d[f"{m}_hi"] = interval(g[m])
+            d[m], d[f"{m}_lo"], d[f"{m}_hi"] = interval(g[m], metric_bounds(m, str(w)))
         for c in df.columns:
             if c not in ("world", "row", "agent", "seed", "episodes", *METRICS):
                 d[c] = g[c].iloc[0]
@@ -180,8 +193,6 @@ def _cell(r: Mapping[str, Any], metric: str, digits: int) -> str:
         return f"{m:.{digits}f}"
     if lo == hi:  # every seed gave the same value: no spread to build an interval from, not certainty
         return f"{m:.{digits}f} (no spread over seeds)"
-    if metric == "success":  # a rate's interval is clipped to the rates that exist
-        lo, hi = max(lo, 0.0), min(hi, 1.0)
     return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
