@@ -27,8 +27,7 @@ import numpy as np
 import pandas as pd
 
 from mtrlx.data.collect import CollectConfig, collect
-from mtrlx.evaluate.runner import evaluate, read_csv
-from mtrlx.evaluate.runner import world_max_steps
+from mtrlx.evaluate.runner import evaluate, read_csv, world_max_steps
 from mtrlx.evaluate.stats import clip_interval, mean_interval
 from mtrlx.io_utils import atomic_path, atomic_write_text
 from mtrlx.learned.train import TrainConfig, policy_path, train_policy

@@ -14,7 +14,6 @@ import venv
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO
 
 
