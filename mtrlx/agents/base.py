@@ -36,6 +36,7 @@ import numpy as np
 
 from mtrlx.env import resolve_world
 from mtrlx.errors import MtrlxError
+from mtrlx.planning.horizon import reach_warning, resolve_iters
 from mtrlx.planning.valueiter import epsilon_greedy, q_at
 from mtrlx.worlds.world import World
 
@@ -64,6 +65,16 @@ def non_negative(name: str, v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not math.isfinite(v) or v < 0:
         raise MtrlxError(f"option {name} must be a finite number >= 0, got {v!r}")
     return float(v)
+
+
+def iters_option(name: str, v: Any) -> int | str:
+    """Option ``iters``: a positive number of value-iteration sweeps, or ``auto`` (from the world:
+    ``mtrlx.planning.horizon.resolve_iters``)."""
+    if isinstance(v, str) and v.lower() == "auto":
+        return "auto"
+    if isinstance(v, str):
+        raise MtrlxError(f"option {name} must be a positive integer or auto, got {v!r}")
+    return positive_int(name, v)
 
 
 def choice(*allowed: str) -> Callable[[str, Any], str]:
@@ -174,6 +185,20 @@ class PlanningAgent(Agent):
         self.table = np.zeros((batch_size, 4, H, W), dtype=np.float32)
         #: ``persist_mode="action"``: the action chosen at each episode's last replan.
         self.held = np.zeros(batch_size, dtype=np.int64)
+
+    @property
+    def iters(self) -> int:
+        """Value-iteration sweeps this agent runs (option ``iters`` resolved; ``auto`` from the world)."""
+        if not hasattr(self, "_iters"):
+            self._iters = resolve_iters(self._options["iters"], self.world)
+        return self._iters
+
+    def horizon_warning(self) -> str | None:
+        """One line when a fixed ``iters`` cannot reach the world's goals from the start (else None);
+        ``evaluate`` prints it. Agents without option ``iters`` plan to convergence: None."""
+        if "iters" not in self._options or self._options["iters"] == "auto":
+            return None
+        return reach_warning(self.name, int(self._options["iters"]), self.world)
 
     def replan_mask(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
         """Which episodes replan before this step: every ``persist`` steps, starting at step 0."""

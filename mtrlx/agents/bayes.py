@@ -19,17 +19,24 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from mtrlx.agents.base import Info, Obs, PlanningAgent, non_negative
+from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, non_negative, positive_int
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.belief import BeliefPlanner
+from mtrlx.planning.belief_search import DEFAULT_TRIALS
+from mtrlx.planning.belief_select import PLANNERS, make_belief_planner
 from mtrlx.worlds.world import World
 
 
 class BeliefAgent(PlanningAgent):
     """Acts on a :class:`BeliefPlanner` over :meth:`hypotheses`; tracks each episode's belief."""
 
-    defaults: ClassVar[dict[str, Any]] = {**PlanningAgent.defaults, "persist": 1, "red_cost": 1000.0}
-    checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {**PlanningAgent.checks, "red_cost": non_negative}
+    # planner: exact | approx | auto (exact where the reachable belief states fit, else the RTDP-Bel
+    # search); trials: the search's budget per decision and episode (unused by the exact planners)
+    defaults: ClassVar[dict[str, Any]] = {
+        **PlanningAgent.defaults, "persist": 1, "red_cost": 1000.0, "planner": "auto", "trials": DEFAULT_TRIALS,
+    }
+    checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
+        **PlanningAgent.checks, "red_cost": non_negative, "planner": choice(*PLANNERS), "trials": positive_int,
+    }
 
     def __init__(
         self,
@@ -48,10 +55,12 @@ class BeliefAgent(PlanningAgent):
         """``(cells (S, H, W), prior (S,))`` to plan over."""
         raise NotImplementedError
 
-    def make_planner(self, cells: np.ndarray, prior: np.ndarray, origin: tuple[int, int]) -> BeliefPlanner:
-        return BeliefPlanner(
-            cells, prior, self.world.offsets, origin, epsilon=float(self._options["epsilon"]),
-            red_cost=float(self._options["red_cost"]), tol=self._tol, max_sweeps=self._max_sweeps,
+    def make_planner(self, cells: np.ndarray, prior: np.ndarray, origin: tuple[int, int]) -> Any:
+        """The planner option ``planner`` picks (``mtrlx.planning.belief_select``)."""
+        o = self._options
+        return make_belief_planner(
+            cells, prior, self.world.offsets, origin, planner=o["planner"], epsilon=float(o["epsilon"]),
+            red_cost=float(o["red_cost"]), tol=self._tol, max_sweeps=self._max_sweeps, trials=int(o["trials"]),
         )
 
     def _init_planner(self) -> None:
@@ -65,7 +74,12 @@ class BeliefAgent(PlanningAgent):
 
     @property
     def sweeps(self) -> int:
-        return self.planner.sweeps
+        return int(getattr(self.planner, "sweeps", 0))
+
+    @property
+    def planner_used(self) -> str:
+        """``exact`` or ``approx``: what ``planner=auto`` resolved to."""
+        return str(self.planner.kind)
 
     def expected_steps(self) -> float:
         """Expected episode length from the start (ignoring the step limit), prior-weighted."""
@@ -77,6 +91,14 @@ class BeliefAgent(PlanningAgent):
         self.belief = np.full(batch_size, self.planner.universe, dtype=np.int64)
         self._last_pos: np.ndarray | None = None
         self._last_action = np.zeros(batch_size, dtype=np.int64)
+        seq = getattr(rng.bit_generator, "seed_seq", None)
+        if self.planner.kind == "approx" and isinstance(seq, np.random.SeedSequence):
+            # the search's own stream, derived without drawing from rng (its draws per step stay 3)
+            self.planner.rng = np.random.default_rng(seq.spawn(1)[0])
+
+    def replan_mask(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
+        # the search's table holds the current cell only: it decides again at every step
+        return active if self.planner.kind == "approx" else super().replan_mask(obs, info, active)
 
     def update_belief(self, obs: Obs, pos: np.ndarray, active: np.ndarray) -> None:
         """Intersect each active episode's belief with what it sees now (and its last bump)."""
@@ -100,10 +122,11 @@ class BeliefAgent(PlanningAgent):
         """Hook between the belief update and planning (``mtrl-bayes`` checks its model here)."""
 
     def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
-        s = self.planner.lookup(self.belief[idx])
-        if (s < 0).any():
+        pos = np.asarray(obs["position"], dtype=np.int64)
+        if np.isinf(self.planner.values(self.belief[idx], pos)).any():
             raise MtrlxError(f"{self.name}: observation inconsistent with every hypothesis (wrong world?)")
-        return -self.planner.Q[s].astype(np.float32)  # higher is better for the shared epsilon-greedy
+        # higher is better for the shared epsilon-greedy
+        return -self.planner.q_table(self.belief[idx], pos).astype(np.float32)
 
 
 class BayesAgent(BeliefAgent):

@@ -55,6 +55,9 @@ class MTRLInfoAgent(MTRL0Agent):
     defaults: ClassVar[dict[str, Any]] = {
         **MTRL0Agent.defaults, "posterior": "likelihood", "alpha": 0.3, "settle": 0.02, "settled_replan": True,
         "frontier": 0.05,
+        # the project's own agent plans as far as the world needs (40 on the paper's worlds: the same
+        # episodes as the paper's sweeps there)
+        "iters": "auto",
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {**MTRL0Agent.checks, "settle": probability}
 
@@ -138,7 +141,7 @@ class MTRLInfoAgent(MTRL0Agent):
             cells[cells == START] = EMPTY
             self.plan_cells[idx[s]] = cells[:, 0]
             mdp = self.with_frontier(mdp_from_cells(cells), o["mask"].astype(bool))
-            table[s] = aggregate_q(*mdp, gamma=GAMMA, iters=self._options["iters"])
+            table[s] = aggregate_q(*mdp, gamma=GAMMA, iters=self.iters)
             mean[s] = maps[:, 0]
         if u.size:
             self.plan_cells[idx[u]] = -1
@@ -150,7 +153,7 @@ class MTRLInfoAgent(MTRL0Agent):
             b = view_bonus(sample_disagreement(codes), seen, self.world.offsets, self._options["alpha"])
             # Paid on non-terminal cells only: a goal is never worth entering "to look".
             mdp = with_bonus(mdp, b[:, None], combine="max", where=~mdp.terminal)
-            table[u] = aggregate_q(*mdp, gamma=GAMMA, iters=self._options["iters"])
+            table[u] = aggregate_q(*mdp, gamma=GAMMA, iters=self.iters)
             mean[u] = maps.mean(axis=1)
             bonus[u] = b
         if self.record_trace:

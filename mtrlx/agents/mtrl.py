@@ -35,7 +35,7 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, non_negative, positive_int
+from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, iters_option, non_negative, positive_int
 from mtrlx.agents.bonus import (
     BONUS_CELLS,
     BONUS_MODES,
@@ -90,7 +90,8 @@ class MTRL0Agent(PlanningAgent):
     """Paper's MTRL-0: value iteration over K maps sampled from the VAE + RBM posterior, no bonus."""
 
     name: ClassVar[str] = "mtrl0"
-    # iters: value-iteration sweeps (the paper's 40 reach ~40 cells: raise it on larger worlds)
+    # iters: value-iteration sweeps (the paper's 40 reach ~40 cells: evaluate warns where the goals lie
+    # farther; iters=auto takes them from the world)
     defaults: ClassVar[dict[str, Any]] = {
         **PlanningAgent.defaults, **PlanningAgent.persist_option, "samples": 10, "posterior": "alg1", "iters": ITERS,
         "model": "vae-rbm",
@@ -99,6 +100,7 @@ class MTRL0Agent(PlanningAgent):
         **PlanningAgent.checks,
         **PlanningAgent.persist_check,
         "samples": positive_int,
+        "iters": iters_option,
         "posterior": choice(*POSTERIOR_OPTIONS),
         "model": lambda n, v: str(v),  # checked against the registry when it is loaded
     }
@@ -162,7 +164,7 @@ class MTRL0Agent(PlanningAgent):
         mdp, b = self.bonus(obs, few, mdp)
         if self.record_trace:
             self._record(idx, maps.mean(axis=1), b)
-        return aggregate_q(*mdp, gamma=GAMMA, iters=self._options["iters"], slots=slots)
+        return aggregate_q(*mdp, gamma=GAMMA, iters=self.iters, slots=slots)
 
     def _record(self, idx: np.ndarray, mean: np.ndarray, bonus: np.ndarray | None) -> None:
         self.trace["replanned"][:] = False

@@ -4,7 +4,7 @@ What it knows: the trained model of ``runs/<world>/*_seed<k>.pt`` and what the a
 does not: the world's variant files (nor ``info["variant"]``). The hypotheses are the decoded maps of
 the RBM's ``2^n_hidden`` hidden states with the ``likelihood`` posterior's prior (``rbm.log_prior``,
 the state frequencies of the informative training maps); identical maps are merged. They go to the
-same :class:`mtrlx.planning.belief.BeliefPlanner` as ``bayes``'s variant files: a belief is the set of
+same planners as ``bayes``'s variant files (``mtrlx.planning.belief_select``, option ``planner``): a belief is the set of
 hypotheses consistent with every seen cell, planned exactly with the epsilon noise, so with a model
 whose decoded maps are the variants ``mtrl-bayes`` *is* ``bayes`` (same actions, same CSV).
 
@@ -20,18 +20,20 @@ contradicts every hypothesis, or the surviving set is one no hypothesis could le
    (measured on ``steps4``, model seed 1: 0.84 success); hypotheses with no reachable blue cell from the
    current position are dropped; the rest are weighted by the likelihood posterior (prior times
    ``cell_noise`` per seen cell the hypothesis got wrong, each kept at >= 1e-9 of the best so the
-   model's own mistakes rule none out), merged, and planned by a fresh :class:`BeliefPlanner` from
+   model's own mistakes rule none out), merged, and planned by a fresh planner (same option) from
    the current position. The episode then acts on that planner, whose belief is tracked as before;
    if it breaks or turns hopeless again (another wrong cell), step 1 is redone with what is seen now.
 2. **Frontier exploration.** When no re-drawn hypothesis offers a success, the episode plans, every
    step, on its seen map with the disputed regions (4-connected cells where the model's hypotheses
    differ: marker and goal sites) of which it has seen nothing yet counted as a success (+1,
    terminal) and the other unseen cells as open, so it looks where the model says things change;
-   once no such region is left in reach, every unseen cell counts as a success. Value iteration with
-   the paper's gamma, batched over such episodes, ``2 (H + W)`` sweeps so any cell is in reach; it
-   explores until it sees a goal and then takes it. (Measured, ``detour`` with a 15-epoch VAE whose
-   second state drew both goals as walls: all-unseen frontier search wandered, 0.81 success; aiming
-   at every unseen disputed cell kept the agent beside the goal it had seen red, 0.97.)
+   once no such region is left in reach, every unseen cell counts as a success. The plan is one
+   breadth-first distance per map (``distance_q``: steps to the nearest such cell), batched over
+   such episodes and as far as the map needs (it used to be ``2 (H + W)`` value-iteration sweeps per
+   step, 448 at 112 x 112); it explores until it sees a goal and then takes it. (Measured,
+   ``detour`` with a 15-epoch VAE whose second state drew both goals as walls: all-unseen frontier
+   search wandered, 0.81 success; aiming at every unseen disputed cell kept the agent beside the
+   goal it had seen red, 0.97.)
 
 Every re-draw needs a newly seen contradicting cell, so the fallback cannot loop; neither step stalls
 on a table of equal values. With a right model neither ever fires.
@@ -50,8 +52,8 @@ from mtrlx.agents.base import Info, Obs, choice, probability
 from mtrlx.agents.bayes import BayesAgent, BeliefAgent
 from mtrlx.agents.bonus import maps_to_cells
 from mtrlx.env import MOVES
-from mtrlx.planning.belief import BeliefPlanner, success_reachable
-from mtrlx.planning.valueiter import GAMMA, mdp_from_cells, q_table, value_iteration
+from mtrlx.planning.belief_model import success_reachable
+from mtrlx.planning.horizon import bfs_distance
 from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, WALL
 from mtrlx.worlds.world import World
 
@@ -71,6 +73,27 @@ def model_hypotheses(sampler: Any) -> tuple[np.ndarray, np.ndarray]:
     lp = np.asarray(sampler.rbm.log_prior.numpy(), dtype=np.float64)
     p = np.exp(lp - lp.max())
     return cells, p / p.sum()
+
+
+def distance_q(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q (n, 4, H, W) float32, dist (n, H, W))`` on maps ``codes``: minus the steps to the nearest
+    blue cell after each action (walls, red and the border block; a bump costs a step and gains
+    nothing; red is never chosen); ``dist`` -1 where no blue cell is reachable."""
+    c = np.asarray(codes)
+    n, H, W = c.shape
+    d = bfs_distance((c != WALL) & (c != RED) & (c != BLUE), c == BLUE)
+    far = float(4 * H * W)  # farther than any path: unreachable
+    cost = np.where(d < 0, far, d).astype(np.float32)
+    pad_c = np.full((n, H + 2, W + 2), WALL, dtype=c.dtype)
+    pad_c[:, 1:-1, 1:-1] = c
+    pad_d = np.full((n, H + 2, W + 2), far, dtype=np.float32)
+    pad_d[:, 1:-1, 1:-1] = cost
+    q = np.empty((n, 4, H, W), dtype=np.float32)
+    for a, (dr, dc) in enumerate(MOVES):  # one shifted view per action, not per cell
+        tc = pad_c[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]
+        td = pad_d[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]
+        q[:, a] = np.where(tc == WALL, -(2.0 + cost), np.where(tc == RED, -2.0 * far, -(1.0 + td)))
+    return q, d
 
 
 def overlay_seen(cells: np.ndarray, codes: np.ndarray, seen: np.ndarray) -> np.ndarray:
@@ -145,7 +168,7 @@ class MTRLBayesAgent(BeliefAgent):
         super().reset(batch_size, rng)
         H, W = self.world.shape
         self.mode = np.zeros(batch_size, dtype=np.int64)
-        self.own: dict[int, BeliefPlanner] = {}  # episode -> its re-drawn planner
+        self.own: dict[int, Any] = {}  # episode -> its re-drawn planner
         self.own_belief = np.zeros(batch_size, dtype=np.int64)
         self.walls = np.zeros((batch_size, H, W), dtype=bool)  # bumps into cells the view did not show
         self.fallbacks = np.zeros(batch_size, dtype=np.int64)  # re-draws and frontier switches, per episode
@@ -153,15 +176,16 @@ class MTRLBayesAgent(BeliefAgent):
     def before_acting(self, obs: Obs, pos: np.ndarray, active: np.ndarray) -> None:
         self._note_bumps(obs, pos, active)
         check = active & (self.mode == MODE_MODEL)
-        rows = self.planner.lookup(self.belief)
-        bad = check & self.planner.hopeless(np.where(check, rows, 0), pos)
+        bad = np.zeros(len(check), dtype=bool)
+        if check.any():
+            bad[check] = self.planner.hopeless_at(self.belief[check], pos[check])
         for i in np.flatnonzero(active & (self.mode == MODE_REDRAWN)).tolist():
             p = self.own[i]
             b = self.own_belief[i] & int(p.consistent(obs["image"][i : i + 1], obs["mask"][i : i + 1])[0])
             if self._last_pos is not None:
                 b &= int(p.bump_consistent(self._last_pos[i : i + 1], self._last_action[i : i + 1], pos[i : i + 1])[0])
             self.own_belief[i] = b
-            bad[i] = bool(p.hopeless(p.lookup(np.array([b])), pos[i : i + 1])[0])
+            bad[i] = bool(p.hopeless_at(np.array([b]), pos[i : i + 1])[0])
         for i in np.flatnonzero(bad).tolist():
             self._redraw(i, obs, pos[i])
 
@@ -203,24 +227,16 @@ class MTRLBayesAgent(BeliefAgent):
             self.mode[i] = MODE_FRONTIER
 
     def _frontier_q(self, images: np.ndarray, masks: np.ndarray, pos: np.ndarray, eps: np.ndarray) -> np.ndarray:
-        """Fallback step 2 for episodes ``eps`` at once: value iteration on each seen map with the
-        disputed regions it has seen nothing of (``_unresolved``) counted as a success (+1,
-        terminal) and the other unseen cells as open; where none of those is in reach, every unseen
-        cell a success. ``2 (H + W)`` sweeps, so that any cell is in reach."""
-        H, W = self.world.shape
-        n = len(eps)
-
-        def solve(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            mdp = mdp_from_cells(codes)
-            V = value_iteration(*mdp, gamma=GAMMA, iters=2 * (H + W))
-            return q_table(V, *mdp, gamma=GAMMA).astype(np.float32), V.reshape(len(codes), H, W)
-
+        """Fallback step 2 for episodes ``eps`` at once: the breadth-first distance on each seen map to
+        the disputed regions it has seen nothing of (``_unresolved``) or a seen blue cell, the other
+        unseen cells open; where none of those is in reach, to every unseen cell. One BFS per map
+        (``planning.horizon.bfs_distance``, as far as the map needs), not value-iteration sweeps."""
         seen_maps = [self._seen_cells(images[j], masks[j], int(i)) for j, i in enumerate(eps)]
         focus = np.stack([np.where(sn, c, np.where(self._unresolved(sn), BLUE, EMPTY)) for c, sn in seen_maps])
-        out, V = solve(focus)
-        far = V[np.arange(n), pos[:, 0], pos[:, 1]] <= 0  # no unseen disputed region in reach
+        out, d = distance_q(focus)
+        far = d[np.arange(len(eps)), pos[:, 0], pos[:, 1]] < 0  # no unseen disputed region in reach
         if far.any():
-            out[far] = solve(np.stack([np.where(seen_maps[j][1], seen_maps[j][0], BLUE) for j in np.flatnonzero(far)]))[0]
+            out[far] = distance_q(np.stack([np.where(seen_maps[j][1], seen_maps[j][0], BLUE) for j in np.flatnonzero(far)]))[0]
         return out
 
     def _unresolved(self, seen: np.ndarray) -> np.ndarray:
@@ -235,15 +251,16 @@ class MTRLBayesAgent(BeliefAgent):
         mode = self.mode[idx]
         out = np.empty((len(idx),) + self.table.shape[1:], dtype=np.float32)
         m = mode == MODE_MODEL
+        pos = np.asarray(obs["position"], dtype=np.int64)
         if m.any():
-            out[m] = -self.planner.Q[self.planner.lookup(self.belief[idx[m]])].astype(np.float32)
+            out[m] = -self.planner.q_table(self.belief[idx[m]], pos[m]).astype(np.float32)
         for j in np.flatnonzero(mode == MODE_REDRAWN).tolist():
             p = self.own[int(idx[j])]
-            out[j] = -p.Q[p.lookup(np.array([self.own_belief[idx[j]]]))[0]].astype(np.float32)
+            out[j] = -p.q_table(np.array([self.own_belief[idx[j]]]), pos[j : j + 1])[0].astype(np.float32)
         f = np.flatnonzero(mode == MODE_FRONTIER)
         if f.size:
             out[f] = self._frontier_q(obs["image"][f], obs["mask"][f], np.asarray(obs["position"])[f], idx[f])
         return out
 
 
-__all__ = ["MTRLBayesAgent", "model_hypotheses", "overlay_seen"]
+__all__ = ["MTRLBayesAgent", "distance_q", "model_hypotheses", "overlay_seen"]

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
-from mtrlx.agents.base import Agent, Info, Obs, PlanningAgent
+from mtrlx.agents.base import Agent, Info, Obs, PlanningAgent, iters_option
 from mtrlx.planning.valueiter import GAMMA, ITERS, mdp_from_cells, q_table, value_iteration
 from mtrlx.worlds.world import World
 
@@ -31,14 +32,15 @@ class OracleAgent(PlanningAgent):
     """
 
     name: ClassVar[str] = "oracle"
-    # iters: value-iteration sweeps (the paper's 40 reach ~40 cells: raise it on larger worlds)
+    # iters: value-iteration sweeps (the paper's 40 reach ~40 cells; auto: from the world)
     defaults: ClassVar[dict[str, Any]] = {**PlanningAgent.defaults, "iters": ITERS}
+    checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {**PlanningAgent.checks, "iters": iters_option}
 
     def __init__(self, world: World | str, *, runs: Path = Path("runs"), seed: int = 0, **options: Any) -> None:
         super().__init__(world, runs=runs, seed=seed, **options)
         cells = np.stack([self.world.cells(v) for v in range(self.world.n_variants)])
         mdp = mdp_from_cells(cells)
-        V = value_iteration(*mdp, gamma=GAMMA, iters=self._options["iters"])
+        V = value_iteration(*mdp, gamma=GAMMA, iters=self.iters)
         self._tables = q_table(V, *mdp, gamma=GAMMA)  # (V, 4, H, W)
 
     def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:

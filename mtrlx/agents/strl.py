@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, non_negative, positive_int, probability
+from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, iters_option, non_negative, probability
 from mtrlx.planning.valueiter import GAMMA, ITERS, aggregate_q, mdp_from_cells, with_bonus
 from mtrlx.worlds.world import EMPTY, rgb_to_cells
 
@@ -49,14 +49,14 @@ class STRLAgent(PlanningAgent):
         "eps0": 0.3,
         "kappa": 0.9,
         "pseudo": "terminal",
-        "iters": ITERS,  # value-iteration sweeps (the paper's 40 reach ~40 cells: raise it on larger worlds)
+        "iters": ITERS,  # value-iteration sweeps (the paper's 40 reach ~40 cells; auto: from the world)
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **PlanningAgent.checks,
         "eps0": non_negative,
         "kappa": probability,
         "pseudo": choice("terminal", "reward"),
-        "iters": positive_int,
+        "iters": iters_option,
     }
 
     def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
@@ -67,4 +67,4 @@ class STRLAgent(PlanningAgent):
         mdp = with_bonus(
             mdp_from_cells(cells), bonus, combine="max", terminal=self._options["pseudo"] == "terminal", where=~seen
         )
-        return aggregate_q(*mdp, gamma=GAMMA, iters=self._options["iters"])
+        return aggregate_q(*mdp, gamma=GAMMA, iters=self.iters)

@@ -24,68 +24,33 @@ Planned with the noise. The agent acts epsilon-greedily, so the Bellman backup i
 action: with probability epsilon a uniformly random one of the 4 (bumps included). The expected
 length is then the floor for any agent under the same epsilon and view. A subset's successors are
 itself or strict subsets, so subsets are solved in order of size (all subsets of one size at once,
-vectorised over (member, action, cell)); each level iterates only its own values to convergence.
+vectorised over (member, action, cell)); each level iterates only its own values to convergence. This
+dense solver covers every cell of every subset; where more subsets occur than it takes
+(``MAX_SUBSETS``), :mod:`mtrlx.planning.belief_exact` plans only the reachable (position, subset)
+states, and :mod:`mtrlx.planning.belief_search` searches online where even those do not fit.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from mtrlx import limits
-from mtrlx.env import MOVES
 from mtrlx.errors import MtrlxError
-from mtrlx.worlds.world import BLUE, PALETTE_F, RED, WALL
+from mtrlx.planning.belief_model import HARD_MAX_HYPOTHESES, BeliefModel, merge_duplicates, success_reachable
+from mtrlx.worlds.world import BLUE, RED, WALL
 
-#: Hypotheses one planner accepts by default: ``mtrlx.limits.max_variants()`` (16, raisable with
-#: MTRLX_MAX_VARIANTS); bitmasks are int64, so never more than this hard bound.
-HARD_MAX_HYPOTHESES = 62
-#: Belief subsets one planner solves (the solve costs about subsets x members x 4 x H x W per sweep).
+#: Belief subsets the dense solver takes (it solves every cell of every subset: about subsets x
+#: members x 4 x H x W per sweep). Beyond it :mod:`mtrlx.planning.belief_exact` plans the reachable
+#: (position, subset) states only, bounded by memory (``mtrlx.planning.belief_select``).
 MAX_SUBSETS = 2048
 #: Elements of one (pairs, 4, H * W) array in the solve: levels are solved in chunks of this size.
 CHUNK = 1 << 22
-BORDER = -1
 
 
-def merge_duplicates(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Identical maps merged, their prior summed: ``(cells (S', H, W), prior (S',), index (S,))`` where
-    ``index[u]`` is hypothesis u's merged row. Rows keep the order of their first occurrence."""
-    c = np.asarray(cells)
-    flat = c.reshape(len(c), -1)
-    _, first, inverse = np.unique(flat, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first, kind="stable")  # merged rows in order of first occurrence
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    index = rank[np.asarray(inverse).reshape(-1)]
-    merged_prior = np.bincount(index, weights=np.asarray(prior, dtype=np.float64), minlength=len(order))
-    return c[first[order]].copy(), merged_prior, index
+class TooManySubsets(MtrlxError):
+    """More belief subsets occur than the dense solver takes: plan the reachable states instead."""
 
 
-def success_reachable(cells: np.ndarray, pos: tuple[int, int]) -> np.ndarray:
-    """``(S,) bool``: in hypothesis u a blue cell can be entered from ``pos`` through open cells
-    (walls block; red and blue end the walk). A flood fill, vectorised over hypotheses."""
-    c = np.asarray(cells)
-    S, H, W = c.shape
-    open_ = (c != WALL) & (c != RED) & (c != BLUE)
-
-    def dilate(m: np.ndarray) -> np.ndarray:
-        g = m.copy()
-        g[:, 1:] |= m[:, :-1]
-        g[:, :-1] |= m[:, 1:]
-        g[:, :, 1:] |= m[:, :, :-1]
-        g[:, :, :-1] |= m[:, :, 1:]
-        return g
-
-    reach = np.zeros((S, H, W), dtype=bool)
-    reach[:, pos[0], pos[1]] = True
-    while True:
-        grow = (dilate(reach) & open_) | reach
-        if np.array_equal(grow, reach):
-            break
-        reach = grow
-    return np.asarray((dilate(reach) & (c == BLUE)).any(axis=(1, 2)))
-
-
-class BeliefPlanner:
+class BeliefPlanner(BeliefModel):
     """Bayes-optimal values over (position, consistent subset) of a hypothesis set (module docstring).
 
     After construction: ``cells`` (merged), ``prior``, ``index`` (input row -> merged row),
@@ -109,77 +74,12 @@ class BeliefPlanner:
         merge: bool = True,
     ) -> None:
         self.max_subsets = int(max_subsets)
-        cells = np.asarray(cells).astype(np.int64)
-        prior = np.asarray(prior, dtype=np.float64)
-        if cells.ndim != 3 or prior.shape != (len(cells),) or len(cells) < 1:
-            raise MtrlxError(f"hypotheses must be cells (S, H, W) and prior (S,), got {cells.shape} and {prior.shape}")
-        if not np.isfinite(prior).all() or (prior < 0).any() or prior.sum() <= 0:
-            raise MtrlxError("hypothesis prior must be finite, >= 0 and not all 0")
-        if merge:
-            cells, prior, self.index = merge_duplicates(cells, prior)
-        else:
-            self.index = np.arange(len(cells))
-        most = min(HARD_MAX_HYPOTHESES, limits.max_variants() if max_hypotheses is None else max_hypotheses)
-        if len(cells) > most:
-            raise MtrlxError(f"belief planner handles at most {most} distinct hypotheses (MTRLX_MAX_VARIANTS), got {len(cells)}")
-        self.cells = cells
-        self.prior = prior
-        self.offsets = np.asarray(offsets, dtype=np.int64)
-        self.origin = (int(origin[0]), int(origin[1]))
-        self.epsilon = float(epsilon)
-        self.red_cost = float(red_cost)
-        self.rgb = np.moveaxis(PALETTE_F[cells], -1, 1).astype(np.float32)  # (S, 3, H, W)
-        self.bits = 1 << np.arange(len(cells), dtype=np.int64)
-        self._build_dynamics()
+        super().__init__(cells, prior, offsets, origin, epsilon=epsilon, red_cost=red_cost,
+                         max_hypotheses=max_hypotheses, merge=merge)
         self._enumerate()
         self._solve(tol=tol, max_sweeps=max_sweeps)
 
-    @property
-    def n(self) -> int:
-        """Number of (merged) hypotheses."""
-        return int(self.cells.shape[0])
-
     # -------------------------------------------------------------- model
-    def _build_dynamics(self) -> None:
-        c = self.cells
-        V, H, W = c.shape
-        # content of the target cell of each action, the border coded BORDER: (V, 4, H, W)
-        pad = np.full((V, H + 2, W + 2), BORDER, dtype=np.int64)
-        pad[:, 1:-1, 1:-1] = c
-        tgt = np.stack([pad[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in MOVES], axis=1)
-        bump = (tgt == BORDER) | (tgt == WALL)
-        term = (tgt == RED) | (tgt == BLUE)
-        rr, cc = np.meshgrid(np.arange(H), np.arange(W), indexing="ij")
-        tr = rr[None] + MOVES[:, 0, None, None]  # (4, H, W)
-        tc = cc[None] + MOVES[:, 1, None, None]
-        moved_pos = np.clip(tr, 0, H - 1) * W + np.clip(tc, 0, W - 1)
-        stay_pos = np.broadcast_to(rr * W + cc, (4, H, W))
-        self.next_pos = np.where(bump, stay_pos[None], moved_pos[None])  # (V, 4, H, W) flat index
-        self.term_cost = np.where(tgt == BLUE, 0.0, self.red_cost)  # used where term
-        self.is_term = term & ~bump
-        self.bump = bump
-        # win_diff[u, u2, r, c]: u and u2 differ somewhere in the view window centred at (r, c)
-        diff = c[:, None] != c[None, :]  # (V, V, H, W)
-        win_diff = np.zeros_like(diff)
-        dpad = np.zeros((V, V, 3 * H, 3 * W), dtype=bool)  # generous padding for any view size
-        dpad[..., H : 2 * H, W : 2 * W] = diff
-        for dr, dc in self.offsets:  # one shifted OR per window offset, not per cell
-            if abs(dr) < H and abs(dc) < W:
-                win_diff |= dpad[..., H + dr : 2 * H + dr, W + dc : 2 * W + dc]
-        # agree[u, u2, a, p]: after action a from p, u2 shows exactly what u shows
-        same_target = tgt[:, None] == tgt[None, :]  # (V, V, 4, H, W)
-        npos_r, npos_c = self.next_pos // W, self.next_pos % W  # (V, 4, H, W)
-        win_at_next = win_diff[np.arange(V)[:, None, None, None, None], np.arange(V)[None, :, None, None, None],
-                               npos_r[:, None], npos_c[:, None]]  # (V, V, 4, H, W), u's next position
-        agree = same_target & (term[:, None] | ~win_at_next)
-        self.agree_mask = (agree * self.bits[None, :, None, None, None]).sum(axis=1)  # (V, 4, H, W) over u2
-        self.universe = int(self.bits[self.prior > 0].sum())
-        sr, sc = self.origin
-        start_agree = ~win_diff[:, :, sr, sc]  # (V, V)
-        self.init_masks = {
-            u: int((start_agree[u] * self.bits).sum()) & self.universe for u in range(V) if self.prior[u] > 0
-        }
-
     def _enumerate(self) -> None:
         V = self.n
         flat = self.agree_mask.reshape(V, -1)
@@ -191,9 +91,10 @@ class BeliefPlanner:
                 continue
             seen.add(s)
             if len(seen) > self.max_subsets:
-                raise MtrlxError(
+                raise TooManySubsets(
                     f"belief planner: more than {self.max_subsets} belief subsets of {V} hypotheses can occur "
-                    "(the hypotheses are told apart piecemeal); raise max_subsets or use fewer hypotheses")
+                    "(the hypotheses are told apart piecemeal); raise max_subsets, use fewer hypotheses or plan the "
+                    "reachable states (planner=exact or auto)")
             members = np.flatnonzero((s >> np.arange(V)) & 1)
             for nxt in np.unique(s & flat[members]).tolist():  # one call per subset, all members at once
                 if nxt not in seen:
@@ -279,22 +180,6 @@ class BeliefPlanner:
         tot = sum(self.prior[u] * self.J[self.lookup(np.array([m]))[0], r, c] for u, m in self.init_masks.items())
         return float(tot / sum(self.prior[u] for u in self.init_masks))
 
-    def consistent(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """``(B,)`` bitmask of the hypotheses whose colours match every seen cell of ``image (B, 3, H, W)``."""
-        seen = np.asarray(mask).astype(bool)
-        # Compare colours directly (palette colours are >= 0.5 apart in some channel, so 0.25 is a
-        # safe threshold); this is several times cheaper than decoding every cell to a code.
-        img = np.asarray(image, dtype=np.float32)
-        off = (np.abs(img[:, None] - self.rgb[None]) > 0.25).any(axis=2)  # (B, S, H, W)
-        mismatch = (off & seen[:, None]).any(axis=(2, 3))  # (B, S)
-        return ((~mismatch) * self.bits).sum(axis=1) & self.universe
-
-    def bump_consistent(self, last_pos: np.ndarray, last_action: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """``(B,)`` bitmask of the hypotheses predicting the bump (or move) seen after ``last_action``."""
-        bumped = (np.asarray(pos) == np.asarray(last_pos)).all(axis=1)
-        pred = self.bump[:, last_action, last_pos[:, 0], last_pos[:, 1]].T  # (B, S)
-        return ((pred == bumped[:, None]) * self.bits).sum(axis=1)
-
     def value(self, rows: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """``(B,)`` expected steps to success of belief rows ``rows`` (>= 0) at positions ``pos (B, 2)``."""
         return self.J[rows, pos[:, 0], pos[:, 1]]
@@ -308,4 +193,28 @@ class BeliefPlanner:
         return out
 
 
-__all__ = ["HARD_MAX_HYPOTHESES", "BeliefPlanner", "merge_duplicates", "success_reachable"]
+    # -------------------------------------------------------------- the planners' shared queries
+    kind = "exact"
+
+    def q_table(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """``(B, 4, H, W)`` expected steps of each intended action for each belief (every cell: the
+        table stays valid where the agent moves); an unplanned belief gets ``red_cost`` throughout."""
+        rows = self.lookup(beliefs)
+        out = self.Q[np.maximum(rows, 0)].copy()
+        out[rows < 0] = self.red_cost
+        return out
+
+    def values(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """``(B,)`` expected steps at ``pos (B, 2)``; ``inf`` for a belief not planned."""
+        rows = self.lookup(beliefs)
+        return np.where(rows >= 0, self.J[np.maximum(rows, 0), pos[:, 0], pos[:, 1]], np.inf)
+
+    def hopeless_at(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """``(B,) bool``: no planned belief, or none of its members offers a success worth having."""
+        return ~(self.values(beliefs, pos) < self.red_cost * (1.0 - 1e-9))
+
+    def describe(self) -> str:
+        return f"exact (dense, {len(self.subsets)} subsets x {self.cells.shape[1] * self.cells.shape[2]} cells)"
+
+
+__all__ = ["HARD_MAX_HYPOTHESES", "BeliefPlanner", "TooManySubsets", "merge_duplicates", "success_reachable"]

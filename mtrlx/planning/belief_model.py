@@ -1,0 +1,216 @@
+"""The hypothesis dynamics every belief planner shares (exact, reachable-state exact, and search).
+
+A belief is a *subset* of hypotheses (an int64 bitmask, bit u = hypothesis u): the posterior given
+everything seen is the prior restricted to the hypotheses consistent with every seen cell. Hypotheses
+in a belief agree on every seen cell, and a step reveals only the window at the new position (plus,
+where the view does not cover the neighbours, whether the move bumped), so the next belief when
+hypothesis u is true is ``s & agree(u, p, a)``: the members showing what u shows after action a from
+p. :class:`BeliefModel` builds those tables once, vectorised over (hypothesis, action, cell), and the
+admissible bound of the approximate planner: each hypothesis's own expected steps with the epsilon
+noise and full knowledge of the map (``full_info``; knowing the map can only help, so the prior-
+weighted mean over a belief's members never exceeds the belief's true value, the QMDP bound).
+
+Identical hypotheses are merged first (their prior summed): they can never be told apart.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mtrlx import limits
+from mtrlx.env import MOVES
+from mtrlx.errors import MtrlxError
+from mtrlx.planning.horizon import bfs_distance
+from mtrlx.worlds.world import BLUE, PALETTE_F, RED, WALL
+
+#: Hypotheses one planner accepts by default: ``mtrlx.limits.max_variants()`` (16, raisable with
+#: MTRLX_MAX_VARIANTS); bitmasks are int64, so never more than this hard bound.
+HARD_MAX_HYPOTHESES = 62
+BORDER = -1
+
+
+def merge_duplicates(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Identical maps merged, their prior summed: ``(cells (S', H, W), prior (S',), index (S,))`` where
+    ``index[u]`` is hypothesis u's merged row. Rows keep the order of their first occurrence."""
+    c = np.asarray(cells)
+    flat = c.reshape(len(c), -1)
+    _, first, inverse = np.unique(flat, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # merged rows in order of first occurrence
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    index = rank[np.asarray(inverse).reshape(-1)]
+    merged_prior = np.bincount(index, weights=np.asarray(prior, dtype=np.float64), minlength=len(order))
+    return c[first[order]].copy(), merged_prior, index
+
+
+def success_reachable(cells: np.ndarray, pos: tuple[int, int]) -> np.ndarray:
+    """``(S,) bool``: in hypothesis u a blue cell can be entered from ``pos`` through open cells
+    (walls block; red and blue end the walk). A flood fill, vectorised over hypotheses."""
+    c = np.asarray(cells)
+    S, H, W = c.shape
+    open_ = (c != WALL) & (c != RED) & (c != BLUE)
+
+    def dilate(m: np.ndarray) -> np.ndarray:
+        g = m.copy()
+        g[:, 1:] |= m[:, :-1]
+        g[:, :-1] |= m[:, 1:]
+        g[:, :, 1:] |= m[:, :, :-1]
+        g[:, :, :-1] |= m[:, :, 1:]
+        return g
+
+    reach = np.zeros((S, H, W), dtype=bool)
+    reach[:, pos[0], pos[1]] = True
+    while True:
+        grow = (dilate(reach) & open_) | reach
+        if np.array_equal(grow, reach):
+            break
+        reach = grow
+    return np.asarray((dilate(reach) & (c == BLUE)).any(axis=(1, 2)))
+
+
+class BeliefModel:
+    """Validated, merged hypotheses and their belief dynamics (module docstring).
+
+    ``cells (S, H, W)`` merged, ``prior``, ``index`` (input row -> merged row), ``next_pos``,
+    ``is_term``, ``term_cost``, ``bump`` ``(S, 4, H, W)``, ``agree_mask (S, 4, H, W)`` bitmasks,
+    ``universe`` (the hypotheses of positive prior), ``init_masks`` (hypothesis -> first belief at
+    ``origin``).
+    """
+
+    def __init__(
+        self,
+        cells: np.ndarray,
+        prior: np.ndarray,
+        offsets: np.ndarray,
+        origin: tuple[int, int],
+        *,
+        epsilon: float,
+        red_cost: float = 1000.0,
+        max_hypotheses: int | None = None,
+        merge: bool = True,
+    ) -> None:
+        cells = np.asarray(cells).astype(np.int64)
+        prior = np.asarray(prior, dtype=np.float64)
+        if cells.ndim != 3 or prior.shape != (len(cells),) or len(cells) < 1:
+            raise MtrlxError(f"hypotheses must be cells (S, H, W) and prior (S,), got {cells.shape} and {prior.shape}")
+        if not np.isfinite(prior).all() or (prior < 0).any() or prior.sum() <= 0:
+            raise MtrlxError("hypothesis prior must be finite, >= 0 and not all 0")
+        if merge:
+            cells, prior, self.index = merge_duplicates(cells, prior)
+        else:
+            self.index = np.arange(len(cells))
+        most = min(HARD_MAX_HYPOTHESES, limits.max_variants() if max_hypotheses is None else max_hypotheses)
+        if len(cells) > most:
+            raise MtrlxError(f"belief planner handles at most {most} distinct hypotheses (MTRLX_MAX_VARIANTS), got {len(cells)}")
+        self.cells = cells
+        self.prior = prior
+        self.offsets = np.asarray(offsets, dtype=np.int64)
+        self.origin = (int(origin[0]), int(origin[1]))
+        self.epsilon = float(epsilon)
+        self.red_cost = float(red_cost)
+        self.rgb = np.moveaxis(PALETTE_F[cells], -1, 1).astype(np.float32)  # (S, 3, H, W)
+        self.bits = 1 << np.arange(len(cells), dtype=np.int64)
+        self._full: np.ndarray | None = None
+        self._build_dynamics()
+
+    @property
+    def n(self) -> int:
+        """Number of (merged) hypotheses."""
+        return int(self.cells.shape[0])
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.cells.shape[1]), int(self.cells.shape[2])
+
+    def _build_dynamics(self) -> None:
+        c = self.cells
+        V, H, W = c.shape
+        # content of the target cell of each action, the border coded BORDER: (V, 4, H, W)
+        pad = np.full((V, H + 2, W + 2), BORDER, dtype=np.int64)
+        pad[:, 1:-1, 1:-1] = c
+        tgt = np.stack([pad[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in MOVES], axis=1)
+        bump = (tgt == BORDER) | (tgt == WALL)
+        term = (tgt == RED) | (tgt == BLUE)
+        rr, cc = np.meshgrid(np.arange(H), np.arange(W), indexing="ij")
+        tr = rr[None] + MOVES[:, 0, None, None]  # (4, H, W)
+        tc = cc[None] + MOVES[:, 1, None, None]
+        moved_pos = np.clip(tr, 0, H - 1) * W + np.clip(tc, 0, W - 1)
+        stay_pos = np.broadcast_to(rr * W + cc, (4, H, W))
+        self.next_pos = np.where(bump, stay_pos[None], moved_pos[None])  # (V, 4, H, W) flat index
+        self.term_cost = np.where(tgt == BLUE, 0.0, self.red_cost)  # used where term
+        self.is_term = term & ~bump
+        self.bump = bump
+        # win_diff[u, u2, r, c]: u and u2 differ somewhere in the view window centred at (r, c)
+        diff = c[:, None] != c[None, :]  # (V, V, H, W)
+        win_diff = np.zeros_like(diff)
+        dpad = np.zeros((V, V, 3 * H, 3 * W), dtype=bool)  # generous padding for any view size
+        dpad[..., H : 2 * H, W : 2 * W] = diff
+        for dr, dc in self.offsets:  # one shifted OR per window offset, not per cell
+            if abs(dr) < H and abs(dc) < W:
+                win_diff |= dpad[..., H + dr : 2 * H + dr, W + dc : 2 * W + dc]
+        # agree[u, u2, a, p]: after action a from p, u2 shows exactly what u shows
+        same_target = tgt[:, None] == tgt[None, :]  # (V, V, 4, H, W)
+        npos_r, npos_c = self.next_pos // W, self.next_pos % W  # (V, 4, H, W)
+        win_at_next = win_diff[np.arange(V)[:, None, None, None, None], np.arange(V)[None, :, None, None, None],
+                               npos_r[:, None], npos_c[:, None]]  # (V, V, 4, H, W), u's next position
+        agree = same_target & (term[:, None] | ~win_at_next)
+        self.agree_mask = (agree * self.bits[None, :, None, None, None]).sum(axis=1)  # (V, 4, H, W) over u2
+        self.universe = int(self.bits[self.prior > 0].sum())
+        sr, sc = self.origin
+        start_agree = ~win_diff[:, :, sr, sc]  # (V, V)
+        self.init_masks = {
+            u: int((start_agree[u] * self.bits).sum()) & self.universe for u in range(V) if self.prior[u] > 0
+        }
+
+    def members(self, subsets: np.ndarray) -> np.ndarray:
+        """``(..., S) bool``: which hypotheses each bitmask holds."""
+        return ((np.asarray(subsets, dtype=np.int64)[..., None] >> np.arange(self.n)) & 1).astype(bool)
+
+    def full_info(self, *, tol: float = 1e-9, max_sweeps: int = 100_000) -> np.ndarray:
+        """``(S, H * W)`` expected steps to success of each hypothesis known for sure, with the noise.
+
+        Started from the shortest path (a lower bound: the noise only adds steps), with cells from
+        which no success is reachable pinned at ``red_cost``, so value iteration climbs only the
+        noise's extra steps (tens of sweeps), never one step per sweep to the cap. Cached."""
+        if self._full is not None:
+            return self._full
+        S, H, W = self.cells.shape
+        HW = H * W
+        c = self.cells
+        dist = bfs_distance((c != WALL) & (c != RED) & (c != BLUE), c == BLUE).reshape(S, HW)
+        cap, eps = self.red_cost, self.epsilon
+        J = np.where(dist < 0, cap, dist).astype(np.float64)
+        npos = self.next_pos.reshape(S, 4, HW)
+        term = self.is_term.reshape(S, 4, HW)
+        tcost = np.broadcast_to(self.term_cost, self.is_term.shape).reshape(S, 4, HW)
+        rows = np.arange(S)[:, None, None]
+        for _ in range(max_sweeps):
+            Q = 1.0 + np.where(term, tcost, J[rows, npos])
+            Qx = (1.0 - eps) * Q + eps * Q.mean(axis=1, keepdims=True)
+            Jn = np.minimum(Qx.min(axis=1), cap)
+            done = float(np.abs(Jn - J).max()) < tol
+            J = Jn
+            if done:
+                break
+        self._full = J
+        return J
+
+    def consistent(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """``(B,)`` bitmask of the hypotheses whose colours match every seen cell of ``image (B, 3, H, W)``."""
+        seen = np.asarray(mask).astype(bool)
+        # Compare colours directly (palette colours are >= 0.5 apart in some channel, so 0.25 is a
+        # safe threshold); this is several times cheaper than decoding every cell to a code.
+        img = np.asarray(image, dtype=np.float32)
+        off = (np.abs(img[:, None] - self.rgb[None]) > 0.25).any(axis=2)  # (B, S, H, W)
+        mismatch = (off & seen[:, None]).any(axis=(2, 3))  # (B, S)
+        return ((~mismatch) * self.bits).sum(axis=1) & self.universe
+
+    def bump_consistent(self, last_pos: np.ndarray, last_action: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """``(B,)`` bitmask of the hypotheses predicting the bump (or move) seen after ``last_action``."""
+        bumped = (np.asarray(pos) == np.asarray(last_pos)).all(axis=1)
+        pred = self.bump[:, last_action, last_pos[:, 0], last_pos[:, 1]].T  # (B, S)
+        return ((pred == bumped[:, None]) * self.bits).sum(axis=1)
+
+
+
+__all__ = ["HARD_MAX_HYPOTHESES", "BeliefModel", "merge_duplicates", "success_reachable"]

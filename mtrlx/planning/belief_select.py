@@ -1,0 +1,77 @@
+"""Which belief planner plans a hypothesis set: ``planner=exact|approx|auto`` (SPEC section 6).
+
+- ``exact``: the dense solver (:class:`~mtrlx.planning.belief.BeliefPlanner`, every cell of every
+  subset) where the subsets that occur are few (``MAX_SUBSETS``), else the reachable-state solver
+  (:class:`~mtrlx.planning.belief_exact.ReachablePlanner`) within the memory limit; past that, the
+  one-line :class:`~mtrlx.planning.belief_exact.BeliefTooLarge`.
+- ``approx``: the online RTDP-Bel search (:class:`~mtrlx.planning.belief_search.SearchPlanner`).
+- ``auto`` (default): ``exact`` where it fits, else ``approx``.
+
+The dense solver is tried first because it is what the project's results were made with (the same
+values to the last bit, so the paper worlds' ``bayes`` episodes are unchanged); both exact solvers
+agree to the convergence tolerance where both run.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from mtrlx.errors import MtrlxError
+from mtrlx.planning.belief import BeliefPlanner, TooManySubsets
+from mtrlx.planning.belief_exact import BeliefTooLarge, ReachablePlanner
+from mtrlx.planning.belief_search import DEFAULT_TRIALS, SearchPlanner
+
+PLANNERS = ("auto", "exact", "approx")
+
+
+class BeliefPlanning(Protocol):
+    """What the belief agents use of any of the three planners."""
+
+    kind: str
+    universe: int
+    red_cost: float
+
+    def q_table(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray: ...
+    def values(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray: ...
+    def hopeless_at(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray: ...
+    def consistent(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray: ...
+    def bump_consistent(self, last_pos: np.ndarray, last_action: np.ndarray, pos: np.ndarray) -> np.ndarray: ...
+    def expected_steps(self) -> float: ...
+    def describe(self) -> str: ...
+
+
+def make_belief_planner(
+    cells: np.ndarray,
+    prior: np.ndarray,
+    offsets: np.ndarray,
+    origin: tuple[int, int],
+    *,
+    planner: str = "auto",
+    epsilon: float,
+    red_cost: float = 1000.0,
+    tol: float = 1e-7,
+    max_sweeps: int = 20_000,
+    trials: int = DEFAULT_TRIALS,
+    seed: int = 0,
+    **kwargs: Any,
+) -> Any:
+    """The planner ``planner`` asks for (module docstring); a bad name is a one-line ``MtrlxError``."""
+    if planner not in PLANNERS:
+        raise MtrlxError(f"planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
+    common = dict(epsilon=epsilon, red_cost=red_cost, **kwargs)
+    if planner != "approx":
+        try:
+            return BeliefPlanner(cells, prior, offsets, origin, tol=tol, max_sweeps=max_sweeps, **common)
+        except TooManySubsets:
+            pass
+        try:
+            return ReachablePlanner(cells, prior, offsets, origin, tol=tol, max_sweeps=max_sweeps, **common)
+        except BeliefTooLarge:
+            if planner == "exact":
+                raise
+    return SearchPlanner(cells, prior, offsets, origin, trials=trials, seed=seed, **common)
+
+
+__all__ = ["PLANNERS", "BeliefPlanning", "make_belief_planner"]

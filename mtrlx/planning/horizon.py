@@ -1,0 +1,94 @@
+"""Horizons that follow the world: grid shortest paths and the sweeps value iteration needs.
+
+The paper's value iteration runs ``ITERS`` (40) sweeps, and a goal farther than the sweeps from the
+agent is worth 0: on a 28 x 28 map that is enough, on a winding corridor or a 112 x 112 map it is
+not and the agent wanders until the step limit. ``goal_reach(world)`` is the longest shortest path
+from the start to a success cell over the variants (every blue cell the start reaches, the farthest
+one): that many sweeps value every goal the agent may need from the start. ``iters=auto`` resolves
+to ``max(ITERS, goal_reach)``, so the paper's 28 x 28 worlds (reach 40 and 33) keep exactly the
+paper's 40 sweeps and their episodes, while larger worlds get what they need.
+
+``bfs_distance`` is the breadth-first distance on the 4-connected grid, vectorised over a batch of
+maps (one boolean dilation per distance ring, never a per-cell loop); ``mtrl-bayes``'s frontier
+step and the belief planners' admissible bound use it too.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mtrlx.errors import MtrlxError
+from mtrlx.worlds.cells import BLUE, RED, WALL
+
+#: The paper's sweeps (kept here so that this module needs nothing of ``valueiter``).
+PAPER_ITERS = 40
+UNREACHED = -1
+
+
+def _grow(m: np.ndarray) -> np.ndarray:
+    """The 4-neighbourhood of ``m (..., H, W)`` (the cells themselves excluded)."""
+    g = np.zeros_like(m)
+    g[..., 1:, :] |= m[..., :-1, :]
+    g[..., :-1, :] |= m[..., 1:, :]
+    g[..., :, 1:] |= m[..., :, :-1]
+    g[..., :, :-1] |= m[..., :, 1:]
+    return g
+
+
+def bfs_distance(passable: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """``(..., H, W) int64`` steps from the nearest source through passable cells (``UNREACHED``
+    where none leads). A source is at 0 whatever it is; a non-passable cell gets the distance at
+    which it is first *entered* but is never expanded (a goal ends the walk, a wall is not entered:
+    pass ``passable`` accordingly). One dilation per ring, vectorised over the leading axes."""
+    passable = np.asarray(passable, dtype=bool)
+    front = np.asarray(sources, dtype=bool).copy()
+    dist = np.where(front, 0, UNREACHED).astype(np.int64)
+    reached = front.copy()
+    d = 0
+    while front.any():
+        d += 1
+        front = _grow(front & (passable | (dist == 0))) & ~reached
+        dist[front] = d
+        reached |= front
+    return dist
+
+
+def goal_reach(cells: np.ndarray, start: tuple[int, int]) -> int:
+    """Longest shortest path from ``start`` to a blue cell it reaches, over the maps ``cells (V, H, W)``
+    (walls and red cells block; 0 when no blue cell is reachable)."""
+    c = np.asarray(cells)
+    src = np.zeros(c.shape, dtype=bool)
+    src[:, start[0], start[1]] = True
+    dist = bfs_distance((c != WALL) & (c != RED) & (c != BLUE), src)
+    hit = dist[(c == BLUE) & (dist >= 0)]
+    return int(hit.max()) if hit.size else 0
+
+
+def world_reach(world: Any) -> int:
+    """``goal_reach`` of a world's variant maps (cached on the frozen world's id is not needed: it is
+    a few hundred boolean dilations)."""
+    cells = np.stack([world.cells(v) for v in range(world.n_variants)])
+    return goal_reach(cells, world.start)
+
+
+def resolve_iters(value: int | str, world: Any) -> int:
+    """Sweeps for option ``iters``: an int as given, ``"auto"`` -> ``max(PAPER_ITERS, world_reach)``."""
+    if value == "auto":
+        return max(PAPER_ITERS, world_reach(world))
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
+        raise MtrlxError(f"option iters must be a positive integer or auto, got {value!r}")
+    return int(value)
+
+
+def reach_warning(agent: str, iters: int, world: Any) -> str | None:
+    """One line when the world's goals lie beyond ``iters`` sweeps from the start, else None."""
+    reach = world_reach(world)
+    if reach <= iters:
+        return None
+    return (f"warning: {agent} runs {iters} value-iteration sweeps but goals of world {world.name} lie up to "
+            f"{reach} steps from the start, beyond their reach; pass --option iters=auto (or iters={reach})")
+
+
+__all__ = ["PAPER_ITERS", "UNREACHED", "bfs_distance", "goal_reach", "reach_warning", "resolve_iters", "world_reach"]
