@@ -248,7 +248,8 @@ def _runs(d: Path, world: str, agent: str, per_seed_steps: list[int], outcomes: 
 
 def test_claims_are_paired_over_seeds(tmp_path: Path) -> None:
     """The issue's case: 4 of 5 seeds shorter, one longer. Pooled episodes would make it look certain;
-    over seeds it is p = 0.041 (holds at 5%) and the reward claim, not significant, fails."""
+    over seeds it is p = 0.041, which does not survive Holm's correction over the report's claims,
+    and the reward claim, not significant, fails."""
     d = tmp_path / "ep"
     base = [50, 50, 50, 50, 50]
     alpha = [51.05, 45.59, 45.83, 46.25, 44.90]
@@ -261,9 +262,11 @@ def test_claims_are_paired_over_seeds(tmp_path: Path) -> None:
     r = report(d, tmp_path / "out")
     c = pd.read_csv(tmp_path / "out" / "claims.csv").set_index("claim")
     short = c.loc["BW-H: mtrl-alpha shorter than mtrl0 (paper 45.8 vs 54.0)"]
-    assert short["verdict"] == "holds" and short["seeds"] == 5 and short["test"] == "paired t over seeds"
+    assert short["seeds"] == 5 and short["test"] == "paired t over seeds"
     assert short["per_seed"] == "+105 -441 -417 -375 -510"
     assert short["each_way"] == "1 longer, 4 shorter, 0 tied" and 0.03 < short["p"] < 0.05
+    # p = 0.041 alone would hold at 5%; among the report's claims, Holm's correction takes it away
+    assert short["p_holm"] >= 0.05 and short["verdict"] == "fails" and "Holm-adjusted" in short["why"]
     assert short["p_signflip"] == pytest.approx(4 / 32)
     reward = c.loc["BW-H: mtrl-alpha reward above mtrl0 (paper 0.99 vs 0.92)"]
     assert reward["verdict"] == "fails" and "not significant" in reward["why"]  # all 1.00: no difference
@@ -274,7 +277,8 @@ def test_claims_are_paired_over_seeds(tmp_path: Path) -> None:
     # the paper's length 54.0: 50 x 100 steps is far above it, and it says so
     above = c.loc["BW-H: mtrl0 length not above the paper's 54.00"]
     assert above["verdict"] == "fails" and "wholly above" in above["why"]
-    assert set(r.claims["verdict"]) <= {"holds", "fails", "untestable"}
+    assert set(r.claims["verdict"]) <= {"holds", "fails", "inconclusive", "untestable"}
+    assert (c["p_holm"].dropna() >= c["p"].dropna().reindex(c["p_holm"].dropna().index)).all()
     md = (tmp_path / "out" / "claims.md").read_text()
     assert "**fails**" in md and "**holds**" in md and "pooled" in md and "paired" in md
 
@@ -339,3 +343,30 @@ def test_evaluate_with_options_writes_its_own_file_and_report_shows_both(
         "bw-e__oracle[epsilon=0.5]__seed0.csv", "bw-e__oracle__seed0.csv"]
     res = report(tmp_path / "results" / "episodes", tmp_path / "out", quiet=True)
     assert {"oracle", "oracle [epsilon=0.5]"} <= set(res.table_reward.index.astype(str))
+
+
+def test_holm_adjustment_by_hand() -> None:
+    from mtrlx.analysis.multiplicity import holm
+
+    adj = holm([0.01, 0.04, 0.03, float("nan"), 0.005])
+    # sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1, then running maximum
+    assert adj[[4, 0, 2, 1]] == pytest.approx([0.02, 0.03, 0.06, 0.06]) and np.isnan(adj[3])
+
+
+def test_claim_inconclusive_when_the_two_intervals_disagree_and_identical_runs_merged(tmp_path: Path) -> None:
+    """Seed lengths 54, 56, 57, 57, 57 against the paper's 54.0: the skewness-corrected interval
+    [50.2, 57.3] contains it, the plain t [54.6, 57.8] does not: neither verdict is shown alone.
+    mtrl0 with the likelihood posterior ran the very same per-seed values: one row, not two."""
+    d = tmp_path / "ep"
+    _runs(d, "bw-h", "mtrl0", [54, 56, 57, 57, 57])
+    for s, st in enumerate([54, 56, 57, 57, 57]):
+        write_group(d, "bw-h", "mtrl0", s, ["success"] * 50, [st] * 50, name=f"bw-h__mtrl0[lik]__seed{s}.csv",
+                    posterior="likelihood")
+    r = report(d, tmp_path / "out")
+    c = r.claims.set_index("claim")
+    rows = [k for k in c.index if "length not above the paper's 54.00" in k]
+    assert rows == ["BW-H: mtrl0 = mtrl0 [posterior=likelihood] (identical per-seed values) length not above "
+                    "the paper's 54.00"]
+    row = c.loc[rows[0]]
+    assert row["verdict"] == "inconclusive" and "plain t interval [54.581" in row["why"]
+    assert 0 < row["p"] < 0.05

@@ -59,6 +59,7 @@ class Claim:
     threshold: float
     verdict: str
     why: str
+    p_holm: float = math.nan  # Holm-adjusted over the report's claims (multiplicity.holm)
 
 
 def _fmt(x: float, nd: int = 3) -> str:
@@ -128,6 +129,7 @@ def _paired_claim(d: _Data, text: str, source: str, world: str, a: str, b: str, 
         why = (f"the 95% interval of the difference lies below {_fmt(threshold)}" if ok
                else f"the 95% interval of the difference reaches {_fmt(hi)} >= {_fmt(threshold)}")
         test = "paired t interval over seeds"
+        p = _margin_p(np.asarray(t.diffs), threshold)
     return Claim(text, source, world, a, b, metric, test, t.n, " ".join(map(str, t.seeds)), diffs,
                  m, lo, hi, p, t.p_signflip, each, threshold, verdict, why + note)
 
@@ -144,17 +146,68 @@ def _value_claim(d: _Data, text: str, source: str, world: str, a: str, metric: s
         cp = float(s["success_rate_cp_lo"])
         lo = 2 * cp - 1 if metric == "final_reward" else cp
         test = "Clopper-Pearson over pooled episodes (every seed at 1.00)"
-    per = " ".join(_fmt(v, 3) for v in d.values(world, a, metric))
+    vals = d.values(world, a, metric)
+    per = " ".join(_fmt(v, 3) for v in vals)
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        verdict, why = "untestable", "no interval (one episode)"
-    elif better == "lower":
-        verdict = "holds" if lo <= value else "fails"
-        why = f"below {value:g}" if hi < value else f"contains {value:g}" if lo <= value else f"wholly above {value:g}"
-    else:
-        verdict = "holds" if hi >= value else "fails"
-        why = f"above {value:g}" if lo > value else f"contains {value:g}" if hi >= value else f"wholly below {value:g}"
+        return Claim(text, source, world, a, "", metric, test, int(s["seeds"]), str(s["seed_list"]), per,
+                     m, lo, hi, math.nan, math.nan, "", value, "untestable", "no interval (one episode)")
+    verdict, why = _against(lo, hi, value, better)
+    why = f"95% interval [{_fmt(lo)}, {_fmt(hi)}] {why}"
+    p = math.nan
+    if test == "95% interval over seeds" and len(vals) >= 2 and np.ptp(vals.to_numpy()) > 1e-12:
+        from scipy import stats as st
+
+        from mtrlx.evaluate.stats import t_interval
+
+        p = float(st.ttest_1samp(vals.to_numpy(), value).pvalue)
+        _, t_lo, t_hi = t_interval(vals.to_numpy())
+        t_verdict, t_why = _against(float(t_lo), float(t_hi), value, better)
+        if t_verdict != verdict:  # the two intervals disagree: the data do not decide it
+            why = (f"skewness-corrected {why}, but the plain t interval [{_fmt(float(t_lo))}, {_fmt(float(t_hi))}] "
+                   f"{t_why}")
+            verdict = "inconclusive"
     return Claim(text, source, world, a, "", metric, test, int(s["seeds"]), str(s["seed_list"]), per,
-                 m, lo, hi, math.nan, math.nan, "", value, verdict, f"95% interval [{_fmt(lo)}, {_fmt(hi)}] " + why)
+                 m, lo, hi, p, math.nan, "", value, verdict, why)
+
+
+def _against(lo: float, hi: float, value: float, better: str) -> tuple[str, str]:
+    """Verdict of "not significantly worse than ``value``" from one interval."""
+    if better == "lower":
+        return ("holds" if lo <= value else "fails",
+                f"below {value:g}" if hi < value else f"contains {value:g}" if lo <= value else f"wholly above {value:g}")
+    return ("holds" if hi >= value else "fails",
+            f"above {value:g}" if lo > value else f"contains {value:g}" if hi >= value else f"wholly below {value:g}")
+
+
+def _margin_p(diffs: np.ndarray, threshold: float) -> float:
+    """Two-sided-equivalent p of "mean difference below ``threshold``" (2 x the one-sided paired t
+    p of H0: mean >= threshold), so p < 0.05 exactly when the 95% interval lies below it."""
+    from scipy import stats as st
+
+    x = diffs - threshold
+    if len(x) < 2 or np.ptp(x) < 1e-12:
+        return 0.0 if len(x) >= 2 and x[0] < 0 else 1.0 if len(x) >= 2 else math.nan
+    return float(min(1.0, 2 * st.ttest_1samp(x, 0.0, alternative="less").pvalue))
+
+
+def _corrected(claims: list[Claim]) -> list[Claim]:
+    """Holm's correction over the report's claims, after folding claims on identical episodes; a
+    verdict that rested on an unadjusted p below 0.05 and does not survive it changes."""
+    from mtrlx.analysis.multiplicity import holm, merge_identical
+
+    merged = merge_identical(claims)
+    adj = holm([c.p for c in merged])
+    out = []
+    for c, q in zip(merged, adj, strict=True):
+        c = replace(c, p_holm=float(q))
+        if math.isfinite(q) and q >= ALPHA:
+            note = f"; Holm-adjusted p = {_p(float(q))} >= {ALPHA}"
+            if c.verdict == "holds" and c.test.startswith("paired t"):
+                c = replace(c, verdict="fails", why=c.why + note)
+            elif c.verdict == "fails" and c.test in ("95% interval over seeds", "paired t over seeds (each agent vs bayes)"):
+                c = replace(c, verdict="inconclusive", why=c.why + note)
+        out.append(c)
+    return out
 
 
 def _floor_claim(d: _Data, world: str) -> Claim | None:
@@ -226,7 +279,7 @@ def decide(seed_means: pd.DataFrame, summary: pd.DataFrame) -> list[Claim]:
                                                         f"steps ({WITHIN:.0%} of bayes' {lb:.2f})")))
                 out.append(_value_claim(d, f"{W}: {agent} success not below {NEAR_SUCCESS}", "project", world, agent,
                                         "success_rate", NEAR_SUCCESS, "higher"))
-    return out
+    return _corrected(out)
 
 
 def claims_frame(claims: Sequence[Claim]) -> pd.DataFrame:
@@ -243,7 +296,12 @@ CLAIMS_LEGEND = [
     "(with 5 seeds it cannot go below 0.0625), and `each way` how many seeds go each way. A claim against the "
     "paper's number holds unless the 95% interval over seeds lies wholly on the wrong side of it (`per seed` "
     "then lists the per-seed values). `within`/`by more than` claims need the whole paired interval of the "
-    "difference on the claimed side of the margin.",
+    "difference on the claimed side of the margin (their `p` is that of the margin: 2 x the one-sided paired t p "
+    "of the difference against it). A claim against a number whose verdict differs between the skewness-corrected "
+    "and the plain t interval is **inconclusive**, both shown; its `p` is the one-sample t test against the number. "
+    "`Holm p` adjusts the p-values of all the report's claims together (Holm 1979); a verdict that rests on a p "
+    "below 0.05 that does not survive the adjustment changes (a claimed difference fails, a claimed shortfall "
+    "becomes inconclusive). Claims on two specs that gave identical per-seed values are one row.",
 ]
 
 
@@ -251,15 +309,16 @@ def claims_markdown(claims: Sequence[Claim]) -> list[str]:
     L = [*CLAIMS_LEGEND, ""]
     if not claims:
         return L + ["No claim can be decided from these runs (the agents they concern did not run).", ""]
-    L += ["| claim | source | seeds | per seed | estimate [95%] | p | sign-flip p | each way | verdict |",
-          "| :--- | :--- | ---: | :--- | :--- | ---: | ---: | :--- | :--- |"]
+    L += ["| claim | source | seeds | per seed | estimate [95%] | p | Holm p | sign-flip p | each way | verdict |",
+          "| :--- | :--- | ---: | :--- | :--- | ---: | ---: | ---: | :--- | :--- |"]
     for c in claims:
         nd = 2 if c.metric == "length" else 3
         est = f"{_fmt(c.estimate, nd)} [{_fmt(c.lo, nd)}, {_fmt(c.hi, nd)}]"
         L.append(f"| {c.claim} | {c.source} | {c.seeds} | {c.per_seed or '–'} | {est} | {_p(c.p)} | "
-                 f"{_p(c.p_signflip)} | {c.each_way or '–'} | **{c.verdict}**: {c.why} |")
-    held = sum(c.verdict == "holds" for c in claims)
-    L += ["", f"{held} of {len(claims)} claims hold."]
+                 f"{_p(c.p_holm)} | {_p(c.p_signflip)} | {c.each_way or '–'} | **{c.verdict}**: {c.why} |")
+    counts = {v: sum(c.verdict == v for c in claims) for v in ("holds", "fails", "inconclusive", "untestable")}
+    L += ["", f"{counts['holds']} of {len(claims)} claims hold, {counts['fails']} fail"
+          + "".join(f", {counts[v]} {v}" for v in ("inconclusive", "untestable") if counts[v]) + "."]
     few = sorted({c.seeds for c in claims if 0 < c.seeds < 5})
     if few:
         L.append(f"**Note:** some claims rest on {' / '.join(map(str, few))} seeds; five or more are needed before a "
