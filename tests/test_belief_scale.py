@@ -1,0 +1,146 @@
+"""Belief planning at any scale (issue 21): the reachable-state exact solver, the RTDP-Bel search,
+``planner=exact|approx|auto``, and horizons that follow the world (``iters=auto``, the reach warning)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mtrlx.agents.bayes import BayesAgent
+from mtrlx.errors import MtrlxError
+from mtrlx.evaluate.runner import evaluate
+from mtrlx.planning.belief import BeliefPlanner, TooManySubsets
+from mtrlx.planning.belief_exact import BeliefTooLarge, ReachablePlanner
+from mtrlx.planning.belief_search import SearchPlanner
+from mtrlx.planning.horizon import bfs_distance, goal_reach
+from mtrlx.registry import get_world
+from mtrlx.worlds.generate import FamilyParams, generate_world
+from mtrlx.worlds.world import World, load_world
+
+
+def hyps(w: World) -> tuple[np.ndarray, np.ndarray]:
+    return np.stack([w.cells(v) for v in range(w.n_variants)]), np.asarray(w.weights)
+
+
+@pytest.fixture(scope="module")
+def sixteen(tmp_path_factory: pytest.TempPathFactory) -> World:
+    """The issue's world (``mtrlx worlds generate --size 28 --variants 16 --marker behind --seed 3``):
+    far more subsets occur than the dense solver takes (today's planner refused it), and more than a
+    million reachable states (about 2 GiB): planned by the search."""
+    out = tmp_path_factory.mktemp("gen") / "s28v16"
+    generate_world(FamilyParams(height=28, width=28, variants=16, marker="behind", seed=3), out)
+    return load_world(out)
+
+
+def test_reachable_solver_matches_the_dense_one() -> None:
+    for name in ("bw-h", "quad"):
+        w = get_world(name)
+        cells, prior = hyps(w)
+        d = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+        r = ReachablePlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+        assert r.expected_steps() == pytest.approx(d.expected_steps(), abs=1e-5)
+        H, W = w.shape
+        sub, pos = r.index_.masks[r.keys // (H * W)], r.keys % (H * W)
+        qd = d.Q.reshape(len(d.subsets), 4, H * W)[d.lookup(sub), :, pos]
+        assert np.abs(qd - r.Q).max() < 1e-5
+
+
+def test_sixteen_variants_refused_by_the_subset_cap_are_planned(
+    sixteen: World, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    cells, prior = hyps(sixteen)
+    with pytest.raises(TooManySubsets, match="belief subsets"):
+        BeliefPlanner(cells, prior, sixteen.offsets, sixteen.start, epsilon=0.1)
+    monkeypatch.setenv("MTRLX_BELIEF_MEMORY_MB", "128")  # refuse the exact solve early (fast test)
+    agent = BayesAgent(sixteen)  # planner=auto: the search
+    assert agent.planner_used == "approx"
+    df = evaluate(sixteen, "bayes", episodes=20, seed=0, batch_size=20, agent=agent)
+    assert (df["outcome"] == "success").mean() >= 0.95 and (df["planner"] == "auto").all()
+    assert df["steps"].mean() < 45  # exact is out of reach here; the 8-variant world's floor is 35.1
+
+
+def test_approx_within_3_percent_of_exact() -> None:
+    exact = evaluate("steps4", "bayes", episodes=100, seed=1, batch_size=100, options={"planner": "exact"})
+    approx = evaluate("steps4", "bayes", episodes=100, seed=1, batch_size=100, options={"planner": "approx"})
+    assert (approx["outcome"] == "success").mean() >= 0.97
+    assert approx["steps"].mean() <= 1.03 * exact["steps"].mean()
+
+
+def test_memory_limit_refuses_in_one_line_or_hands_over(sixteen: World, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("MTRLX_BELIEF_MEMORY_MB", "1")
+    cells, prior = hyps(sixteen)
+    with pytest.raises(BeliefTooLarge, match=r"reachable \(position, belief\) states .* MiB limit") as e:
+        ReachablePlanner(cells, prior, sixteen.offsets, sixteen.start, epsilon=0.1)
+    assert "\n" not in str(e.value)
+    with pytest.raises(MtrlxError, match="planner=approx"):
+        BayesAgent(sixteen, planner="exact")
+    agent = BayesAgent(sixteen)  # auto: the search
+    assert isinstance(agent.planner, SearchPlanner) and agent.planner_used == "approx"
+    with pytest.raises(MtrlxError, match="planner must be one of"):
+        BayesAgent(sixteen, planner="fast")
+
+
+def test_search_bound_is_admissible() -> None:
+    w = get_world("bw-h")
+    cells, prior = hyps(w)
+    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    exact = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1).expected_steps()
+    assert s.expected_steps() <= exact + 1e-9  # the bound, before any search
+
+
+# ----------------------------------------------------------------------------- horizons
+
+
+def corridor(folder: Path) -> World:
+    """A winding corridor 30 x 16: the goals lie ~110 steps from the start, far beyond 40 sweeps."""
+    folder.mkdir()
+    H, W = 16, 30
+    for k, (good, bad) in enumerate((("B", "R"), ("R", "B"))):
+        g = [["#"] * W for _ in range(H)]
+        for r in range(0, H, 2):
+            for c in range(W):
+                g[r][c] = "."
+            gap = W - 1 if (r // 2) % 2 == 0 else 0
+            if r + 1 < H:
+                g[r + 1][gap] = "."
+        g[0][0] = "S"
+        g[H - 2][0], g[H - 1][W // 2] = good, bad  # the corridor's end, and a pocket off its last leg
+        g[0][1] = "GY"[k]
+        (folder / f"v{k}.txt").write_text("\n".join("".join(r) for r in g) + "\n")
+    (folder / "world.toml").write_text("max_steps = 400\n")
+    return load_world(folder)
+
+
+def test_bfs_distance_and_reach() -> None:
+    open_ = np.ones((1, 3, 4), dtype=bool)
+    src = np.zeros_like(open_)
+    src[0, 0, 0] = True
+    assert bfs_distance(open_, src)[0].tolist() == [[0, 1, 2, 3], [1, 2, 3, 4], [2, 3, 4, 5]]
+    assert goal_reach(np.stack([get_world("bw-e").cells(v) for v in range(2)]), get_world("bw-e").start) <= 40
+
+
+def test_corridor_needs_auto_sweeps(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    w = corridor(tmp_path / "corridor")
+    assert goal_reach(hyps(w)[0], w.start) > 100
+    opts = {"posterior": "exact"}
+    fixed = evaluate(w, "mtrl0", episodes=8, seed=0, batch_size=8, options=opts)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "iters=auto" in err and "mtrl0" in err
+    assert (fixed["outcome"] == "timeout").mean() >= 0.5
+    auto = evaluate(w, "mtrl0", episodes=8, seed=0, batch_size=8, options={**opts, "iters": "auto"})
+    info = evaluate(w, "mtrl-info", episodes=8, seed=0, batch_size=8, options=opts)
+    assert capsys.readouterr().err == ""  # auto sweeps: nothing to warn about
+    assert (auto["outcome"] == "success").mean() >= 0.75 and (info["outcome"] == "success").mean() >= 0.75
+    assert (info["iters"] == "auto").all()
+
+
+def test_iters_auto_keeps_the_paper_sweeps_on_the_paper_worlds() -> None:
+    from mtrlx.agents.simple import OracleAgent
+
+    for name in ("bw-e", "bw-h"):
+        assert OracleAgent(name, iters="auto").iters == 40
+        assert OracleAgent(name).horizon_warning() is None
+    with pytest.raises(MtrlxError, match="positive integer or auto"):
+        OracleAgent("bw-e", iters="far")
