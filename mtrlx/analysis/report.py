@@ -106,6 +106,7 @@ def report(
     elif provenance_path is not None:
         raise DataError(f"{pp}: provenance file not found")
     cf = claims_frame(claims)
+    agg_csv, agg_md = _aggregate(seed_means(df), out)
     written = []
     for name, text in (
         ("table_reward.csv", _csv_text(t_reward, index=True)),
@@ -114,11 +115,45 @@ def report(
         ("claims.csv", _csv_text(cf, index=False)),
         ("claims.md", "\n".join(["# Claims, decided over seeds", "", *warnings, *([""] if warnings else []),
                                  *claims_markdown(claims)])),
-        ("REPORT.md", render_markdown(summary, df, paths, out, prov, claims, warnings, stamps)),
+        ("aggregate.csv", agg_csv),
+        ("REPORT.md", render_markdown(summary, df, paths, out, prov, claims, warnings, stamps) + agg_md),
     ):
         atomic_write_text(out / name, text)
         written.append(out / name)
     return ReportResult(summary, t_reward, t_length, written, cf, warnings)
+
+
+#: Pairs whose probability of improvement the report gives: each of the project's agents against
+#: the paper's MTRL-0, and the paper's MTRL-alpha against MTRL-0 (the paper's own comparison).
+IMPROVEMENT_PAIRS = (("mtrl-alpha", "mtrl0"), ("mtrl-info", "mtrl0"), ("mtrl-bayes", "mtrl0"),
+                     ("mtrl-bayes", "mtrl-info"), ("mtrl0", "strl"))
+
+
+def _aggregate(sm: pd.DataFrame, out: Path) -> tuple[str, str]:
+    """The IQM of normalised scores over worlds and seeds (``aggregate``), its CSV text, the
+    REPORT.md section, and the performance-profile figure (``figures/performance_profile.png``)."""
+    from mtrlx.analysis import aggregate as ag
+
+    scores = {s: ag.normalised_scores(sm, s) for s in ag.SCORES}
+    scores = {s: v for s, v in scores.items() if v}
+    if not scores:
+        return "score,agent,worlds,runs,iqm,iqm_lo,iqm_hi\n", ""
+    agg = ag.aggregate_table(scores)
+    imp = ag.improvement_table(scores, IMPROVEMENT_PAIRS)
+    text = _csv_text(pd.concat([agg, imp.rename(columns={"x": "agent", "p_improvement": "iqm", "lo": "iqm_lo",
+                                                         "hi": "iqm_hi"}).assign(score=lambda d: "P(>" + d["y"] + ") " + d["score"])
+                                ], ignore_index=True).drop(columns=["y"]), index=False)
+    fig = out / "figures" / "performance_profile.png"
+    main = "score_length" if "score_length" in scores else next(iter(scores))
+    n_worlds = max(len(v) for v in scores[main].values())
+    ag.profile_figure(scores[main], fig, title=f"Performance profile ({main}, {n_worlds} worlds, runs = seeds)")
+    md = ["", "## Aggregate over worlds", "",
+          "The field's aggregate (Agarwal et al. 2021, as in `rliable`): each seed's mean normalised per world "
+          "(random = 0, bayes = 1; `score_length` from the episode length, shorter better; `score_reward` from the "
+          "final reward), the interquartile mean over all seeds x worlds with its 95% stratified-bootstrap "
+          "interval (seeds resampled within each world), and the probability that a seed of X scores above a seed "
+          f"of Y. Profile: `figures/{fig.name}`.", "", *ag.markdown(agg, imp), ""]
+    return text, "\n".join(md)
 
 
 __all__ = [
