@@ -13,12 +13,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from mtrlx.analysis.claims import Claim
+#: ``mtrlx.analysis.claims.Claim`` (a dataclass with these fields); not imported, since claims
+#: imports this module and an import cycle is refused by the layer test.
+Claim = Any
 
 
 def holm(p: Sequence[float]) -> np.ndarray:

@@ -80,11 +80,10 @@ def report(
     ``files`` restricts the input to the given CSVs (``reproduce`` passes exactly the ones its
     config made, so stale files of an older config in the same folder are not mixed in); by
     default every ``*.csv`` in ``episodes_dir``. ``provenance_path`` defaults to
-    ``out_dir/provenance.json`` when that exists. ``bootstrap_seed`` is accepted for older callers
-    and unused: no statistic here is random. ``quiet`` keeps the code-version warning off stderr
+    ``out_dir/provenance.json`` when that exists. ``bootstrap_seed`` seeds the one random statistic,
+    the aggregate's stratified bootstrap (default 0; fixed, so the output is byte-reproducible). ``quiet`` keeps the code-version warning off stderr
     (it is still in ``REPORT.md`` and the result).
     """
-    del bootstrap_seed
     out = Path(out_dir)
     paths = [Path(p) for p in files] if files is not None else episode_files(episodes_dir)
     df = read_episodes(paths)  # with the spec columns
@@ -106,7 +105,7 @@ def report(
     elif provenance_path is not None:
         raise DataError(f"{pp}: provenance file not found")
     cf = claims_frame(claims)
-    agg_csv, agg_md = _aggregate(seed_means(df), out)
+    agg_csv, agg_md = _aggregate(seed_means(df), out, seed=bootstrap_seed or 0)
     written = []
     for name, text in (
         ("table_reward.csv", _csv_text(t_reward, index=True)),
@@ -129,7 +128,7 @@ IMPROVEMENT_PAIRS = (("mtrl-alpha", "mtrl0"), ("mtrl-info", "mtrl0"), ("mtrl-bay
                      ("mtrl-bayes", "mtrl-info"), ("mtrl0", "strl"))
 
 
-def _aggregate(sm: pd.DataFrame, out: Path) -> tuple[str, str]:
+def _aggregate(sm: pd.DataFrame, out: Path, seed: int = 0) -> tuple[str, str]:
     """The IQM of normalised scores over worlds and seeds (``aggregate``), its CSV text, the
     REPORT.md section, and the performance-profile figure (``figures/performance_profile.png``)."""
     from mtrlx.analysis import aggregate as ag
@@ -138,15 +137,15 @@ def _aggregate(sm: pd.DataFrame, out: Path) -> tuple[str, str]:
     scores = {s: v for s, v in scores.items() if v}
     if not scores:
         return "score,agent,worlds,runs,iqm,iqm_lo,iqm_hi\n", ""
-    agg = ag.aggregate_table(scores)
-    imp = ag.improvement_table(scores, IMPROVEMENT_PAIRS)
+    agg = ag.aggregate_table(scores, seed=seed)
+    imp = ag.improvement_table(scores, IMPROVEMENT_PAIRS, seed=seed)
     text = _csv_text(pd.concat([agg, imp.rename(columns={"x": "agent", "p_improvement": "iqm", "lo": "iqm_lo",
                                                          "hi": "iqm_hi"}).assign(score=lambda d: "P(>" + d["y"] + ") " + d["score"])
                                 ], ignore_index=True).drop(columns=["y"]), index=False)
     fig = out / "figures" / "performance_profile.png"
     main = "score_length" if "score_length" in scores else next(iter(scores))
     n_worlds = max(len(v) for v in scores[main].values())
-    ag.profile_figure(scores[main], fig, title=f"Performance profile ({main}, {n_worlds} worlds, runs = seeds)")
+    ag.profile_figure(scores[main], fig, title=f"Performance profile ({main}, {n_worlds} worlds, runs = seeds)", seed=seed)
     md = ["", "## Aggregate over worlds", "",
           "The field's aggregate (Agarwal et al. 2021, as in `rliable`): each seed's mean normalised per world "
           "(random = 0, bayes = 1; `score_length` from the episode length, shorter better; `score_reward` from the "

@@ -67,7 +67,13 @@ def worlds_show(
     vs = _variant_indices(w, variant)
     for v in vs:
         console.print(f"[bold]{w.name}[/] variant {v} ({w.variant_names[v]})")
-        console.print(draw_world_terminal(w.variants[v]))
+        if console.is_terminal:
+            console.print(draw_world_terminal(w.variants[v]))
+        else:  # a pipe keeps no colours: the world file's own characters, one row per line
+            from mtrlx.worlds.world import CHARS
+
+            console.print("\n".join("".join(CHARS[c] for c in row) for row in w.variants[v]), markup=False,
+                          highlight=False, soft_wrap=True)
     if png is not None:
         world_figure(w, vs, png, scale=scale)
         wrote([png])
@@ -171,9 +177,9 @@ from mtrlx.cli import plugins as cli_plugins  # noqa: E402, F401
 def report_cmd(
     episodes_dir: Path = typer.Option(Path("results/episodes"), "--episodes-dir", help="Folder of per-episode CSVs."),
     out: Path = typer.Option(Path("results"), "--out", help="Folder for the tables, summary.csv and REPORT.md."),
-    seed: int = typer.Option(0, "--seed", help="Bootstrap seed (fixed, so the output is byte-reproducible)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the report's one random statistic, the aggregate's stratified bootstrap (fixed: byte-reproducible)."),
 ) -> None:
-    """Tables, summary with 95% bootstrap intervals over seeds, and REPORT.md from the episode CSVs."""
+    """Tables, summary with 95% intervals over seeds (skewness-corrected t), claims and REPORT.md from the episode CSVs."""
     from mtrlx.analysis.report import report
 
     chk.seed("--seed", seed)

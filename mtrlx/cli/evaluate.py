@@ -92,6 +92,7 @@ def evaluate_cmd(
     train_missing: bool = typer.Option(
         False, "--train-missing", help="Collect and train the models a model agent lacks (default settings) first."),
     threads: int | None = THREADS_OPT,
+    explain: bool = typer.Option(False, "--explain", help="Print the full legend of the intervals under the summary."),
 ) -> None:
     """Run an agent for many episodes; write the per-episode CSV and print a summary."""
     from mtrlx.evaluate.runner import episodes_path, evaluate, summarize, summary_table, write_csv
@@ -134,7 +135,7 @@ def evaluate_cmd(
                 gif = gif_path(w.name, agent, seed, e)
                 render_episode(w, agent, gif, seed=seed, episode=e, runs=runs, options=opts)
                 written.append(gif)
-    print_table(summary_table(summarize(df)))
+    print_table(summary_table(summarize(df), explain=explain))
     wrote(written)
 
 

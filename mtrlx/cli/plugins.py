@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from mtrlx.cli.base import RUNS_OPT, SEED_OPT, app, console, friendly
+from mtrlx.cli.base import RUNS_OPT, SEED_OPT, app, console, friendly, print_table
 from mtrlx.errors import MtrlxError
 
 models_app = typer.Typer(no_args_is_help=True, help="List generative models (built-in and plugins).")
@@ -72,4 +72,4 @@ def models_list() -> None:
             t.add_row(name, "-", "-", f"[red]unavailable: {e}[/]")
     for name, err in plugin_errors().items():
         t.add_row(f"({name})", "-", "-", f"[red]{err}[/]")
-    console.print(t)
+    print_table(t)  # boxed in a terminal, plain text in a pipe

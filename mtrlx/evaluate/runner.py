@@ -349,11 +349,16 @@ CELL_LEGEND = (
 )
 
 
-def summary_table(summary: pd.DataFrame) -> Any:
-    """A rich table of ``summarize``'s output (the cells of ``format_cell``), legend as caption."""
+#: One line under every table; the full legend is one flag away (``mtrlx evaluate --explain``).
+CELL_HINT = "[lo, hi]: 95% interval over seeds (with one seed: within-model only); †: no spread, see --explain"
+
+
+def summary_table(summary: pd.DataFrame, *, explain: bool = False) -> Any:
+    """A rich table of ``summarize``'s output (the cells of ``format_cell``), with the one-line
+    hint as caption, or the whole legend with ``explain``."""
     from rich.table import Table
 
-    t = Table(caption=CELL_LEGEND)
+    t = Table(caption=CELL_LEGEND if explain else CELL_HINT)
     for name in ("world", "agent", "episodes", "seeds", "success", "failure", "reward", "length", "return"):
         t.add_column(name, overflow="fold")  # fold, never cut: a cut interval reads as another number
     for d in summary.to_dict("records"):
