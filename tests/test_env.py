@@ -362,3 +362,34 @@ def test_check_env_any_size(text: str, toml: str, make_world: Callable[..., Path
     env = gym.make("mtrlx/World-v0", world=str(w.path), render_mode="rgb_array").unwrapped
     check_env(env, skip_render_check=False)
     _compare_batched(w, B=3, seed=0, T=30, rng=np.random.default_rng(2))
+
+
+@pytest.mark.parametrize("env_id", ["mtrlx/BW-H-v0", "mtrlx/BW-E-v0"])
+def test_make_vec_is_the_batched_core_and_matches_sync_vector_env(env_id: str) -> None:
+    """gym.make_vec with the vector entry point gives, step for step, what SyncVectorEnv over the
+    single env gives on the same seeds, autoresets included (random actions, 3 x max_steps)."""
+    import gymnasium as gym
+
+    from mtrlx.env.vector import GridVectorEnv
+
+    n = 6
+    fast = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    assert isinstance(fast.unwrapped, GridVectorEnv)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync")
+    rng = np.random.default_rng(0)
+    o1, i1 = fast.reset(seed=11)
+    o2, i2 = sync.reset(seed=11)
+    ends = 0
+    for t in range(600):
+        for k in ("image", "mask", "position"):
+            assert np.array_equal(o1[k], o2[k]), (t, k)
+        assert np.array_equal(i1["variant"], i2["variant"]), t
+        a = rng.integers(0, 4, n)
+        o1, r1, te1, tr1, i1 = fast.step(a)
+        o2, r2, te2, tr2, i2 = sync.step(a)
+        assert np.array_equal(r1, r2) and np.array_equal(te1, te2) and np.array_equal(tr1, tr2), t
+        ends += int((te1 | tr1).sum())
+    assert ends >= n  # every sub-env ended and was reset at least once on average
+    assert fast.single_action_space == sync.single_action_space
+    fast.close()
+    sync.close()
