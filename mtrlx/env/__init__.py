@@ -26,7 +26,6 @@ from mtrlx.env.batched import (
 )
 from mtrlx.env.single import GridWorldEnv
 
-
 #: ``gym.make_vec(id, num_envs)`` builds the batched core behind the VectorEnv API (lazily imported).
 VECTOR = "mtrlx.env.vector:GridVectorEnv"
 
