@@ -20,7 +20,7 @@ import torch
 
 from mtrlx.data.collect import CollectConfig, collect
 from mtrlx.models.rbm import RBMConfig
-from mtrlx.models.train import fit_rbm_to_dataset
+from mtrlx.models.train import fit_rbm_to_dataset, start_window
 from mtrlx.models.vae import VAEConfig, train_vae
 from mtrlx.registry import get_world
 
@@ -53,7 +53,7 @@ def main() -> None:
             t0, c0 = time.perf_counter(), time.process_time()
             vae, hist = train_vae(ds, cfg, args.seed, threads=th)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            _, rh = fit_rbm_to_dataset(vae, ds, w.n_variants, RBMConfig(), args.seed)
+            _, rh = fit_rbm_to_dataset(vae, ds, RBMConfig(), args.seed, start=start_window(w))
             loss = hist["loss"][-1] if hist["loss"] else float("nan")
             print(f"{name:45s} {cfg.epochs:6d} {th:7d} {wall:8.1f} {cpu:8.1f} {rh['seconds']:6.1f} {loss:9.1f}", flush=True)
 

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from mtrlx.cli.app import app
 from mtrlx.errors import WorldError
-from mtrlx.models.rbm import default_hidden
+from mtrlx.models.rbm import hidden_for_states
 from mtrlx.models.vae import MaskedConvVAE, VAEConfig
 from mtrlx.worlds.generate import PLACEMENTS, FamilyParams, check_cells, check_world, generate, generate_world
 from mtrlx.worlds.world import BLUE, MARKERS, RED, START, WALL, load_world
@@ -209,7 +209,7 @@ def test_vae_levels_follow_the_size(size: int, levels: int) -> None:
 
 def test_rbm_hidden_units_from_variants() -> None:
     for v in range(2, 17):
-        assert default_hidden(v) == math.ceil(math.log2(v))
+        assert hidden_for_states(v) == math.ceil(math.log2(v))
 
 
 def test_generated_start_is_the_files_start(tmp_path: Path) -> None:

@@ -14,7 +14,7 @@ from mtrlx.data.collect import collect, dataset_path, save_dataset
 from mtrlx.errors import DataError, MtrlxError
 from mtrlx.models.checkpoint import load_vae, rbm_path, tuned_vae_path, vae_path
 from mtrlx.models.quality import classify_maps, measure
-from mtrlx.models.rbm import RBMConfig, default_hidden, hidden_states, train_rbm
+from mtrlx.models.rbm import RBMConfig, hidden_for_states, hidden_states, train_rbm
 from mtrlx.models.sampler import PosteriorSampler
 from mtrlx.models.state_maps import informative_mask
 from mtrlx.models.train import fit_rbm_to_dataset, train_models, train_rbm_for
@@ -55,7 +55,7 @@ def toy_models(toy):
     world, ds = toy
     vae, hist = train_vae(ds, TOY_CFG, seed=0)
     untuned = copy.deepcopy(vae)
-    rbm, rhist = fit_rbm_to_dataset(vae, ds, world.n_variants, RBMConfig(), seed=0)
+    rbm, rhist = fit_rbm_to_dataset(vae, ds, RBMConfig(), seed=0)
     return vae, rbm, hist, rhist, untuned
 
 
@@ -100,7 +100,7 @@ def test_rbm_recovers_two_clusters() -> None:
     centres = np.array([[-2.0, 0.5], [1.5, -1.0]])
     lab = rng.random(600) < 0.3
     codes = centres[lab.astype(int)] + 0.1 * rng.standard_normal((600, 2))
-    rbm, hist = train_rbm(codes, RBMConfig(), seed=0, n_variants=2)
+    rbm, hist = train_rbm(codes, RBMConfig(), seed=0, n_states=2)
     means = rbm.state_means()
     d = np.linalg.norm(means[:, None] - centres[None], axis=-1)
     assert d.min(1).max() < 0.3 and sorted(d.argmin(1).tolist()) == [0, 1]
@@ -109,8 +109,8 @@ def test_rbm_recovers_two_clusters() -> None:
     assert hist["log_likelihood"][-1] >= hist["log_likelihood"][0]
 
 
-def test_default_hidden_and_states() -> None:
-    assert [default_hidden(v) for v in (1, 2, 3, 4, 5, 8, 9)] == [1, 1, 2, 2, 3, 3, 4]
+def test_hidden_for_states_and_states() -> None:
+    assert [hidden_for_states(v) for v in (1, 2, 3, 4, 5, 8, 9)] == [1, 1, 2, 2, 3, 3, 4]
     assert hidden_states(2).tolist() == [[0, 0], [1, 0], [0, 1], [1, 1]]
 
 
@@ -207,11 +207,11 @@ def test_paper_literal_rbm_fit_is_reachable(toy, toy_models) -> None:
     _, rbm, _, rhist, untuned = toy_models
     assert rhist["calibration"]["calibrated"] and "bias_shift" in rhist["calibration"]
     cfg = RBMConfig(fit_codes="all", calibrate=False)
-    plain, hist = fit_rbm_to_dataset(copy.deepcopy(untuned), ds, world.n_variants, cfg, seed=0, tune_decoder=False)
+    plain, hist = fit_rbm_to_dataset(copy.deepcopy(untuned), ds, cfg, seed=0, tune_decoder=False)
     cal = hist["calibration"]
     assert cal["fit_codes"] == "all" and not cal["calibrated"] and "bias_shift" not in cal
     # all codes against the informative ones: another fit; calibration then moves the hidden bias only
-    uncal, _ = fit_rbm_to_dataset(copy.deepcopy(untuned), ds, world.n_variants, RBMConfig(calibrate=False), seed=0,
+    uncal, _ = fit_rbm_to_dataset(copy.deepcopy(untuned), ds, RBMConfig(calibrate=False), seed=0,
                                   tune_decoder=False)
     assert not np.allclose(plain.params()[0], uncal.params()[0])
     np.testing.assert_array_equal(uncal.params()[0], rbm.params()[0])
@@ -370,7 +370,7 @@ def test_decoder_tuning_gives_every_state_a_variant(tmp_path: Path) -> None:
     world = load_world(folder)
     ds = collect(world, 600, 0)
     vae, _ = train_vae(ds, VAEConfig(epochs=10, lr=1e-2, batch_size=64), seed=0)
-    rbm, rhist = fit_rbm_to_dataset(vae, ds, world.n_variants, RBMConfig(epochs=20, restarts=1), seed=0)
+    rbm, rhist = fit_rbm_to_dataset(vae, ds, RBMConfig(epochs=20, restarts=1), seed=0)
     assert rbm.n_hidden == 2 and rhist["decoder_tuning"]["em_converged"]
     s = PosteriorSampler(vae, rbm)
     cells = s.state_cells()

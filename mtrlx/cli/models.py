@@ -45,8 +45,8 @@ def collect_cmd(
         CollectConfig.persistence, "--persistence",
         help="Probability of repeating the last action, in [0, 1) (0: the paper's uniform walk)."),
     max_steps: int | None = typer.Option(
-        None, "--max-steps", help="Steps per collection walk (default: the world's max_steps); longer walks "
-        "cover large worlds better."),
+        None, "--max-steps", help="Steps per collection walk (default: the world's max_steps x max(1, sqrt(free cells "
+        "/ 784)), mtrlx.data.collect.walk_steps); longer walks cover large worlds better."),
 ) -> None:
     """Collect end-of-episode seen maps with the random collector (random actions, never off the grid)."""
     from mtrlx.data.collect import collect, dataset_path, save_dataset
@@ -99,6 +99,7 @@ def _fit_rbm(runs: Path, w: Any, seed: int, cfg: Any) -> tuple[dict[str, Any], P
     cal = hist["calibration"]
     console.print(
         f"rbm: log-likelihood {hist['log_likelihood'][-1]:.3f} (restart {hist['best_restart']}), "
+        f"{hist['states_found']} states found in the data, "
         f"{cal['informative']} informative / {cal['uninformative']} uninformative codes, "
         f"state frequencies {[round(f, 3) for f in cal['state_frequencies']]}, {hist['seconds']:.1f}s",
         highlight=False, soft_wrap=True)
@@ -166,7 +167,7 @@ def train_rbm_cmd(
     epochs: int | None = typer.Option(None, "--epochs", help="CD epochs per restart (default: 60)."),
     lr: float | None = typer.Option(None, "--lr", help="CD learning rate (default: 0.05)."),
     sigma: float | None = typer.Option(None, "--sigma", help="Fixed visible sigma (default: 0.3)."),
-    n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units, 1..16 (default: ceil(log2(variants)))."),
+    n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units, 1..16 (default: ceil(log2(states found in the data)))."),
     k: int | None = typer.Option(None, "--cd-k", help="Gibbs steps of CD-k (default: 1)."),
     restarts: int | None = typer.Option(None, "--restarts", help="Independent fits; the best likelihood is kept (default: 4)."),
     fit_codes: str | None = typer.Option(None, "--fit-codes", help="informative (default) or all (paper)."),

@@ -14,6 +14,7 @@ A dataset file (``runs/<world>/dataset_seed<k>.npz``, written atomically, loaded
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -49,9 +50,33 @@ class CollectConfig:
     seed: int = 0
     batch_size: int = 1024  # episodes stepped together; does not change the data
     persistence: float = 0.8
-    # Steps per collection episode; None: the world's max_steps. A longer walk is one of the documented
-    # remedies when coverage falls on large worlds (README "Worlds beyond the paper"), not a default.
+    # Steps per collection walk; None: the rule of ``walk_steps`` (the world's max_steps on a world of
+    # at most 28 x 28 free cells, longer on larger grids).
     max_steps: int | None = None
+
+
+#: Free cells of the paper's worlds (28 x 28): the size at which ``walk_steps`` is the world's max_steps.
+PAPER_CELLS = 28 * 28
+
+
+def walk_steps(world: World) -> int:
+    """Default steps of a collection walk: ``max_steps x max(1, sqrt(free cells / 784))``, rounded.
+
+    The rule, from the grid alone (never the variants): a persistent random walk is diffusive over
+    long times, so reaching a point f times further away takes ~f^2 times the steps. A world's
+    ``max_steps`` already grows with its side (generated worlds: 200 (H + W) / 56), i.e. with one
+    factor f = sqrt(free / 784); the walk adds the other. On the paper's 28 x 28 worlds (and any
+    world of at most 784 free cells) it is exactly ``max_steps``, so their data are unchanged. At
+    112 x 112 (f = 4) walks of 4 x 800 steps: the four-times-longer walks that brought the share of
+    samples seeing marker and good goal from 1.5% back to 17% (issue 20; more episodes did not).
+    The episode count stays ``CollectConfig.episodes`` at every size for the same reason. Capped at
+    the world's ``limits.max_steps_bound``."""
+    from mtrlx.limits import max_steps_bound
+    from mtrlx.worlds.world import WALL
+
+    free = int((np.asarray(world.variants[0]) != WALL).sum())
+    steps = round(world.max_steps * max(1.0, math.sqrt(free / PAPER_CELLS)))
+    return int(min(steps, max_steps_bound(*world.shape)))
 
 
 @dataclass
@@ -77,14 +102,15 @@ def collect(
     max_steps: int | None = None,
 ) -> Dataset:
     """Run ``episodes`` random episodes; episode ``i`` is independent of the batch size.
-    ``max_steps`` overrides the world's episode limit for the walks (see ``CollectConfig``)."""
+    ``max_steps`` is the length of the walks; None: ``walk_steps(world)`` (see ``CollectConfig``)."""
     w = resolve_world(world)
-    if max_steps is not None:
+    steps = walk_steps(w) if max_steps is None else max_steps
+    if steps != w.max_steps:
         from dataclasses import replace
 
         from mtrlx.limits import check_max_steps
 
-        w = replace(w, max_steps=check_max_steps("--max-steps", max_steps, *w.shape))
+        w = replace(w, max_steps=check_max_steps("--max-steps", steps, *w.shape))
     if episodes < 1:
         raise DataError(f"episodes must be >= 1, got {episodes}")
     if not 0.0 <= persistence < 1.0:
@@ -133,6 +159,7 @@ def collect(
         "config": asdict(CollectConfig(world=w.name, episodes=episodes, seed=seed, batch_size=batch_size,
                                        persistence=persistence, max_steps=max_steps)),
         "collector": f"random walk (persistence={persistence}; grid- and wall-leaving actions excluded)",
+        "walk_steps": int(w.max_steps),
         "provenance": provenance(),
     }
     return Dataset(out_img, out_mask, out_var, out_len, out_outc, meta)

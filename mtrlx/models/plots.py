@@ -13,7 +13,7 @@ from mtrlx.data.collect import Dataset
 from mtrlx.io_utils import atomic_path
 from mtrlx.models.rbm import GaussianBernoulliRBM, RBMConfig
 from mtrlx.models.state_maps import informative_mask
-from mtrlx.models.train import encode_dataset, fit_rbm_to_dataset
+from mtrlx.models.train import encode_dataset, fit_rbm_to_dataset, start_window
 from mtrlx.models.vae import MaskedConvVAE, VAEConfig, train_vae
 from mtrlx.worlds.world import World
 
@@ -120,7 +120,7 @@ def rbm_figure(
     several CD epochs; uninformative codes in a separate colour (they are left out of the fit)."""
     cfg = config or RBMConfig()
     cfg = RBMConfig.from_dict({**cfg.to_dict(), "epochs": max(cfg.epochs, max(epochs))})
-    rbm, hist = fit_rbm_to_dataset(vae, ds, world.n_variants, cfg, seed, snapshot_epochs=epochs)
+    rbm, hist = fit_rbm_to_dataset(vae, ds, cfg, seed, snapshot_epochs=epochs, start=start_window(world))
     codes = encode_dataset(vae, ds)
     info = informative_mask(ds.images, ds.masks)
     rng = np.random.default_rng(seed)

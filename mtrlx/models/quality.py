@@ -63,6 +63,8 @@ class Quality:
     seed: int
     posterior: str
     n_hidden: int
+    states_found: int
+    n_variants: int
     map_acc_min: float
     goal_acc_min: float
     marker_acc_min: float
@@ -86,13 +88,16 @@ def _shares(idx: np.ndarray, n: int) -> np.ndarray:
 
 def measure(
     sampler: Any, world: World, seed: int, *, episodes: int = 1000, k: int = 10, posterior: str | None = None,
+    states_found: int = 0,
 ) -> Quality:
     """Measure one trained (world, seed) model on held-out random maps (see the module docstring).
     ``sampler``: a ``PosteriorSampler`` or anything with its ``sample``; ``posterior`` names it
-    (default: ``sampler.posterior``)."""
+    (default: ``sampler.posterior``); ``states_found`` is what the model's JSON records (0: unknown).
+    The held-out walks are the agent's own episode length (``world.max_steps``), whatever the
+    training collector's walk rule (``collect.walk_steps``)."""
     name = posterior if posterior is not None else str(sampler.posterior)
     rng = np.random.default_rng(20_000 + seed)
-    ds = collect(world, episodes, 10_000 + seed)
+    ds = collect(world, episodes, 10_000 + seed, max_steps=world.max_steps)
     img, msk = ds.float_images(), ds.masks
     V = world.n_variants
     diff = world.distinguishing_mask()
@@ -141,6 +146,7 @@ def measure(
         sh_s, pure_s = _shares(var_s, V), float((frac_s >= PURE_FRACTION).mean())
     return Quality(
         world=world.name, seed=seed, posterior=name, n_hidden=int(getattr(sampler, "n_hidden", 0)),
+        states_found=int(states_found), n_variants=V,
         map_acc_min=float(min(acc)) if acc else float("nan"),
         goal_acc_min=float(min(gacc)) if gacc else float("nan"),
         marker_acc_min=float(min(macc)) if macc else float("nan"),
@@ -186,6 +192,7 @@ def quality_rows(
     from mtrlx.models.exact import ExactPosteriorSampler
 
     rows = []
+    V = world.n_variants
     for seed in seeds:
         if train:
             times = ensure_models(runs, world, seed)
@@ -193,10 +200,13 @@ def quality_rows(
             times = {}
             if not (vae_path(runs, world.name, seed).exists() and rbm_path(runs, world.name, seed).exists()):
                 PosteriorSampler.load(runs, world.name, seed)  # raises the DataError naming the command
+        meta = json.loads(rbm_path(runs, world.name, seed).with_suffix(".json").read_text())
+        found = int(meta.get("states_found", 0))  # 0: a model from before states were counted
         for post in posteriors:
             s: Any = ExactPosteriorSampler(world) if post == "exact" else PosteriorSampler.load(
                 runs, world.name, seed, posterior=post)
-            rows.append({**measure(s, world, seed, episodes=episodes, posterior=post).to_dict(), **times})
+            rows.append({**measure(s, world, seed, episodes=episodes, posterior=post,
+                                   states_found=V if post == "exact" else found).to_dict(), **times})
     return rows
 
 

@@ -28,13 +28,16 @@ from torch import nn
 from mtrlx.errors import MtrlxError
 
 
-def default_hidden(n_variants: int) -> int:
-    """Enough binary hidden units for one mixture component per variant: ceil(log2(V)), at least 1."""
-    return max(1, math.ceil(math.log2(max(2, n_variants))))
+def hidden_for_states(n_states: int) -> int:
+    """Enough binary hidden units for ``n_states`` mixture components: ceil(log2(S)), at least 1.
+    ``n_states`` is what the data need (``state_count.count_states``), never the variant files."""
+    return max(1, math.ceil(math.log2(max(2, n_states))))
 
 
 #: ``RBMConfig.fit_codes`` values: the project's default first, then the paper's.
 FIT_CODES = ("informative", "all")
+#: ``RBMConfig.calibrate_at`` values: the default first.
+CALIBRATE_AT = ("start", "uninformed")
 
 
 @dataclass
@@ -42,7 +45,7 @@ class RBMConfig:
     """RBM hyperparameters.
 
     ``sigma`` 0.3: sigma >= 1 merged both hidden states onto one map and 0.1 collapsed for some
-    seeds (measured). ``n_hidden`` None means ``default_hidden(world.n_variants)``.
+    seeds (measured). ``n_hidden`` None means ``hidden_for_states(states found in the data)``.
 
     Two project fixes that Algorithm 1 needs to work at all, each with the paper's value reachable
     (``mtrlx train-rbm --fit-codes all --no-calibrate``; ``fit_rbm_to_dataset`` applies them):
@@ -51,9 +54,14 @@ class RBMConfig:
       colour differs between samples (``train.informative_mask``); "all" fits every code, as the
       paper does. Maps that saw nothing decisive all encode near one point, a third cluster that
       drags the two-state mixture's means off the variants.
-    - ``calibrate`` True (default): shift the hidden biases so that the mean code of the uninformed
-      maps gets the prior (``calibrate_hidden_bias``); False leaves the CD fit as it is (paper).
-      Uncalibrated, the uninformed split came out anywhere from 0.24 to 0.83 over seeds.
+    - ``calibrate`` True (default): shift the hidden biases so that the code the agent meets at
+      the start of an episode gets the prior (``calibrate_hidden_bias``); False leaves the CD fit as
+      it is (paper). Uncalibrated, the uninformed split came out anywhere from 0.24 to 0.83 over seeds.
+      ``calibrate_at`` picks that code: "start" (default) the encoder mean of the start window
+      when the window shows no cell the data see vary (else, as on BW-E whose start window shows
+      the marker, the uninformed maps' mean code); "uninformed" always the uninformed maps' mean
+      code (the earlier fix: on BW-H that code sits ~0.45 from the start code, and the start
+      windows went 1.00 / 0.00 to one variant on every seed).
     """
 
     n_hidden: int | None = None
@@ -66,6 +74,7 @@ class RBMConfig:
     restarts: int = 4
     fit_codes: str = "informative"
     calibrate: bool = True
+    calibrate_at: str = "start"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -87,6 +96,8 @@ class RBMConfig:
             raise MtrlxError("RBM epochs must be >= 0 and momentum in [0, 1)")
         if self.fit_codes not in FIT_CODES:
             raise MtrlxError(f"RBM fit_codes must be one of {', '.join(FIT_CODES)}, got {self.fit_codes!r}")
+        if self.calibrate_at not in CALIBRATE_AT:
+            raise MtrlxError(f"RBM calibrate_at must be one of {', '.join(CALIBRATE_AT)}, got {self.calibrate_at!r}")
         if not isinstance(self.calibrate, bool):
             raise MtrlxError(f"RBM calibrate must be true or false, got {self.calibrate!r}")
 
@@ -245,18 +256,19 @@ def train_rbm(
     seed: int = 0,
     progress: RBMProgressFn | None = None,
     *,
-    n_variants: int = 2,
+    n_states: int = 2,
     snapshot_epochs: tuple[int, ...] = (),
 ) -> tuple[GaussianBernoulliRBM, dict[str, Any]]:
     """Fit the RBM to latent codes ``(N, D)`` by CD-k with ``restarts`` initialisations; keep the fit
-    with the best exact mean log-likelihood. ``n_variants`` sets the default number of hidden units.
+    with the best exact mean log-likelihood. ``n_states`` (found in the data) sets the default number
+    of hidden units.
     ``snapshot_epochs`` records the parameters of the kept restart at those epochs (for figures)."""
     cfg = config or RBMConfig()
     cfg.validate()
     codes = np.asarray(codes, dtype=np.float64)
     if codes.ndim != 2 or codes.shape[0] < 2 or not np.isfinite(codes).all():
         raise MtrlxError(f"RBM needs at least 2 finite codes (N, D), got shape {codes.shape}")
-    n_hidden = cfg.n_hidden or default_hidden(n_variants)
+    n_hidden = cfg.n_hidden or hidden_for_states(n_states)
     t0 = time.perf_counter()
     hist = RBMHistory()
     best: tuple[float, GaussianBernoulliRBM, list[float], dict[int, Any]] | None = None

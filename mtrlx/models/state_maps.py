@@ -177,10 +177,44 @@ def _mixing_weights(mism: np.ndarray, *, noise: float = 1e-3, iters: int = 1000,
     return (pi + 1e-6) / (1.0 + 1e-6 * S)  # no state at exactly 0: a log prior
 
 
+def _fill_unseen(maps: np.ndarray, known: np.ndarray, var: np.ndarray, obs: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """Fill each state's cells that none of its samples saw, on the variable cells and on the cells
+    no sample ever saw that touch them (one ``label_blocks`` region): the colour of the nearest cell
+    of the same region that the state's samples saw; where they saw none of it, a variable cell
+    takes the colour most samples saw there and a never-seen one keeps the decoder's.
+
+    Why: the EM leaves a variable cell no sample of the state saw at a flat frequency's argmax, the
+    empty colour, and cells nobody saw stay as the decoder draws them (black): at 56 x 56 a 6 x 6
+    goal block on the edge has rows no random walk sees (entering the goal ends the episode), and
+    18 goal cells per state were drawn as floor (goal_acc_min 0.87). A block of the family is
+    painted as one (a goal is all red or all blue in a variant), so its seen cells are the best
+    guess for its unseen ones."""
+    from scipy import ndimage
+
+    from mtrlx.worlds.blocks import label_blocks
+
+    out = maps.copy()
+    never = ~seen.any(0)
+    lab = label_blocks(var | never)
+    n_codes = PALETTE_F.shape[0]
+    votes = np.stack([((obs == c) & seen).sum(0) for c in range(n_codes)])  # (C, H, W) over all samples
+    overall = np.where(var, votes.argmax(0), maps)  # (S, H, W): a variable cell's majority colour
+    for st in range(maps.shape[0]):  # one distance transform per state, not per cell
+        have = var & known[st]
+        gap = (var | never) & ~have
+        if not gap.any() or not have.any():
+            continue
+        idx = ndimage.distance_transform_edt(~have, return_distances=False, return_indices=True)
+        near = maps[st][idx[0], idx[1]]
+        same = lab[idx[0], idx[1]] == lab  # the nearest seen cell lies in the cell's own region
+        out[st] = np.where(gap, np.where(same, near, overall[st]), maps[st])
+    return out
+
+
 def tune_decoder_to_states(
     vae: MaskedConvVAE, rbm: GaussianBernoulliRBM, ds: Dataset, info: np.ndarray, codes: np.ndarray, *,
     em_iters: int = 20, steps: int = 300, lr: float = 1e-2, max_steps: int = 3000, extra_round: int = 100,
-    cem_iters: int = 100,
+    cem_iters: int = 100, templates: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Make the decoded map of every RBM state mean ``b + W h`` (Algorithm 1's MAP latent) a map that
     the informative samples agree with; sets the RBM's state prior; returns a summary.
@@ -196,6 +230,11 @@ def tune_decoder_to_states(
     assignments instead was measured: it stalls in mixed maps, 0.81 of quad's distinguishing cells.) Only the decoder is then trained (cross-entropy
     on the logits, which does not saturate) to output those maps at the state means, so sampling
     is still Algorithm 1: h ~ p(h | x), decode b + W h. The encoder, and so every code, is untouched.
+
+    ``templates`` ``(2^n, H, W)`` (-1 = unknown) replaces the greedy start: the maps
+    ``state_count.count_states`` fitted when its greedy start was not the best, or when the states
+    found are fewer than ``2^n`` (then repeated: a repeated map shares its weight, so the likelihood
+    posterior is unchanged by the spare states).
     """
     t0 = time.perf_counter()
     rows = np.flatnonzero(info)
@@ -209,7 +248,7 @@ def tune_decoder_to_states(
     p = rbm.hidden_probs(codes[rows])
     logp = np.log(p + 1e-300) @ H.T + np.log(1 - p + 1e-300) @ (1 - H).T  # (n, S)
     n_codes = PALETTE_F.shape[0]
-    maps = _greedy_templates(obs, seen, informative_cells(ds), S)
+    maps = _greedy_templates(obs, seen, informative_cells(ds), S) if templates is None else templates.copy()
     # Give each template to the state whose p(h | z) assignments agree with it most, so that the
     # literal "rbm" posterior (p(h | z)) stays as consistent with the decoded maps as the codes allow.
     hard = logp.argmax(1)
@@ -235,7 +274,10 @@ def tune_decoder_to_states(
         weight = new
         if not changed:
             break
-    maps, _, cem_it, cem_ok = _classification_em(obs, seen, maps, informative_cells(ds), n_codes, cem_iters)
+    var = informative_cells(ds)
+    maps, resp, cem_it, cem_ok = _classification_em(obs, seen, maps, var, n_codes, cem_iters)
+    known = np.einsum("ns,nhw->shw", (resp > 0).astype(np.float64), seen.astype(np.float64)) > 0
+    maps = _fill_unseen(maps, known, var, obs, seen)
     mism = ((obs[:, None] != maps[None]) & seen[:, None]).sum((2, 3))  # (n, S) against the final maps
     freq = _mixing_weights(mism)
     target = torch.from_numpy(PALETTE_F[maps].transpose(0, 3, 1, 2).astype(np.float32))  # (S, 3, H, W)

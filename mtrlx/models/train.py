@@ -10,6 +10,14 @@ biases (``RBMConfig.calibrate``, a project fix; off is the paper's) and the stat
 (``rbm.log_prior``, used by the "likelihood" posterior only) is set to the frequencies of the
 informative codes.
 
+How many states: ``state_count.count_states`` finds the fewest whole-map templates that explain
+every informative sample, from the data alone; the RBM gets ``hidden_for_states`` of that count
+(``RBMConfig.n_hidden`` overrides it) and the JSON records it as ``states_found``. The number of
+variant files is never read: a user of a real task family does not have it.
+
+The calibration's code (``RBMConfig.calibrate_at`` "start") is the encoder mean of the window the
+agent sees before its first step (``start_window``), the code every episode's first plan reads.
+
 ``train_rbm_for`` also writes ``vae_tuned_seed<k>.pt``, a copy of the VAE whose decoder is fitted to
 the RBM's states (``tune_decoder_to_states``): the project's "likelihood" posterior decodes with
 it. ``vae_seed<k>.pt`` is never changed, so the paper's Algorithm 1 ("alg1") decodes with the VAE
@@ -42,11 +50,12 @@ from mtrlx.models.rbm import (
     GaussianBernoulliRBM,
     RBMConfig,
     calibrate_hidden_bias,
-    default_hidden,
+    hidden_for_states,
     hidden_states,
     train_rbm,
 )
-from mtrlx.models.state_maps import informative_mask, tune_decoder_to_states
+from mtrlx.models.state_count import count_states, prior_of_states
+from mtrlx.models.state_maps import informative_mask, tune_decoder_to_states, variable_cells
 from mtrlx.models.vae import MaskedConvVAE, VAEConfig, torch_threads, train_vae
 from mtrlx.worlds.world import World
 
@@ -64,36 +73,72 @@ def encode_dataset(vae: MaskedConvVAE, ds: Dataset, batch: int = 1024) -> np.nda
     return np.concatenate(out).astype(np.float64)
 
 
+def start_window(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """The image ``(1, 3, H, W)`` float32 and mask ``(1, H, W)`` the agent sees before its first
+    step. The start cell and its window are the same in every variant the window cannot tell apart,
+    so this reads the layout, not which variant is which."""
+    from mtrlx.env import BatchedGridEnv
+
+    obs, _ = BatchedGridEnv(world, 1).reset(seed=0)
+    return np.asarray(obs["image"], dtype=np.float32), np.asarray(obs["mask"])
+
+
 def fit_rbm_to_dataset(
-    vae: MaskedConvVAE, ds: Dataset, n_variants: int, config: RBMConfig | None = None, seed: int = 0,
+    vae: MaskedConvVAE, ds: Dataset, config: RBMConfig | None = None, seed: int = 0,
     progress: ProgressFn | None = None, snapshot_epochs: tuple[int, ...] = (), *, tune_decoder: bool = True,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[GaussianBernoulliRBM, dict[str, Any]]:
-    """Encode, select the codes to fit (``cfg.fit_codes``), fit the RBM, set its state prior and
-    (``cfg.calibrate``) calibrate its hidden biases; with ``tune_decoder`` also fit ``vae``'s decoder
-    to the state means (``tune_decoder_to_states``, which modifies ``vae`` in place and resets the
-    state prior to its assignment frequencies: pass a copy to keep the VAE as it was)."""
+    """Count the states the data need (``count_states``), encode, select the codes to fit
+    (``cfg.fit_codes``), fit the RBM, set its state prior and (``cfg.calibrate``) calibrate its hidden
+    biases at the start window ``start`` (image, mask; see ``start_window``) or, without it or when
+    it shows a variable cell, at the uninformed maps' mean code; with ``tune_decoder`` also fit
+    ``vae``'s decoder to the state means (``tune_decoder_to_states``, which modifies ``vae`` in place
+    and resets the state prior to its assignment frequencies: pass a copy to keep the VAE as it was)."""
     cfg = config or RBMConfig()
     cfg.validate()
     codes = encode_dataset(vae, ds)
     info = informative_mask(ds.images, ds.masks)
     if info.sum() < 2:
         raise DataError("fewer than 2 samples show anything that differs between maps: collect more episodes")
+    found = count_states(ds, info)
+    n_hidden = cfg.n_hidden or hidden_for_states(found.n_states)
     fit = codes[info] if cfg.fit_codes == "informative" else codes
-    rbm, hist = train_rbm(fit, cfg, seed, progress, n_variants=n_variants, snapshot_epochs=snapshot_epochs)
+    rbm, hist = train_rbm(fit, RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": n_hidden}), seed, progress,
+                          snapshot_epochs=snapshot_epochs)
+    hist["states_found"] = found.n_states
+    hist["state_count"] = found.summary()
     freq = rbm.set_state_prior(codes[info])
     calib: dict[str, Any] = {"informative": int(info.sum()), "uninformative": int((~info).sum()),
                              "fit_codes": cfg.fit_codes, "calibrated": cfg.calibrate,
                              "state_frequencies": freq.tolist()}
-    if cfg.calibrate and (~info).sum() >= 1:
-        z0 = codes[~info].mean(0)
+    z0, at = (codes[~info].mean(0), "uninformed") if (~info).any() else (None, "")
+    if cfg.calibrate_at == "start" and start is not None:
+        img, msk = start
+        # A start window that shows a cell the data see vary (BW-E's marker) is evidence, not a
+        # blank: calibrating there would erase it. Then the uninformed maps' code stands in.
+        if not (np.asarray(msk[0]) > 0)[variable_cells(ds.images, ds.masks)].any():
+            with torch.no_grad():
+                zs = vae.encode(torch.from_numpy(img), torch.from_numpy(msk.astype(np.float32)))[0].numpy()[0]
+            z0, at = zs.astype(np.float64), "start"
+    if cfg.calibrate and z0 is not None:
         H = hidden_states(rbm.n_hidden)
-        target = freq @ H  # marginal frequency of h_j = 1 among informative codes
+        # Marginal share of h_j = 1 under the templates' weights carried to the RBM's states (see
+        # prior_of_states): a blank window gets the data's prior, whatever the CD fit's frequencies.
+        p = rbm.hidden_probs(codes[info])
+        state = (np.log(p + 1e-300) @ H.T + np.log(1 - p + 1e-300) @ (1 - H).T).argmax(1)
+        target = prior_of_states(found, state, H.shape[0]) @ H
         shift = calibrate_hidden_bias(rbm, z0, target)
-        calib.update(z_uninformed=z0.tolist(), target=target.tolist(), bias_shift=shift.tolist())
+        calib.update(z_calibrated=z0.tolist(), calibrated_at=at, target=target.tolist(), bias_shift=shift.tolist())
     hist["calibration"] = calib
     if tune_decoder:
+        S = 2**rbm.n_hidden
+        templates = None
+        # The greedy start of tune_decoder_to_states is count_states's own greedy start: pass the
+        # fitted templates only where another start won or the count is not a power of two.
+        if found.n_states <= S and (found.start != "greedy" or found.n_states != S):
+            templates = found.maps[np.arange(S) % found.n_states]
         with torch_threads(1):
-            hist["decoder_tuning"] = tune_decoder_to_states(vae, rbm, ds, info, codes)
+            hist["decoder_tuning"] = tune_decoder_to_states(vae, rbm, ds, info, codes, templates=templates)
     hist["codes_informative"] = codes[info].tolist() if snapshot_epochs else None
     return rbm, hist
 
@@ -135,7 +180,7 @@ def train_rbm_for(
     ds = load_dataset(dpath, world)
     _check_dataset(ds, world, dpath)
     cfg = config or RBMConfig()
-    rbm, hist = fit_rbm_to_dataset(vae, ds, world.n_variants, cfg, seed, progress, tune_decoder=tune_decoder)
+    rbm, hist = fit_rbm_to_dataset(vae, ds, cfg, seed, progress, tune_decoder=tune_decoder, start=start_window(world))
     hist.pop("codes_informative", None)
     extra: dict[str, Any] = {}
     if tune_decoder:
@@ -151,11 +196,11 @@ def train_rbm_for(
             "decoder_tuning": hist.get("decoder_tuning")})
         extra = {"tuned_vae": str(tp), "tuned_vae_sha256": sha256(tp)}
     out = rbm_path(runs, world.name, seed)
-    cfg_used = RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": cfg.n_hidden or default_hidden(world.n_variants)})
+    cfg_used = RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": rbm.n_hidden})
     save_rbm(rbm, out, config=cfg_used, history=hist, extra={
         "world": world.name, "world_digest": world_digest(world), "seed": seed, "vae": str(vp),
         "vae_sha256": vmeta["sha256"],
-        "dataset_sha256": sha256(dpath), **extra,
+        "dataset_sha256": sha256(dpath), "states_found": hist["states_found"], **extra,
     })
     return rbm, hist, out
 

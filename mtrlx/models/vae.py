@@ -68,6 +68,20 @@ class VAEConfig:
     channels_last: bool = False
     # Extra stride-2 levels until the coarsest grid is <= max_grid a side (None: exactly enc_channels).
     max_grid: int | None = 8
+    # Layer norm on the encoder's dense pre-activation: "auto" = on for maps of more than 28 x 28 cells
+    # (``uses_enc_norm``), "on", "off".
+    enc_norm: str = "auto"
+
+    def uses_enc_norm(self, height: int, width: int) -> bool:
+        """Whether the encoder normalises its dense layer's input to the tanh.
+
+        Why: on 56 x 56 maps with long collection walks (most cells seen) the ReLU features are
+        positive almost everywhere and the dense pre-activations reach |27|, so the tanh saturates,
+        its gradient vanishes and every map encodes to one point (measured: code std 1e-4, all four
+        variants on one code; the RBM then has nothing to separate). Normalising per sample keeps
+        the tanh in range. Off at 28 x 28 and below, where the paper's worlds were measured without
+        it, so their models are unchanged."""
+        return self.enc_norm == "on" or (self.enc_norm == "auto" and height * width > 28 * 28)
 
     @classmethod
     def paper(cls, **overrides: Any) -> VAEConfig:
@@ -117,6 +131,8 @@ class VAEConfig:
             raise MtrlxError(f"VAE recon must be 'gauss' or 'bce', got {self.recon!r}")
         if self.downsample not in ("stride", "pool"):
             raise MtrlxError(f"VAE downsample must be 'stride' or 'pool', got {self.downsample!r}")
+        if self.enc_norm not in ("auto", "on", "off"):
+            raise MtrlxError(f"VAE enc_norm must be 'auto', 'on' or 'off', got {self.enc_norm!r}")
         if self.max_grid is not None and self.max_grid < 1:
             raise MtrlxError(f"VAE max_grid must be positive or None, got {self.max_grid}")
         if self.recon_sigma <= 0 or self.lr <= 0 or self.batch_size < 1 or self.epochs < 0:
@@ -170,6 +186,9 @@ class MaskedConvVAE(nn.Module):
         hc, wc = sizes[-1]
         flat = self.channels[-1] * hc * wc
         self.enc_fc = nn.Linear(flat, cfg.hidden)
+        # Learnable affine: a model saved without the norm then fails to load strictly (a DataError
+        # naming the remake command) instead of loading into a network it was not trained in.
+        self.enc_norm: nn.Module = nn.LayerNorm(cfg.hidden) if cfg.uses_enc_norm(self.height, self.width) else nn.Identity()
         self.enc_mu = nn.Linear(cfg.hidden, cfg.latent_dim)
         self.enc_logsig = nn.Linear(cfg.hidden, cfg.latent_dim)
         self.dec_fc1 = nn.Linear(cfg.latent_dim, cfg.hidden)
@@ -202,7 +221,7 @@ class MaskedConvVAE(nn.Module):
     def encode(self, image: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``image (B, 3, H, W)``, ``mask (B, H, W)`` -> ``(mu, log_sigma)``, each ``(B, D)``."""
         h = self.enc_conv(self._input(image, mask))
-        h = torch.tanh(self.enc_fc(h.flatten(1)))
+        h = torch.tanh(self.enc_norm(self.enc_fc(h.flatten(1))))
         return self.enc_mu(h), self.enc_logsig(h)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,145 @@
+"""How many hidden states the data need, found from the data alone (never from the variant files).
+
+A sample of the task family is a partial view of one whole map. On the *variable* cells (seen in
+different colours across samples, ``state_maps.variable_cells``) the collected views are exact: a
+cell seen is seen in its true colour. So ``S`` whole-map templates explain the data exactly when
+every informative sample agrees, on every variable cell it saw, with at least one template, and
+the number of maps in the family is the fewest templates that do (``count_states``).
+
+For ``S = 1, 2, ...`` the templates are fitted by the classification EM of ``state_maps`` from
+three starts, the best kept (fewest contradicted samples): laid down greedily by the most
+informative samples (``_greedy_templates``); *split*, the ``S - 1`` fit plus one template laid
+down by the samples it contradicts; and *re-seeded*, the ``S`` fit with its least used template
+replaced by one laid down by the contradicted samples (the EM's local optima: measured on 28 x 28
+with 16 variants, the greedy start alone left 48 samples contradicted at 16 templates and 2 at 17).
+The count stops at the first ``S`` that explains every sample, or at ``max_states``.
+
+``S`` is the smallest count whose contradicted samples are within ``noise_share`` (1%) of the
+informative samples of the best count tried: an EM that cannot place a handful of samples (a few
+the search never fits) must not buy a state for them, while two real variants merged contradict
+every sample that saw where they differ (at 112 x 112 and 16 variants still >= 2% of the samples:
+measured). This is model selection by the data's own misfit, the noise-free limit of a likelihood
+test; a likelihood per cell with BIC was not used because its penalty counts every goal cell as a
+parameter (thousands at 112 x 112), which would merge real variants.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mtrlx.data.collect import Dataset
+from mtrlx.limits import max_variants
+from mtrlx.models.state_maps import (
+    _classification_em,
+    _greedy_templates,
+    _mixing_weights,
+    _observed_cells,
+    informative_cells,
+)
+from mtrlx.worlds.world import EMPTY, PALETTE_F
+
+#: Contradicted samples tolerated, as a share of the informative ones (see the module docstring).
+NOISE_SHARE = 0.01
+#: Re-seed moves tried per count while samples stay contradicted.
+RESEEDS = 3
+
+
+@dataclass
+class StateCount:
+    """``n_states`` found, the fitted templates ``maps (n_states, H, W)`` (palette codes on the
+    variable cells, -1 elsewhere), which start won (``start``: "greedy", "split" or "reseed") and,
+    per count tried, the samples left contradicted."""
+
+    n_states: int
+    maps: np.ndarray
+    assign: np.ndarray  # (n,) the template each informative sample agrees with most
+    weights: np.ndarray  # (n_states,) maximum-likelihood mixing weights of the templates
+    start: str = "greedy"
+    contradicted: list[int] = field(default_factory=list)
+    informative: int = 0
+
+    def summary(self) -> dict[str, object]:
+        return {"states_found": self.n_states, "start": self.start, "contradicted_by_count": self.contradicted,
+                "informative": self.informative, "noise_share": NOISE_SHARE}
+
+
+def _fit(o: np.ndarray, s: np.ndarray, v: np.ndarray, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Classification EM from ``maps``; returns the maps and each sample's mismatch count per map."""
+    maps = np.where(maps < 0, EMPTY, maps)  # an unknown template cell: any colour, the EM fills it
+    maps, _, _, _ = _classification_em(o, s, maps, v, PALETTE_F.shape[0], 100)
+    return maps, ((o[:, None] != maps[None]) & s[:, None]).sum((2, 3))
+
+
+def _seed_from(o: np.ndarray, s: np.ndarray, v: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """One template laid down by the contradicted samples ``bad``, most informative first."""
+    return _greedy_templates(o[bad], s[bad], v, 1)
+
+
+def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None) -> StateCount:
+    """Find how many whole maps the informative samples (``info``) of ``ds`` need; see the module
+    docstring. Works on the variable cells only (``(n, 1, K)`` views), so its cost does not grow
+    with the empty cells of a large grid."""
+    most = max_states if max_states is not None else max_variants()
+    rows = np.flatnonzero(info)
+    obs, seen = _observed_cells(ds, rows)
+    var = informative_cells(ds)
+    H, W = var.shape
+    o, s = obs[:, var][:, None], seen[:, var][:, None]
+    v = np.ones((1, int(var.sum())), dtype=bool)
+    fits: list[tuple[np.ndarray, int, str]] = []
+    prev: tuple[np.ndarray, np.ndarray] | None = None
+    for S in range(1, most + 1):
+        best = _fit(o, s, v, _greedy_templates(o, s, v, S))
+        nbad = int((best[1].min(1) > 0).sum())
+        start = "greedy"
+        if prev is not None and (prev[1].min(1) > 0).any():
+            cand = _fit(o, s, v, np.concatenate([prev[0], _seed_from(o, s, v, prev[1].min(1) > 0)]))
+            if int((cand[1].min(1) > 0).sum()) < nbad:
+                best, nbad, start = cand, int((cand[1].min(1) > 0).sum()), "split"
+        for _ in range(RESEEDS if S > 1 else 0):
+            if nbad == 0:
+                break
+            # Replace the least used template by one laid down by the samples left contradicted.
+            use = np.bincount(best[1].argmin(1), minlength=S)
+            keep = np.delete(best[0], int(use.argmin()), axis=0)
+            cand = _fit(o, s, v, np.concatenate([keep, _seed_from(o, s, v, best[1].min(1) > 0)]))
+            cbad = int((cand[1].min(1) > 0).sum())
+            if cbad >= nbad:
+                break
+            best, nbad, start = cand, cbad, "reseed"
+        fits.append((best[0], nbad, start))
+        prev = best
+        if nbad == 0:
+            break
+    counts = [b for _, b, _ in fits]
+    floor = min(counts) + NOISE_SHARE * rows.size
+    pick = next(i for i, b in enumerate(counts) if b <= floor)
+    maps = np.full((pick + 1, H, W), -1, dtype=np.int64)
+    maps[:, var] = fits[pick][0][:, 0]
+    mism = ((o[:, None] != fits[pick][0][None]) & s[:, None]).sum((2, 3))
+    return StateCount(n_states=pick + 1, maps=maps, assign=mism.argmin(1), weights=_mixing_weights(mism),
+                      start=fits[pick][2], contradicted=counts, informative=int(rows.size))
+
+
+def prior_of_states(found: StateCount, state: np.ndarray, n_states: int) -> np.ndarray:
+    """``(n_states,)`` the templates' mixing weights carried to the RBM's states: template ``t`` goes to
+    the state its samples' codes fall in most (``state``: each informative sample's most probable
+    RBM state), one template per state (``state_maps._match``; spare states get 0).
+
+    Why not the RBM's own state frequencies: a CD fit that puts two variants' codes in one state
+    (BW-H seed 1 at 1000 episodes: 0.85 / 0.15 for two equal variants) would make the calibrated
+    blank window as skewed as the fit; the templates' weights come from the cells the samples saw."""
+    from mtrlx.models.state_maps import _match
+
+    T = min(found.n_states, n_states)
+    score = np.zeros((n_states, n_states))
+    np.add.at(score, (found.assign, state), 1.0)
+    state_of = _match(score)
+    pi = np.zeros(n_states)
+    np.add.at(pi, state_of[:T], found.weights[:T])
+    return pi / pi.sum()
+
+
+__all__ = ["NOISE_SHARE", "StateCount", "count_states", "prior_of_states"]
