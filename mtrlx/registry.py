@@ -237,6 +237,7 @@ _BUILTIN_AGENTS = {
     # learned model-free baselines: need the [rl] extra (stable-baselines3, sb3-contrib)
     "ppo": "mtrlx.learned.agents:PPOAgent",
     "recurrent-ppo": "mtrlx.learned.agents:RecurrentPPOAgent",
+    "rl2": "mtrlx.learned.agents:RL2Agent",
 }
 for _n, _t in _BUILTIN_AGENTS.items():
     agents.add_lazy(_n, _t)

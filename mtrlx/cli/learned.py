@@ -1,8 +1,15 @@
-"""``train-policy``: the learned model-free baselines (mtrlx.learned; needs the ``[rl]`` extra)."""
+"""``train-policy``: the learned model-free baselines (mtrlx.learned; needs the ``[rl]`` extra).
+
+Two modes. Without ``--config``: train ``--steps`` once and write ``runs/<world>/policy_<algo>_seed<k>.zip``.
+With ``--config FILE`` (an experiment file such as ``experiments/learning.toml``): run to the end
+(``mtrlx.learned.runs.run_to_end``: evaluations, checkpoints, logs), resuming from the run's
+checkpoint when there is one; flags given on the line replace the file's values.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -10,40 +17,105 @@ from mtrlx.cli import checks as chk
 from mtrlx.cli.base import RUNS_OPT, SEED_OPT, app, console, friendly
 from mtrlx.errors import MtrlxError
 
+ALGO_NAMES = ("ppo", "rl2", "recurrent-ppo")
+
 
 @app.command("train-policy")
 @friendly
 def train_policy_cmd(
-    algo: str = typer.Option("ppo", "--algo", help="ppo or recurrent-ppo."),
+    algo: str = typer.Option("ppo", "--algo", help="ppo, rl2 or recurrent-ppo."),
     world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
-    steps: int = typer.Option(1_000_000, "--steps", help="Environment steps of training."),
+    steps: int = typer.Option(None, "--steps", help="Env steps of training (default 1000000; with --config: the file's max_steps)."),
     seed: int = SEED_OPT,
-    bonus: str = typer.Option("count", "--bonus", help="Exploration bonus: none, count (positions) or count-map."),
-    beta: float = typer.Option(0.1, "--beta", help="Bonus scale: beta / sqrt(visits)."),
-    num_envs: int = typer.Option(256, "--num-envs", help="Episodes stepped together."),
-    layout: str = typer.Option("compact", "--obs", help="Observation: compact (crop + memory) or full map."),
+    bonus: str = typer.Option(None, "--bonus", help="Exploration bonus: none, count (positions) or count-map (ppo only). Default count."),
+    beta: float = typer.Option(None, "--beta", help="Bonus scale: beta / sqrt(visits). Default 0.1."),
+    num_envs: int = typer.Option(None, "--num-envs", help="Episodes stepped together. Default 256."),
+    layout: str = typer.Option(None, "--obs", help="Observation: compact (crop + memory) or full map (ppo only)."),
+    config: Path = typer.Option(None, "--config", help="Experiment file: run to the end with checkpoints (resumes)."),
     runs: Path = RUNS_OPT,
 ) -> None:
-    """Train a PPO / RecurrentPPO policy; writes runs/<world>/policy_<algo>_seed<k>.zip and a .json recipe."""
-    try:
-        from mtrlx.learned.train import TrainConfig, policy_path, train_policy
-    except ImportError as e:
-        raise MtrlxError(f"train-policy needs the rl extra: pip install 'mtrlx[rl]' ({e})") from None
+    """Train a PPO / RL² / RecurrentPPO policy; writes runs/<world>/policy_<algo>_seed<k>.zip and a .json recipe."""
     from mtrlx.learned.features import LAYOUTS
-    from mtrlx.registry import get_world
 
+    if algo not in ALGO_NAMES:
+        raise MtrlxError(f"--algo must be one of {', '.join(ALGO_NAMES)}, got {algo!r}")
     chk.seed("--seed", seed)
     chk.at_least("--steps", steps, 1)
     chk.at_least("--num-envs", num_envs, 1)
-    if not (beta >= 0 and beta < float("inf")):
+    if beta is not None and not (beta >= 0 and beta < float("inf")):
         raise MtrlxError(f"--beta must be a finite number >= 0, got {beta}")
-    if layout not in LAYOUTS:
+    if layout is not None and layout not in LAYOUTS:
         raise MtrlxError(f"--obs must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    if algo == "rl2" and layout == "full":
+        raise MtrlxError("--obs full is for ppo; rl2 reads the compact observation")
     chk.out_dir("--runs", runs)
-    cfg = TrainConfig(algo=algo, steps=steps, seed=seed, bonus=bonus, beta=beta, num_envs=num_envs, layout=layout)
+    given: dict[str, Any] = {k: v for k, v in (("bonus", bonus), ("beta", beta), ("num_envs", num_envs),
+                                                ("layout", layout)) if v is not None}
+    if algo == "rl2":
+        given.pop("layout", None)
+    try:
+        if algo == "rl2":
+            import torch  # noqa: F401
+        else:
+            import sb3_contrib  # noqa: F401
+            import stable_baselines3  # noqa: F401
+    except ImportError as e:
+        raise MtrlxError(f"train-policy needs the rl extra: pip install 'mtrlx[rl]' ({e})") from None
+    from mtrlx.registry import get_world
+
+    if config is not None:
+        _run_to_end(algo, world, seed, steps, given, config, runs)
+        return
+    cfg: Any
+    if algo == "rl2":
+        from mtrlx.learned.rl2 import RL2Config
+
+        cfg = RL2Config(steps=steps or 1_000_000, seed=seed, **given)
+    else:
+        from mtrlx.learned.train import TrainConfig
+
+        cfg = TrainConfig(algo=algo, steps=steps or 1_000_000, seed=seed, **given)
     cfg.check()
     w = get_world(world)
+    from mtrlx.learned.train import policy_path
+
     out = policy_path(runs, w.name, algo, seed)
     chk.out_file("--runs", out)
-    rec = train_policy(w, cfg, out)
+    if algo == "rl2":
+        from mtrlx.io_utils import atomic_write_json
+        from mtrlx.learned.rl2 import train_rl2
+
+        rec = train_rl2(w, cfg, out)
+        atomic_write_json(out.with_suffix(".json"), rec)
+    else:
+        from mtrlx.learned import train as train_mod
+
+        rec = train_mod.train_policy(w, cfg, out)
     console.print(f"wrote {out} ({rec['trained_steps']} steps in {rec['train_seconds']:.1f} s)")
+
+
+def _run_to_end(algo: str, world: str, seed: int, steps: int | None, given: dict[str, Any], config: Path,
+                runs: Path) -> None:
+    from mtrlx.learned.runs import make_trainer, read_experiment, run_paths, run_to_end
+    from mtrlx.registry import get_world
+
+    if not config.is_file():
+        raise MtrlxError(f"--config {config}: no such experiment file")
+    run, hyper = read_experiment(config, algo)
+    if steps is not None:
+        run.max_steps = steps
+    hyper.update(given)
+    w = get_world(world)
+    make_trainer(w, algo, hyper, seed, str(config))  # every setting checked before any file is written
+    chk.out_file("--runs", run_paths(runs, w.name, algo, seed)["checkpoint"])
+
+    def evaluator(path: Path) -> dict[str, float]:
+        from mtrlx.evaluate.runner import evaluate
+
+        df = evaluate(w, algo, episodes=run.eval_episodes, seed=seed, runs=runs,
+                      options={"policy": str(path), "epsilon": run.epsilon})
+        return {"episodes": float(len(df)), "success": float((df["outcome"] == "success").mean()),
+                "return": float(df["return"].mean()), "length": float(df["steps"].mean())}
+
+    run_to_end(w, algo, seed, run, hyper, runs, evaluator, echo=lambda s: print(s, flush=True),
+               where=str(config))

@@ -1,9 +1,14 @@
-"""Registered agents ``ppo`` and ``recurrent-ppo``: a trained policy under the planning agents' protocol.
+"""Registered agents ``ppo``, ``recurrent-ppo`` and ``rl2``: a trained policy under the planning agents' protocol.
 
 Each step the policy's greedy (most probable) action is taken epsilon-greedily with the batch's rng
 (``planning.epsilon_greedy``, epsilon 0.1 by default like the planning agents), so ``mtrlx evaluate``
 runs them like any other agent. The policy is ``runs/<world>/policy_<algo>_seed<k>.zip`` (``seed``
-names it, as for the model agents) or the file given as option ``policy``.
+names it, as for the model agents) or the file given as option ``policy``. A policy whose recipe
+carries a world digest is refused (one line) when the world's content changed since training.
+
+``rl2`` keeps its GRU state per episode of the batch: reset at ``reset``, fed each step with the
+seen-map window, position and presence flags (``rl2_env.observe_parts``, the training observation)
+and the action actually taken the step before (the epsilon-greedy one, as in training).
 """
 
 from __future__ import annotations
@@ -70,3 +75,57 @@ class RecurrentPPOAgent(_PolicyAgent):
 
     name: ClassVar[str] = "recurrent-ppo"
     algo: ClassVar[str] = "recurrent-ppo"
+
+
+class RL2Agent(Agent):
+    """An RL² GRU policy trained by `mtrlx train-policy --algo rl2` (model-free meta-RL; epsilon-greedy)."""
+
+    name: ClassVar[str] = "rl2"
+    defaults: ClassVar[dict[str, Any]] = {"epsilon": 0.1, "policy": ""}
+    checks: ClassVar[dict[str, Any]] = {"epsilon": probability, "policy": lambda n, v: str(v)}
+
+    def __init__(self, world: World | str, *, runs: Path = Path("runs"), seed: int = 0, **options: Any) -> None:
+        super().__init__(world, runs=runs, seed=seed, **options)
+        from mtrlx.learned.rl2 import load_rl2_policy
+        from mtrlx.learned.train import policy_path
+
+        path = Path(self._options["policy"]) if self._options["policy"] else policy_path(
+            self.runs, self.world.name, "rl2", self.seed)
+        if not path.is_file():
+            raise MtrlxError(
+                f"{path}: no trained policy; make it with: mtrlx train-policy --algo rl2 "
+                f"--world {self.world.name} --seed {self.seed} --runs {self.runs}")
+        self.net, recipe = load_rl2_policy(path, self.world)
+        self.crop = int(recipe["config"]["crop"])
+        self._h: Any = None
+        self._prev = np.zeros(0, dtype=np.int64)
+
+    def reset(self, batch_size: int, rng: np.random.Generator) -> None:
+        import torch
+
+        from mtrlx.learned.rl2 import NO_ACTION
+
+        super().reset(batch_size, rng)
+        self._h = torch.zeros(batch_size, self.net.gru.hidden_size)
+        self._prev = np.full(batch_size, NO_ACTION, dtype=np.int64)
+        self._first = True
+
+    def act(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
+        import torch
+
+        from mtrlx.learned.features import seen_categories
+        from mtrlx.learned.rl2_env import observe_parts
+
+        window, present = observe_parts(seen_categories(obs["image"], obs["mask"]), obs["position"], self.crop)
+        start = torch.full((self.batch_size,), 1.0 if self._first else 0.0)
+        with torch.no_grad():
+            x = self.net.embed(torch.from_numpy(window), torch.from_numpy(np.array(obs["position"], dtype=np.int64)),
+                               torch.from_numpy(present), torch.from_numpy(self._prev))
+            self._h = self.net.core(x, self._h, start)
+            logits, _ = self.net.heads(self._h)
+        self._first = False
+        q = np.zeros((self.batch_size, 4), dtype=np.float32)
+        q[np.arange(self.batch_size), logits.argmax(1).numpy()] = 1.0
+        actions = epsilon_greedy(q, self._options["epsilon"], self.rng)
+        self._prev = np.asarray(actions, dtype=np.int64).copy()
+        return actions

@@ -25,7 +25,9 @@ import numpy as np
 
 from mtrlx.env import resolve_world
 from mtrlx.errors import MtrlxError
+from mtrlx.identity import world_digest
 from mtrlx.io_utils import atomic_path, atomic_write_json, provenance
+from mtrlx.learned.ckpt import check_recipe_world
 from mtrlx.learned.features import FeatureSpec
 from mtrlx.learned.vecenv import BONUSES, GridVecEnv
 from mtrlx.worlds.world import World
@@ -125,9 +127,7 @@ def train_policy(
     t0 = time.perf_counter()
 
     def recipe(steps: int) -> dict[str, Any]:
-        return {"format": FORMAT_VERSION, "world": w.name, "shape": list(w.shape), "config": asdict(cfg),
-                "policy_kwargs": _policy_kwargs(cfg), "trained_steps": int(steps),
-                "train_seconds": round(time.perf_counter() - t0, 3), "provenance": provenance()}
+        return make_recipe(w, cfg, steps, time.perf_counter() - t0)
 
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
@@ -146,6 +146,14 @@ def train_policy(
     save_policy(model.policy, rec, out)
     atomic_write_json(out.with_suffix(".json"), rec)
     return rec
+
+
+def make_recipe(world: World, cfg: TrainConfig, steps: int, train_seconds: float) -> dict[str, Any]:
+    """What ``load_policy`` rebuilds the network from; the world digest refuses a changed world."""
+    return {"format": FORMAT_VERSION, "world": world.name, "world_digest": world_digest(world),
+            "shape": list(world.shape), "config": asdict(cfg), "policy_kwargs": _policy_kwargs(cfg),
+            "trained_steps": int(steps), "train_seconds": round(float(train_seconds), 3),
+            "provenance": provenance()}
 
 
 def save_policy(policy: Any, recipe: dict[str, Any], path: Path) -> None:
@@ -171,8 +179,7 @@ def load_policy(path: Path, world: World) -> tuple[Any, dict[str, Any]]:
         state = torch.load(io.BytesIO(blob), weights_only=True, map_location="cpu")
     except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile, RuntimeError) as e:
         raise MtrlxError(f"{path}: not a policy file ({type(e).__name__}: {e})") from None
-    if tuple(recipe.get("shape", ())) != tuple(world.shape):
-        raise MtrlxError(f"{path}: policy was trained on a {recipe.get('shape')} world, {world.name} is {list(world.shape)}")
+    check_recipe_world(path, recipe, world, cfg.algo)  # files from before the digest: shape only
     spec = FeatureSpec(world.shape[0], world.shape[1], cfg.layout, cfg.crop)
     obs_space = gym.spaces.Box(0.0, 1.0, shape=(spec.size,), dtype=np.float32)
     policy = _policy_class(cfg.algo)(obs_space, gym.spaces.Discrete(4), lambda _: 0.0, **recipe["policy_kwargs"])
