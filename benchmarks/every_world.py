@@ -9,7 +9,8 @@ overrides the VAE's epochs only), unless ``runs/.../<world>/rbm_seed<k>.pt`` is 
 evaluate ``mtrl0``, ``mtrl-alpha``, ``mtrl-info``, ``mtrl-bayes`` and ``bayes`` with their default
 options for ``--episodes`` episodes with evaluation seed k. Writes ``<out>/every_world.csv`` (one row
 per world, agent and seed) and ``<out>/every_world.md`` (means over seeds, the worst seed's success,
-and each agent's mean length as a ratio to ``bayes``'s on the same episodes' seeds), with the command
+each agent's mean length as a ratio to ``bayes``'s on the same episodes' seeds, and ``mtrl-bayes``'s
+fallback share, from the episodes' ``fallback`` record), with the command
 and provenance. Nothing here is tuned per world.
 """
 
@@ -62,6 +63,8 @@ def run(worlds_: list[str], seeds: int, episodes: int, runs: Path, collect_n: in
                     "failure": float((df["outcome"] == "failure").mean()),
                     "timeout": float((df["outcome"] == "timeout").mean()),
                     "length": float(df["steps"].mean()),
+                    # record `fallback` (mtrl-bayes only): its model's hypotheses all contradicted
+                    "fallback": float(df["fallback"].mean()) if "fallback" in df else float("nan"),
                     "eval_seconds": round(time.perf_counter() - t, 2), "train_seconds": round(train_s, 1),
                 })
                 print(json.dumps(rows[-1]), flush=True)
@@ -69,15 +72,21 @@ def run(worlds_: list[str], seeds: int, episodes: int, runs: Path, collect_n: in
 
 
 def table(df: pd.DataFrame) -> str:
+    if "fallback" not in df:  # rows from before the record existed
+        df = df.assign(fallback=float("nan"))
     ref = df[df["agent"] == "bayes"].set_index(["world", "seed"])["length"]
     df = df.assign(ratio=[r.length / ref[(r.world, r.seed)] for r in df.itertuples()])
     g = df.groupby(["world", "agent"], sort=False).agg(
         seeds=("seed", "nunique"), success=("success", "mean"), worst=("success", "min"),
-        length=("length", "mean"), ratio=("ratio", "mean"), worst_ratio=("ratio", "max"))
-    lines = ["| world | agent | seeds | success (mean) | success (worst seed) | length (mean) | ratio to bayes (mean) | ratio (worst seed) |",
-             "|---|---|---|---|---|---|---|---|"]
+        length=("length", "mean"), ratio=("ratio", "mean"), worst_ratio=("ratio", "max"),
+        fallback=("fallback", "mean"))
+    lines = ["| world | agent | seeds | success (mean) | success (worst seed) | length (mean) | ratio to bayes (mean) "
+             "| ratio (worst seed) | fallback share |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for (w, a), r in g.iterrows():
-        lines.append(f"| {w} | {a} | {r.seeds} | {r.success:.3f} | {r.worst:.3f} | {r.length:.2f} | {r.ratio:.3f} | {r.worst_ratio:.3f} |")
+        fb = "–" if pd.isna(r.fallback) else f"{r.fallback:.3f}"  # only mtrl-bayes has a fallback
+        lines.append(f"| {w} | {a} | {int(r.seeds)} | {r.success:.3f} | {r.worst:.3f} | {r.length:.2f} | {r.ratio:.3f} "
+                     f"| {r.worst_ratio:.3f} | {fb} |")
     return "\n".join(lines)
 
 
@@ -104,7 +113,8 @@ def main() -> None:
         f"VAE epochs {args.vae_epochs or VAEConfig().epochs}, default RBM; {args.episodes} evaluation episodes "
         f"per (world, agent, seed), evaluation seed = model seed; default agent options).", "",
         "`ratio to bayes` = the agent's mean length / `bayes`'s mean length on the same seed's episodes; "
-        "`mtrl-bayes` knows the trained model only, `bayes` the variant files.", "",
+        "`mtrl-bayes` knows the trained model only, `bayes` the variant files; `fallback share` = the share of "
+        "its episodes whose model hypotheses were all contradicted, so it fell back (CSV record `fallback`).", "",
         table(df), "",
         f"Provenance: commit {prov.get('git_commit', '?')}; " + ", ".join(f"{k} {v}" for k, v in prov.items() if k != "git_commit"),
         "",

@@ -111,7 +111,11 @@ def _stage(job: dict[str, Any], q: Any) -> None:
             oc = df["outcome"].value_counts(normalize=True)
             out = {"episodes": len(df), "success": float(oc.get("success", 0.0)),
                    "failure": float(oc.get("failure", 0.0)), "timeout": float(oc.get("timeout", 0.0)),
-                   "length": float(df["steps"].mean()), "iters": opts.get("iters", "")}
+                   "length": float(df["steps"].mean()), "iters": opts.get("iters", ""),
+                   # the records of what ran (mtrlx.agents.records): mtrl-bayes's fallback share, the
+                   # belief agents' share of episodes the search planned ("" where the agent has none)
+                   "fallback": float(df["fallback"].mean()) if "fallback" in df else "",
+                   "approx_share": float((df["planner_used"] == "approx").mean()) if "planner_used" in df else ""}
         q.put({"status": "done", "seconds": secs, "cpu_seconds": time.process_time() - c0, "peak_rss_mb": _rss_mb(),
                "base_rss_mb": base, **out})
     except Exception as e:  # recorded as the row's status; the study goes on
@@ -238,6 +242,14 @@ def cmd_coverage(a: argparse.Namespace) -> None:
     _write(rows, out / "coverage.csv")
 
 
+def _share(v: Any) -> float:
+    """A share read back from stages.csv: NaN where the agent has no such record (or the row predates it)."""
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
 def summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     ev = [r for r in rows if r["stage"] == "evaluate" and r["status"] == "done"]
     ref = {(r["size"], r["variants"], r["seed"], r["agent"]): r for r in ev}
@@ -245,7 +257,8 @@ def summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for r in ev:
         k = (r["size"], r["variants"], r["seed"])
         row = {"size": r["size"], "variants": r["variants"], "seed": r["seed"], "agent": r["agent"],
-               "episodes": r["episodes"], "success": r["success"], "length": r["length"], "seconds": r["seconds"]}
+               "episodes": r["episodes"], "success": r["success"], "length": r["length"], "seconds": r["seconds"],
+               "fallback": _share(r.get("fallback"))}
         for base in ("bayes", "oracle"):
             b = ref.get((*k, base))
             row[f"success_ratio_{base}"] = r["success"] / b["success"] if b and b["success"] else float("nan")
@@ -374,8 +387,10 @@ def tables(out: Path, st: Any, sm: Any) -> None:
         ag = sm.groupby(["size", "variants", "agent"], as_index=False).agg(
             seeds=("seed", "nunique"), success=("success", "mean"), length=("length", "mean"),
             length_ratio_bayes=("length_ratio_bayes", "mean"), length_ratio_oracle=("length_ratio_oracle", "mean"),
-            seconds=("seconds", "mean"))
+            fallback_share=("fallback", "mean"), seconds=("seconds", "mean"))
         parts += ["## Agents (success, length, and length as a ratio to bayes and oracle)", "",
+                  "`fallback_share`: share of mtrl-bayes's episodes whose model hypotheses were all contradicted "
+                  "(record `fallback`; blank for other agents and for rows run before it was recorded).", "",
                   _md(ag, list(ag.columns)), ""]
     cov = out / "coverage.csv"
     if cov.exists():

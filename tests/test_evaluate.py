@@ -24,7 +24,7 @@ from mtrlx.evaluate.runner import (
 
 def test_columns_and_options() -> None:
     df = evaluate("bw-h", "oracle", episodes=7, seed=2, batch_size=3, options={"epsilon": 0.2})
-    assert tuple(df.columns) == (*BASE_COLUMNS, "epsilon", "persist", "iters")
+    assert tuple(df.columns) == (*BASE_COLUMNS, "epsilon", "persist", "iters", "sweeps_used")  # options, then records
     assert (df["epsilon"] == 0.2).all() and (df["persist"] == 3).all()
     assert set(df["world"]) == {"bw-h"} and set(df["agent"]) == {"oracle"} and set(df["seed"]) == {2}
     names = {0: "a_green", 1: "b_yellow"}

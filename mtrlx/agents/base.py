@@ -10,6 +10,18 @@ Contract (ARCHITECTURE.md "agents/"):
 * ``act(obs, info, active) -> (B,) int64`` once per step with the batched env's observation and info
   and the bool mask of episodes still running (actions for finished episodes are ignored).
 * ``options() -> dict`` the options it runs with, written as CSV columns.
+* ``records() -> dict`` after each batch: what each of its episodes ran with (a ``(B,)`` array or one
+  value for the batch), written as CSV columns after the options but never part of the agent's
+  spec: e.g. ``sweeps_used`` where an option said ``iters=auto`` (``RECORDS`` below).
+
+Records vs options. An option is what the user asked (``planner=auto``, ``iters=auto``) and names
+the agent's table row; a record is what that resolved to in each episode (``planner_used=approx``,
+``sweeps_used=140``) and names nothing: ``mtrlx.evaluate.episodes`` treats record columns as data,
+so adding one never changes an agent's spec or row label. ``evaluate`` calls ``records()`` at the end
+of each batch (``batch_records``) and appends the columns after the option columns, so the columns
+before them are what they were before records existed. ``RECORDS`` are the built-in names (SPEC
+section 6); a plugin agent adds its own by naming them in its class's ``record_names``, which the
+CSV reader looks up in the registry.
 
 ``PlanningAgent`` adds the paper's action loop: every ``persist`` (tau) steps the agent replans
 (``plan`` returns a Q table ``(n, 4, H, W)`` for the episodes being replanned). Option
@@ -44,6 +56,34 @@ Obs = dict[str, np.ndarray]
 #: ``PlanningAgent`` option ``persist_mode``: what persists for ``persist`` steps (default first).
 PERSIST_MODES: tuple[str, ...] = ("plan", "action")
 Info = dict[str, Any]
+
+
+# ----------------------------------------------------------------------------- records
+
+#: The built-in record columns and what each holds (SPEC section 6).
+RECORDS: dict[str, str] = {
+    "planner_used": "the belief planner that planned the episode: exact, or approx if the search planned any "
+                    "of its decisions (bayes, mtrl-bayes)",
+    "sweeps_used": "value-iteration sweeps per plan (option iters resolved; iters=auto from the world)",
+    "fallback": "1 when mtrl-bayes's hypotheses were all contradicted in that episode and it fell back, else 0",
+}
+
+
+def batch_records(agent: Any, agent_name: str, n: int) -> dict[str, np.ndarray]:
+    """The agent's record columns (``RECORDS`` and its own) for the batch of ``n`` episodes it just
+    ran, each as ``(n,)``; a constant is repeated. An agent without ``records`` has none."""
+    get = getattr(agent, "records", None)
+    got = get() if callable(get) else {}
+    out: dict[str, np.ndarray] = {}
+    for k, v in dict(got).items():
+        a = np.asarray(v)
+        if a.ndim == 0:
+            a = np.full(n, a.item(), dtype=a.dtype)
+        if a.shape != (n,):
+            raise MtrlxError(f"agent {agent_name}: record {k!r} has shape {a.shape}, expected one value per "
+                             f"episode ({n},)")
+        out[str(k)] = a.copy()  # the agent reuses its arrays in the next batch
+    return out
 
 
 # ----------------------------------------------------------------------------- option checks
@@ -113,6 +153,9 @@ class Agent:
     defaults: ClassVar[dict[str, Any]] = {}
     #: Option name -> checker ``(name, value) -> value``; options without one are checked by type.
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {}
+    #: Record columns of this agent beyond ``RECORDS`` (a plugin's own), so the
+    #: CSV reader keeps them out of the agent's spec.
+    record_names: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, world: World | str, *, runs: Path = Path("runs"), seed: int = 0, **options: Any) -> None:
         self.world: World = resolve_world(world)
@@ -141,6 +184,11 @@ class Agent:
 
     def option(self, name: str) -> Any:
         return self._options[name]
+
+    def records(self) -> dict[str, Any]:
+        """Per-episode record columns of the batch just run (module docstring): name -> ``(B,)``
+        array or one value for every episode of the batch. None here."""
+        return {}
 
     # -------------------------------------------------------------- episode loop
     def reset(self, batch_size: int, rng: np.random.Generator) -> None:
@@ -192,6 +240,14 @@ class PlanningAgent(Agent):
         if not hasattr(self, "_iters"):
             self._iters = resolve_iters(self._options["iters"], self.world)
         return self._iters
+
+    def records(self) -> dict[str, Any]:
+        """``sweeps_used``: the sweeps of every plan, where the agent has option ``iters`` (the same
+        for every episode: ``auto`` resolves from the world, once)."""
+        out = super().records()
+        if "iters" in self._options:
+            out["sweeps_used"] = self.iters
+        return out
 
     def horizon_warning(self) -> str | None:
         """One line when a fixed ``iters`` cannot reach the world's goals from the start (else None);

@@ -91,10 +91,17 @@ class BeliefAgent(PlanningAgent):
         self.belief = np.full(batch_size, self.planner.universe, dtype=np.int64)
         self._last_pos: np.ndarray | None = None
         self._last_action = np.zeros(batch_size, dtype=np.int64)
+        # per episode: did the search plan any of its decisions (record planner_used)
+        self.approx_used = np.full(batch_size, self.planner.kind == "approx")
         seq = getattr(rng.bit_generator, "seed_seq", None)
         if self.planner.kind == "approx" and isinstance(seq, np.random.SeedSequence):
             # the search's own stream, derived without drawing from rng (its draws per step stay 3)
             self.planner.rng = np.random.default_rng(seq.spawn(1)[0])
+
+    def records(self) -> dict[str, Any]:
+        """``planner_used`` per episode: ``approx`` where the search planned any of its decisions (a
+        ``planner=auto`` too large for exact planning; ``mtrl-bayes``'s re-drawn planners count too)."""
+        return {**super().records(), "planner_used": np.where(self.approx_used, "approx", "exact")}
 
     def replan_mask(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
         # the search's table holds the current cell only: it decides again at every step

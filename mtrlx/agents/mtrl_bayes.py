@@ -173,6 +173,11 @@ class MTRLBayesAgent(BeliefAgent):
         self.walls = np.zeros((batch_size, H, W), dtype=bool)  # bumps into cells the view did not show
         self.fallbacks = np.zeros(batch_size, dtype=np.int64)  # re-draws and frontier switches, per episode
 
+    def records(self) -> dict[str, Any]:
+        """Adds ``fallback`` (SPEC section 6): 1 where the episode's model hypotheses were all
+        contradicted (or hopeless) and it re-drew or explored, else 0."""
+        return {**super().records(), "fallback": (self.fallbacks > 0).astype(np.int64)}
+
     def before_acting(self, obs: Obs, pos: np.ndarray, active: np.ndarray) -> None:
         self._note_bumps(obs, pos, active)
         check = active & (self.mode == MODE_MODEL)
@@ -219,6 +224,7 @@ class MTRLBayesAgent(BeliefAgent):
         ok = success_reachable(drawn, at)
         if ok.any():
             p = self.make_planner(drawn[ok], w[ok], at)
+            self.approx_used[i] |= p.kind == "approx"  # a re-drawn set may be too large for exact
             self.own[i] = p
             self.own_belief[i] = p.universe
             self.mode[i] = MODE_REDRAWN

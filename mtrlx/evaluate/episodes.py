@@ -5,7 +5,10 @@ line); ``read_episodes`` concatenates files and refuses an episode present twice
 gives each row its *agent spec*, the row key of every table: the agent's name alone when it ran
 with its registered defaults (``mtrl0``), else the name with the options that differ from them
 (``mtrl0 [posterior=likelihood]``), decided from the option columns, never from file names, so two
-runs of one agent with different options never merge into one row. ``code_stamps`` reads the
+runs of one agent with different options never merge into one row. Record columns
+(``mtrlx.agents.base.RECORDS``: what an episode ran with, e.g. ``planner_used``, ``fallback``) are data,
+never options: they do not enter the spec, so ``bayes`` with its defaults is the row ``bayes``
+whichever planner ``planner=auto`` chose. ``code_stamps`` reads the
 ``"code"`` fingerprint that ``reproduce`` writes beside each CSV (``<csv>.stamp.json``).
 """
 
@@ -174,13 +177,29 @@ def read_episodes(files: Iterable[str | Path]) -> pd.DataFrame:
 # ----------------------------------------------------------------------------- agent specs
 
 
+def record_columns(df: pd.DataFrame) -> list[str]:
+    """The record columns of an episode frame: the built-in ``RECORDS`` and the ``record_names`` of
+    the registered agents it holds (a plugin's own records), in the frame's order."""
+    from mtrlx.agents.base import RECORDS  # here: reading a CSV needs the agents only when asked this
+
+    names = set(RECORDS)
+    if "agent" in df.columns:
+        for agent in pd.unique(df["agent"]):
+            names.update(_agent_attr(str(agent), "record_names") or ())
+    return [c for c in df.columns if c in names]
+
+
 def option_columns(df: pd.DataFrame) -> list[str]:
-    """The agent-option columns of an episode frame (everything evaluate adds after its own columns)."""
-    return [c for c in df.columns if c not in NON_OPTION_COLUMNS and c not in SPEC_COLUMNS and not str(c).startswith("_")]
+    """The agent-option columns of an episode frame (what evaluate adds after its own columns, less
+    the record columns, ``record_columns``)."""
+    skip = set(record_columns(df))
+    return [c for c in df.columns if c not in NON_OPTION_COLUMNS and c not in SPEC_COLUMNS and c not in skip
+            and not str(c).startswith("_")]
 
 
-def _agent_defaults(agent: str) -> Mapping[str, Any] | None:
-    """The registered agent's defaults, or None for an agent this installation does not know."""
+def _agent_attr(agent: str, attr: str) -> Any:
+    """An attribute of the registered agent (its class), or None for an agent this installation
+    does not know or that has no such attribute."""
     from mtrlx.errors import MtrlxError
     from mtrlx.registry import agents
 
@@ -188,7 +207,12 @@ def _agent_defaults(agent: str) -> Mapping[str, Any] | None:
         obj = agents.get(agent)
     except MtrlxError:
         return None
-    d = getattr(obj, "defaults", None)
+    return getattr(obj, attr, None)
+
+
+def _agent_defaults(agent: str) -> Mapping[str, Any] | None:
+    """The registered agent's defaults, or None for an agent this installation does not know."""
+    d = _agent_attr(agent, "defaults")
     return d if isinstance(d, Mapping) else None
 
 
@@ -300,5 +324,5 @@ def code_warning(stamps: Mapping[Path, str | None]) -> str | None:
 
 __all__ = [
     "NON_OPTION_COLUMNS", "OUTCOMES", "REQUIRED_COLUMNS", "agent_specs", "code_stamps", "code_warning",
-    "episode_files", "option_columns", "read_episode_csv", "read_episodes", "sha256_file", "spec_label", "with_specs",
+    "episode_files", "option_columns", "read_episode_csv", "record_columns", "read_episodes", "sha256_file", "spec_label", "with_specs",
 ]

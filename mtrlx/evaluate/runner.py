@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from mtrlx.agents.base import batch_records
 from mtrlx.env import BatchedGridEnv, resolve_world
 from mtrlx.errors import MtrlxError
 from mtrlx.io_utils import atomic_path
@@ -90,7 +91,9 @@ def evaluate(
 ) -> pd.DataFrame:
     """Run ``episodes`` episodes of ``agent_name`` on ``world``; one row per episode.
 
-    Columns: ``BASE_COLUMNS`` then one per agent option (``agent.options()``). ``progress`` is called
+    Columns: ``BASE_COLUMNS``, one per agent option (``agent.options()``), then the agent's record
+    columns (``agent.records()`` after each batch: what each episode ran with, e.g. ``planner_used``;
+    ``mtrlx.agents.base.RECORDS``; the reader keeps them out of the agent's spec). ``progress`` is called
     with the number of episodes that have just finished. ``agent``: one already built by
     ``make_agent`` with the same name, runs, seed and options (the CLI builds it first, so that its
     faults come before any progress bar); ``options`` are then not used again.
@@ -106,6 +109,7 @@ def evaluate(
     if callable(note) and (line := note()):
         print(line, file=sys.stderr)  # one line: the goals lie beyond the agent's sweeps (option iters)
     parts: list[dict[str, np.ndarray]] = []
+    records: list[dict[str, np.ndarray]] = []  # per batch: the agent's record columns
     for first in range(0, episodes, batch_size):
         n = min(batch_size, episodes - first)
         env = BatchedGridEnv(w, n, copy_obs=False)  # agents only read obs during act()
@@ -129,12 +133,20 @@ def evaluate(
                 "return": np.round(env.episode_return, 9),  # float sums of -0.2: round off the noise
             }
         )
+        records.append(batch_records(agent, agent_name, n))  # before the next reset reuses its arrays
     cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     df = pd.DataFrame({"world": w.name, "agent": agent_name, "seed": int(seed), **cols})
     for k, v in agent.options().items():
         if k in df.columns:
             raise MtrlxError(f"agent {agent_name}: option name {k!r} clashes with a CSV column")
         df[k] = v
+    # Records last: the columns before them are exactly what they were before records existed.
+    if any(set(r) != set(records[0]) for r in records):
+        raise MtrlxError(f"agent {agent_name}: its record columns differ between batches")
+    for k in records[0]:
+        if k in df.columns:
+            raise MtrlxError(f"agent {agent_name}: record name {k!r} clashes with a CSV column")
+        df[k] = np.concatenate([r[k] for r in records])
     return df
 
 
