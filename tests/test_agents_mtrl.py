@@ -337,3 +337,21 @@ def test_cli_bonus_flags(tiny: World, tmp_path: Path) -> None:
     assert (row["bonus_mode"], row["bonus_cells"], row["alpha"]) == ("add", "all", 0.2)
     r = CliRunner().invoke(app, [*args[:-6], "--bonus-mode", "min"])
     assert r.exit_code == 2 and "bonus_mode" in r.output
+
+
+def test_bonus_goals_keep_leaves_a_sampled_red_goal_at_minus_one() -> None:
+    """With ``max(R, B)`` as written an unseen cell a sample draws red is paid B > 0 (and stays
+    terminal); ``goals="keep"`` leaves it at -1 and still pays the other unseen cells."""
+    reward = np.array([[0.0, -1.0, 0.0]], dtype=np.float32)[None]  # (1, 1, 3): empty, red, empty
+    terminal = np.array([[False, True, False]])[None]
+    wall = np.zeros_like(terminal)
+    mdp = P.MDP(reward, terminal, wall)
+    bonus = np.full((1, 1, 3), 0.3, dtype=np.float32)
+    seen = np.array([[True, False, False]])[None]
+    as_written = bonus_mdp(mdp, bonus, seen)
+    kept = bonus_mdp(mdp, bonus, seen, goals="keep")
+    assert as_written.reward[0, 0].tolist() == pytest.approx([0.0, 0.3, 0.3])
+    assert kept.reward[0, 0].tolist() == pytest.approx([0.0, -1.0, 0.3])
+    assert kept.terminal[0, 0].tolist() == [False, True, False]
+    with pytest.raises(MtrlxError, match="bonus goals"):
+        bonus_mdp(mdp, bonus, seen, goals="nope")

@@ -69,7 +69,10 @@ def test_collect_evaluate_and_quick_reproduce_from_an_empty_folder(installed: Pa
     assert p.returncode == 0, p.stderr
     csv = (tmp_path / "results" / "episodes" / "bw-e__oracle__seed0.csv").read_text().splitlines()
     assert len(csv) == 21 and ",success," in csv[1]
-    p = _run(installed, tmp_path, mtrlx, "reproduce", "--quick", "--workers", "1", "--set", "episodes=5",
-             "--set", "vae.epochs=2", "--set", "collect.episodes=200", "--no-figures", timeout=600)
+    # the committed quick experiment, cut to one world, two rows and tiny budgets: what is tested is
+    # that the installed package finds its experiment file and runs it end to end, not the numbers
+    p = _run(installed, tmp_path, mtrlx, "reproduce", "--quick", "--workers", "1", "--worlds", "bw-e",
+             "--agents", "oracle,mtrl0", "--set", "episodes=3", "--set", "vae.epochs=1", "--set", "rbm.epochs=2",
+             "--set", "collect.episodes=100", "--no-figures", timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     assert list((tmp_path / "results" / "quick" / "episodes").glob("*.csv"))

@@ -28,6 +28,8 @@ BonusMode = Literal["max", "add"]
 BonusCells = Literal["unseen", "all"]
 BONUS_MODES: tuple[str, ...] = ("max", "add")
 BONUS_CELLS: tuple[str, ...] = ("unseen", "all")
+#: How a cell the sampled map draws as a goal takes the bonus (``bonus_mdp``): the formula as written, or kept.
+BONUS_GOALS: tuple[str, ...] = ("bonus", "keep")
 #: The paper's eps inside the tanh: keeps the bonus defined (and strictly positive) where the
 #: Jacobian vanishes, small enough not to attract the agent anywhere by itself.
 JACOBIAN_EPS = 1e-3
@@ -46,7 +48,8 @@ def jacobian_bonus(jacobian_norm: np.ndarray, alpha: float, eps: float = JACOBIA
     return (alpha * np.tanh(eps + np.asarray(jacobian_norm, dtype=np.float64))).astype(np.float32)
 
 
-def bonus_mdp(mdp: MDP, bonus: np.ndarray, seen: np.ndarray, *, mode: str = "max", cells: str = "unseen") -> MDP:
+def bonus_mdp(mdp: MDP, bonus: np.ndarray, seen: np.ndarray, *, mode: str = "max", cells: str = "unseen",
+              goals: str = "bonus") -> MDP:
     """Fold a per-cell bonus into a batch of maps (``mdp`` arrays ``(..., H, W)``).
 
     ``mode="max"``: ``max(R, B)`` (the paper's default: a cell that already pays well is not paid
@@ -55,9 +58,20 @@ def bonus_mdp(mdp: MDP, bonus: np.ndarray, seen: np.ndarray, *, mode: str = "max
     ``cells="all"`` applies it everywhere, as the paper literally writes. ``bonus`` and ``seen``
     broadcast against the maps (e.g. ``(B, 1, H, W)`` against ``(B, K, H, W)``). Walls never get a
     bonus and the terminal flags are kept (a bonus cell stays collectable, as in the paper).
+
+    ``goals`` is how a cell the *sampled map* draws as a goal (terminal) is treated. ``"bonus"``
+    (default, the paper's formula as written: ``R_s = max(R_s(x), B(s))`` on every cell) pays an
+    unseen cell drawn red ``max(-1, B) = B > 0`` and keeps it terminal, so a plan no longer avoids
+    a predicted red goal; ``"keep"`` leaves the sampled goals' own rewards untouched and pays the
+    bonus on the other cells only. README "Differences from the paper, and why" gives the
+    measured effect of each.
     """
     check_bonus_options(mode, cells)
+    if goals not in BONUS_GOALS:
+        raise MtrlxError(f"bonus goals must be one of {', '.join(BONUS_GOALS)}, got {goals!r}")
     where = None if cells == "all" else ~np.asarray(seen, dtype=bool)
+    if goals == "keep":
+        where = ~mdp.terminal if where is None else (where & ~mdp.terminal)
     return with_bonus(mdp, bonus, combine=mode, where=where)  # type: ignore[arg-type]
 
 
@@ -132,6 +146,7 @@ def maps_to_cells(maps: np.ndarray, chunk: int = 1 << 14) -> np.ndarray:
 
 __all__ = [
     "BONUS_CELLS",
+    "BONUS_GOALS",
     "BONUS_MODES",
     "JACOBIAN_EPS",
     "check_bonus_options",

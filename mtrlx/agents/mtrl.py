@@ -38,6 +38,7 @@ import numpy as np
 from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, iters_option, non_negative, positive_int
 from mtrlx.agents.bonus import (
     BONUS_CELLS,
+    BONUS_GOALS,
     BONUS_MODES,
     JACOBIAN_EPS,
     bonus_mdp,
@@ -187,12 +188,14 @@ class MTRLAlphaAgent(MTRL0Agent):
         "alpha": 0.1,
         "bonus_mode": "max",
         "bonus_cells": "unseen",
+        "bonus_goals": "bonus",
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **MTRL0Agent.checks,
         "alpha": non_negative,
         "bonus_mode": choice(*BONUS_MODES),
         "bonus_cells": choice(*BONUS_CELLS),
+        "bonus_goals": choice(*BONUS_GOALS),
     }
     needs: ClassVar[tuple[str, ...]] = ("jacobian",)
 
@@ -205,7 +208,8 @@ class MTRLAlphaAgent(MTRL0Agent):
         b = self.jacobian_bonus(obs)
         seen = obs["mask"].astype(bool)
         shaped = bonus_mdp(
-            mdp, b[:, None], seen[:, None], mode=self._options["bonus_mode"], cells=self._options["bonus_cells"]
+            mdp, b[:, None], seen[:, None], mode=self._options["bonus_mode"], cells=self._options["bonus_cells"],
+            goals=self._options["bonus_goals"],
         )
         # Report the bonus where it is applied (figures show what the planner was paid).
         return shaped, (np.where(seen, 0.0, b).astype(np.float32) if self._options["bonus_cells"] == "unseen" else b)
