@@ -46,6 +46,22 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise
 
 
+@contextlib.contextmanager
+def file_lock(path: str | os.PathLike[str], what: str = "") -> Iterator[None]:
+    """Hold an exclusive lock on ``path`` (``filelock``: a lock file, released if the holder dies)
+    for the block. Two processes that need the same missing output take turns: the second waits,
+    then finds the output made and reuses it instead of making it again."""
+    from filelock import FileLock
+
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise MtrlxError(f"{p}: cannot make the lock's folder ({e.strerror or e})") from None
+    with FileLock(str(p)):
+        yield
+
+
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")

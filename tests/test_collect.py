@@ -206,3 +206,26 @@ def test_persistence_out_of_range_is_refused() -> None:
 
     with pytest.raises(DataError, match="persistence"):
         collect("bw-h", 2, 0, persistence=1.0)
+
+
+def test_two_processes_needing_the_same_missing_output_make_it_once(tmp_path: Path) -> None:
+    """The pattern of ``ensure_models``: under ``io_utils.file_lock`` the second process waits, then
+    finds the output made and reuses it."""
+    import subprocess
+    import sys
+
+    out, log = tmp_path / "model.bin", tmp_path / "made.log"
+    code = (
+        "import os, sys, time\n"
+        "from pathlib import Path\n"
+        "from mtrlx.io_utils import file_lock\n"
+        f"out, log = Path({str(out)!r}), Path({str(log)!r})\n"
+        f"with file_lock(Path({str(tmp_path / '.lock')!r})):\n"
+        "    if not out.exists():\n"
+        "        time.sleep(1.0)  # a slow training\n"
+        "        out.write_text('trained')\n"
+        "        with open(log, 'a') as f: f.write(f'{os.getpid()}\\n')\n"
+    )
+    procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(2)]
+    assert [p.wait(timeout=60) for p in procs] == [0, 0]
+    assert out.read_text() == "trained" and len(log.read_text().splitlines()) == 1

@@ -196,6 +196,15 @@ def train_rbm_cmd(
 def ensure_models(runs: Path, world: Any, seed: int) -> list[Path]:
     """Collect and train (default settings) what the sampler of ``(world, seed)`` lacks; returns the
     files written. A new VAE always gets a new RBM (an RBM belongs to the VAE it was fitted to)."""
+    from mtrlx.io_utils import file_lock
+
+    # One trainer per (world, seed): a second process needing the same models waits here, then
+    # finds them made (every check below is redone under the lock) and trains nothing.
+    with file_lock(Path(runs) / world.name / f".train_seed{seed}.lock"):
+        return _ensure_models_locked(runs, world, seed)
+
+
+def _ensure_models_locked(runs: Path, world: Any, seed: int) -> list[Path]:
     from mtrlx.data.collect import collect, dataset_path, save_dataset
     from mtrlx.models.checkpoint import rbm_path, tuned_vae_path, vae_path
     from mtrlx.models.train import train_rbm_for, train_vae_for
