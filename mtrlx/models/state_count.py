@@ -12,7 +12,8 @@ informative samples (``_greedy_templates``); *split*, the ``S - 1`` fit plus one
 down by the samples it contradicts; and *re-seeded*, the ``S`` fit with its least used template
 replaced by one laid down by the contradicted samples (the EM's local optima: measured on 28 x 28
 with 16 variants, the greedy start alone left 48 samples contradicted at 16 templates and 2 at 17).
-The count stops at the first ``S`` that explains every sample, or at ``max_states``.
+The count stops at the first ``S`` that explains every sample, when two more templates explained
+no more than the noise allowance below, or at ``max_states``.
 
 ``S`` is the smallest count whose contradicted samples are within ``noise_share`` (1%) of the
 informative samples of the best count tried: an EM that cannot place a handful of samples (a few
@@ -111,7 +112,9 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
             best, nbad, start = cand, cbad, "reseed"
         fits.append((best[0], nbad, start))
         prev = best
-        if nbad == 0:
+        # Done when every sample is explained, or when two more templates bought no more than the
+        # noise allowance (a sample no count explains must not run the search to max_states).
+        if nbad == 0 or (S >= 3 and nbad > fits[-3][1] - NOISE_SHARE * rows.size):
             break
     counts = [b for _, b, _ in fits]
     floor = min(counts) + NOISE_SHARE * rows.size

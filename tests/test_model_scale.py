@@ -1,0 +1,92 @@
+"""The generative model beyond the paper's worlds (issue 20): told nothing but the grid.
+
+Worlds are generated here (``mtrlx.worlds.generate``), never registered, so nothing in the model can
+be a rule fitted to ``worlds/``. Budgets are small (1000 episodes, 15 VAE epochs); the default
+commands' numbers are in ``results/scaling/quality_v2.md``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mtrlx.data.collect import collect, dataset_path, save_dataset, walk_steps
+from mtrlx.models.checkpoint import rbm_path
+from mtrlx.models.quality import measure
+from mtrlx.models.sampler import PosteriorSampler
+from mtrlx.models.state_count import count_states
+from mtrlx.models.state_maps import informative_mask
+from mtrlx.models.train import train_models
+from mtrlx.models.vae import VAEConfig
+from mtrlx.registry import get_world
+from mtrlx.worlds.generate import FamilyParams, generate_world
+from mtrlx.worlds.world import World, load_world
+
+COLLECT = 1000
+VAE_EPOCHS = 15
+
+
+def _generated(tmp_path: Path, size: int, variants: int, marker: str, seed: int) -> World:
+    out = tmp_path / f"gen{size}-v{variants}-{marker}-s{seed}"
+    generate_world(FamilyParams(height=size, width=size, variants=variants, marker=marker, seed=seed), out)
+    return load_world(out)
+
+
+def test_walk_rule_keeps_the_paper_worlds_and_grows_with_the_grid(tmp_path: Path) -> None:
+    for name in ("bw-e", "bw-h", "quad"):
+        w = get_world(name)
+        assert walk_steps(w) == w.max_steps  # the paper's data are unchanged by the rule
+    big = _generated(tmp_path, 112, 2, "behind", 0)
+    assert walk_steps(big) == 4 * big.max_steps  # f = sqrt(112 * 112 / 784) = 4, no walls
+    ds = collect(big, 4, 0)
+    assert ds.meta["walk_steps"] == 4 * big.max_steps and ds.lengths.max() <= 4 * big.max_steps
+
+
+@pytest.mark.parametrize(("size", "variants", "marker", "seed"), [
+    (28, 8, "side", 3), (28, 16, "behind", 0), (56, 4, "on-the-way", 6), (56, 8, "behind", 7)])
+def test_states_are_counted_from_the_data(tmp_path: Path, size: int, variants: int, marker: str, seed: int) -> None:
+    """The count reads only the collected maps; it must equal the number of variant files."""
+    w = _generated(tmp_path, size, variants, marker, seed)
+    ds = collect(w, 2000, seed)
+    found = count_states(ds, informative_mask(ds.images, ds.masks))
+    assert found.n_states == variants, found.summary()
+
+
+@pytest.mark.parametrize(("size", "variants", "marker", "seed"), [(56, 4, "behind", 0), (28, 8, "behind", 0)])
+def test_generated_world_model_meets_the_quality_targets(
+    tmp_path: Path, size: int, variants: int, marker: str, seed: int,
+) -> None:
+    """Default collection rule and RBM, small VAE budget: the likelihood posterior draws every
+    variant right, the uninformed shares are fair and the model holds V states it found itself."""
+    w = _generated(tmp_path, size, variants, marker, seed)
+    save_dataset(collect(w, COLLECT, seed), dataset_path(tmp_path, w.name, seed))
+    train_models(tmp_path, w, seed, vae_config=VAEConfig(epochs=VAE_EPOCHS))
+    meta = json.loads(rbm_path(tmp_path, w.name, seed).with_suffix(".json").read_text())
+    assert meta["states_found"] == variants
+    q = measure(PosteriorSampler.load(tmp_path, w, seed, posterior="likelihood"), w, seed, episodes=500,
+                states_found=meta["states_found"])
+    detail = q.to_dict()
+    for key in ("map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right"):
+        assert detail[key] >= 0.99, (key, detail)
+    for key in ("uninformed_shares", "start_shares"):
+        shares = np.array([float(s) for s in detail[key].split()])
+        assert np.isnan(shares).all() or np.abs(shares - 1 / variants).max() <= 0.05, (key, detail)
+
+
+def test_alg1_start_shares_on_bw_h_are_fair(tmp_path: Path) -> None:
+    """The paper's posterior, calibrated at the start-window code: the window every episode starts
+    with gives each variant >= 0.4 on every seed (uncalibrated or calibrated at the uninformed maps'
+    mean code, seeds went 1.00 / 0.00)."""
+    w = get_world("bw-h")
+    mins = []
+    for seed in (0, 1, 2):
+        save_dataset(collect(w, COLLECT, seed), dataset_path(tmp_path, w.name, seed))
+        train_models(tmp_path, w, seed, vae_config=VAEConfig(epochs=VAE_EPOCHS))
+        meta = json.loads(rbm_path(tmp_path, w.name, seed).with_suffix(".json").read_text())
+        assert meta["history"]["calibration"]["calibrated_at"] == "start"
+        q = measure(PosteriorSampler.load(tmp_path, w, seed, posterior="alg1"), w, seed, episodes=200)
+        mins.append(q.start_share_min)
+    assert min(mins) >= 0.4, mins
