@@ -166,6 +166,31 @@ def read_bounded(
     return data
 
 
+def check_stored(path: str | os.PathLike[str], what: str, error: type[MtrlxError] = MtrlxError) -> None:
+    """Refuse a file of ``runs/`` before it is decoded: not a regular file, larger than
+    ``MTRLX_MAX_RUNS_BYTES``, or (a zip: ``.npz`` datasets, policy files) members whose decoded
+    sizes, read from the zip's directory, add up to more (a small file can inflate to gigabytes)."""
+    import zipfile
+
+    from mtrlx.limits import ENV_RUNS_BYTES, check_file_size, max_runs_bytes
+
+    p = Path(path)
+    limit = max_runs_bytes()
+    try:
+        st = os.stat(p)
+        if not stat.S_ISREG(st.st_mode):
+            raise error(f"{p}: not a regular file")
+        check_file_size(str(p), st.st_size, limit, ENV_RUNS_BYTES, what, error)
+        if zipfile.is_zipfile(p):
+            with zipfile.ZipFile(p) as z:
+                total = sum(i.file_size for i in z.infolist())
+            check_file_size(str(p), total, limit, ENV_RUNS_BYTES, f"{what} (decoded)", error)
+    except OSError as e:
+        raise error(f"{p}: unreadable ({e.strerror or e})") from None
+    except zipfile.BadZipFile:
+        raise error(f"{p}: unreadable or truncated {what}") from None
+
+
 def read_toml_bounded(
     path: str | os.PathLike[str],
     *,

@@ -28,6 +28,10 @@ BYTES_PER_CELL = 16
 DEFAULT_MAX_TOML_BYTES = 256 * 1024
 #: An episode CSV: ~100 bytes per episode, so 16 MiB is ~150,000 episodes in one file.
 DEFAULT_MAX_CSV_BYTES = 16 * 1024 * 1024
+#: A file of runs/ (dataset, checkpoint, policy), and the decoded size of a zip's (npz's) members:
+#: the largest dataset of the generated families (112 x 112, 16,000 episodes, images + masks) is
+#: about 0.8 GB; 4 GiB leaves room and still refuses a file that would exhaust memory when loaded.
+DEFAULT_MAX_RUNS_BYTES = 4 << 30
 #: max_steps <= STEPS_PER_CELL x H x W (but always at least MIN_STEPS_BOUND): a depth-first walk
 #: visits every cell of a connected grid and returns in under 2 x H x W moves, so twice that leaves
 #: room for epsilon-greedy noise and bumps; a longer episode only costs memory (the collector draws
@@ -45,6 +49,7 @@ ENV_FILE_BYTES = "MTRLX_MAX_FILE_BYTES"
 ENV_TOML_BYTES = "MTRLX_MAX_TOML_BYTES"
 ENV_CSV_BYTES = "MTRLX_MAX_CSV_BYTES"
 ENV_STEPS = "MTRLX_MAX_STEPS"
+ENV_RUNS_BYTES = "MTRLX_MAX_RUNS_BYTES"
 
 
 def _env_int(name: str, default: int) -> int:
@@ -82,6 +87,10 @@ def max_csv_bytes() -> int:
     return _env_int(ENV_CSV_BYTES, DEFAULT_MAX_CSV_BYTES)
 
 
+def max_runs_bytes() -> int:
+    return _env_int(ENV_RUNS_BYTES, DEFAULT_MAX_RUNS_BYTES)
+
+
 def max_steps_bound(height: int, width: int) -> int:
     """The largest ``max_steps`` a world of this size may ask for (MTRLX_MAX_STEPS replaces it)."""
     return _env_int(ENV_STEPS, max(MIN_STEPS_BOUND, STEPS_PER_CELL * height * width))
@@ -111,6 +120,8 @@ def limits_table() -> list[Limit]:
         Limit("bytes per TOML file", f"{DEFAULT_MAX_TOML_BYTES // 1024} KiB", ENV_TOML_BYTES),
         Limit("bytes per episode CSV", f"{DEFAULT_MAX_CSV_BYTES >> 20} MiB", ENV_CSV_BYTES),
         Limit("max_steps", f"max({MIN_STEPS_BOUND}, {STEPS_PER_CELL} x H x W)", ENV_STEPS),
+        Limit("bytes per runs/ file (dataset, checkpoint, policy; zip members decoded)",
+              f"{DEFAULT_MAX_RUNS_BYTES >> 30} GiB", ENV_RUNS_BYTES),
         Limit("view_size", f"odd, max({MIN_VIEW_BOUND}, 2 max(H, W) + 1)", "-"),
     ]
 

@@ -229,3 +229,20 @@ def test_two_processes_needing_the_same_missing_output_make_it_once(tmp_path: Pa
     procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(2)]
     assert [p.wait(timeout=60) for p in procs] == [0, 0]
     assert out.read_text() == "trained" and len(log.read_text().splitlines()) == 1
+
+
+def test_runs_files_are_refused_by_size_before_decoding(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A dataset (npz) whose members would decode past MTRLX_MAX_RUNS_BYTES is one line, found from
+    the zip's directory; so is a file simply too large."""
+    import zipfile
+
+    big = tmp_path / "dataset_seed0.npz"
+    with zipfile.ZipFile(big, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("images.npy", b"\0" * 2_000_000)  # deflates to a few KB
+    monkeypatch.setenv("MTRLX_MAX_RUNS_BYTES", "1000000")
+    assert big.stat().st_size < 1_000_000
+    with pytest.raises(DataError, match=r"dataset_seed0.npz: dataset \(decoded\) of .* larger than the limit"):
+        load_dataset(big)
+    monkeypatch.setenv("MTRLX_MAX_RUNS_BYTES", "100")
+    with pytest.raises(DataError, match=r"larger than the limit .*MTRLX_MAX_RUNS_BYTES"):
+        load_dataset(big)

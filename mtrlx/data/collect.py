@@ -23,7 +23,7 @@ import numpy as np
 
 from mtrlx.env import BatchedGridEnv, resolve_world
 from mtrlx.errors import DataError
-from mtrlx.io_utils import atomic_path, provenance
+from mtrlx.io_utils import atomic_path, check_stored, provenance
 from mtrlx.worlds.blocks import label_blocks
 from mtrlx.worlds.world import World
 
@@ -190,6 +190,7 @@ def load_dataset(path: Path, world: World | None = None) -> Dataset:
         hint = "mtrlx collect" if world is None else command(
             "collect", world, int(m.group(1)) if m else None, path.parent.parent if m else None)
         raise DataError(f"{path}: dataset not found (make it with `{hint}`)")
+    check_stored(path, "dataset", DataError)  # size and decoded size, before np.load decodes anything
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in ("images", "masks", "variants", "lengths", "outcomes", "meta")}

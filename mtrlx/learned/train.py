@@ -26,7 +26,7 @@ import numpy as np
 from mtrlx.env import resolve_world
 from mtrlx.errors import MtrlxError
 from mtrlx.identity import world_digest
-from mtrlx.io_utils import atomic_path, atomic_write_json, provenance
+from mtrlx.io_utils import atomic_path, atomic_write_json, check_stored, provenance
 from mtrlx.learned.ckpt import check_recipe_world
 from mtrlx.learned.features import FeatureSpec
 from mtrlx.learned.vecenv import BONUSES, GridVecEnv
@@ -171,6 +171,7 @@ def load_policy(path: Path, world: World) -> tuple[Any, dict[str, Any]]:
     """The policy network (eval mode) and its recipe; only tensors are read from the file."""
     import torch
 
+    check_stored(path, "policy file")
     try:
         with zipfile.ZipFile(path) as z:
             recipe = json.loads(z.read("recipe.json"))

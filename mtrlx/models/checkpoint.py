@@ -22,7 +22,7 @@ import torch
 
 from mtrlx.errors import DataError
 from mtrlx.identity import world_digest
-from mtrlx.io_utils import atomic_path, atomic_write_json, file_sha256, provenance
+from mtrlx.io_utils import atomic_path, atomic_write_json, check_stored, file_sha256, provenance
 from mtrlx.models.rbm import GaussianBernoulliRBM, RBMConfig
 from mtrlx.models.vae import MaskedConvVAE, VAEConfig
 
@@ -78,6 +78,7 @@ def _read(path: Path, kind: str, make_cmd: str) -> tuple[dict[str, Any], dict[st
         raise DataError(f"{jp}: unreadable or truncated {kind} metadata (remake it with `{make_cmd}`)") from None
     if not isinstance(meta, dict) or meta.get("kind") != kind or meta.get("format_version") != FORMAT_VERSION:
         raise DataError(f"{jp}: not an mtrlx {kind} checkpoint of format {FORMAT_VERSION} (remake it with `{make_cmd}`)")
+    check_stored(path, f"{kind} checkpoint", DataError)  # its size before it is hashed or decoded
     if meta.get("sha256") != sha256(path):
         raise DataError(f"{path}: checksum differs from {jp.name}: truncated or replaced (remake it with `{make_cmd}`)")
     try:
