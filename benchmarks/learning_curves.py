@@ -1,75 +1,94 @@
-"""Sample-efficiency curves: learned agents against env steps of training, model agents as points.
+"""Sample efficiency of the learned baselines, run to the end, against the model agents.
 
-    nice -n 10 python benchmarks/learning_curves.py --worlds bw-e bw-h --seeds 0 1 2 --steps 300000
+    # the queue: every run of experiments/learning.toml, one at a time, resumable (issue 23)
+    nohup nice -n 15 python benchmarks/learning_curves.py run --runs runs/learning > runs/learning/queue.log 2>&1 &
+    # the tables, curves and figure from whatever has been run so far
+    python benchmarks/learning_curves.py report --runs runs/learning
 
-For each world and seed: ``train_policy`` (PPO, count bonus unless ``--bonus``) with checkpoints at
-``--points`` evenly spaced step counts; each checkpoint is evaluated like any agent
-(``mtrlx.evaluate.runner``, ``--episodes`` episodes, epsilon 0.1, evaluation seed = the training seed).
-The model agents (mtrl0, mtrl-alpha, mtrl-info, strl) are points at the env steps of their random
-collection (the default ``collect``: 2000 episodes, its dataset's lengths summed) with their success
-and length from ``results/episodes`` (the committed evaluation); ``bayes`` (exact posterior over
-the true variants, the length floor) and ``oracle`` are reference lines.
+``run``: for each seed, then world, then algorithm (so that every (world, algorithm) has a seed
+early), ``mtrlx train-policy --config experiments/learning.toml --algo A --world W --seed K --runs R``
+as a child process with one thread (``OMP_NUM_THREADS=1``; the CLI sets one torch thread). A
+finished run says so and is skipped; an interrupted one resumes from its checkpoint bit for bit, so
+starting the queue again after an interruption continues where it stopped.
 
-Writes ``results/learning/curves_<world>.csv`` (one row per algo, seed, checkpoint),
-``results/learning/summary.csv`` (mean and 95% interval over seeds, ``mtrlx.evaluate.stats.mean_interval``),
-``results/learning/model_points_<world>.csv`` and ``results/figures/learning_curves.png``.
+``report``: from each run's ``log.csv`` (its evaluations: 200 episodes at epsilon 0.1, evaluation
+seed = the training seed, every 500k steps) writes to ``--out`` (``results/learning``):
+
+* ``curves_<world>.csv``: rows ``world, algo, seed, steps, success, length`` (+ return, training
+  seconds and CPU seconds up to that point, and ``finished``: whether the run has ended);
+* ``summary.csv``: mean and 95% interval over seeds per (world, algo, steps), clipped to [0, 1]
+  and [0, max_steps] (``mtrlx.evaluate.stats``);
+* ``table_<world>.md`` and ``table.csv``: per algorithm and seed the env steps to the first
+  evaluation at success >= 0.9 and >= 0.95 ("not within N steps" where not reached; N the steps the
+  run got to), final success and mean length, beside ``bayes`` (the length floor) and the model
+  agents' cost: the env steps of their random collection (no reward) and their training seconds
+  (collect + VAE + RBM, ``results/timings.csv`` of the committed reproduction);
+* ``model_points_<world>.csv`` and ``results/figures/learning_curves.png``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import time
-import zipfile
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from mtrlx.data.collect import CollectConfig, collect
-from mtrlx.evaluate.runner import evaluate, read_csv, world_max_steps
+from mtrlx.evaluate.runner import read_csv, world_max_steps
 from mtrlx.evaluate.stats import clip_interval, mean_interval
 from mtrlx.io_utils import atomic_path, atomic_write_text
-from mtrlx.learned.train import TrainConfig, policy_path, train_policy
-from mtrlx.registry import get_world
+from mtrlx.learned.runs import run_paths
 
 MODEL_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info")
 REFERENCES = ("bayes", "oracle", "strl")  # no collected data: drawn as lines
+THRESHOLDS = (0.9, 0.95)
+ROOT = Path(__file__).resolve().parent.parent
 
 
-def learned_rows(world: str, seed: int, a: argparse.Namespace, runs: Path) -> list[dict]:
-    w = get_world(world)
-    cfg = TrainConfig(algo=a.algo, steps=a.steps, seed=seed, bonus=a.bonus)
-    n = cfg.num_envs * cfg.n_steps
-    points = sorted({max(n, int(round(a.steps * k / a.points / n)) * n) for k in range(1, a.points)})
+def queue(worlds: list[str], algos: list[str], seeds: list[int], runs: Path, config: Path) -> None:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    for seed in seeds:
+        for world in worlds:
+            for algo in algos:
+                cmd = [sys.executable, "-m", "mtrlx.cli", "train-policy", "--config", str(config), "--algo", algo,
+                       "--world", world, "--seed", str(seed), "--runs", str(runs)]
+                print("$ " + " ".join(cmd[2:]), flush=True)
+                r = subprocess.run(cmd, env=env)  # one training process at a time
+                if r.returncode != 0:
+                    print(f"exit {r.returncode}: {world} {algo} seed {seed} (going on with the next)", flush=True)
+
+
+def learned_rows(runs: Path, world: str, algos: list[str], seeds: list[int]) -> list[dict]:
     rows: list[dict] = []
-    t0 = time.perf_counter()
-
-    def on_ckpt(steps: int, path: Path) -> None:
-        df = evaluate(w, a.algo, episodes=a.episodes, seed=seed, runs=runs, options={"policy": str(path)})
-        rows.append({"world": world, "algo": a.algo, "bonus": a.bonus, "seed": seed, "steps": steps,
-                     "success": float((df["outcome"] == "success").mean()),
-                     "length": float(df["steps"].mean()), "train_seconds": _recipe(path)["train_seconds"]})
-        print(json.dumps(rows[-1]), flush=True)
-
-    out = policy_path(runs, world, a.algo, seed)
-    rec = train_policy(w, cfg, out, checkpoints=points)
-    for p in points:  # train_policy saved the checkpoints; evaluated after training
-        on_ckpt(p, out.with_name(f"{out.stem}_steps{p}{out.suffix}"))
-    on_ckpt(rec["trained_steps"], out)
-    print(f"{world} seed {seed}: {rec['trained_steps']} steps trained in {rec['train_seconds']} s, "
-          f"{time.perf_counter() - t0:.0f} s with evaluation", flush=True)
+    for algo in algos:
+        for seed in seeds:
+            p = run_paths(runs, world, algo, seed)
+            if not p["log"].is_file():
+                continue
+            log = pd.read_csv(p["log"])
+            ev = log[log["kind"] == "eval"]
+            for _, r in ev.iterrows():
+                rows.append({"world": world, "algo": algo, "seed": seed, "steps": int(r["steps"]),
+                             "success": float(r["success"]), "length": float(r["length"]),
+                             "return": float(r["return"]), "train_seconds": float(r["train_seconds"]),
+                             "cpu_seconds": float(r["cpu_seconds"]), "finished": p["done"].is_file()})
     return rows
 
 
-def _recipe(path: Path) -> dict:
-    with zipfile.ZipFile(path) as z:
-        return dict(json.loads(z.read("recipe.json")))
-
-
-def model_points(world: str, episodes_dir: Path) -> list[dict]:
+def model_points(world: str, episodes_dir: Path, timings: Path) -> list[dict]:
     ds = collect(world, CollectConfig.episodes, 0, persistence=CollectConfig.persistence)
     steps = int(ds.lengths.sum())
+    secs = float("nan")
+    if timings.is_file():  # the committed reproduction's wall seconds: collect + train-vae + train-rbm
+        t = pd.read_csv(timings)
+        t = t[(t["world"] == world) & t["step"].isin(["collect", "train-vae", "train-rbm"])]
+        if len(t):
+            secs = float(t.groupby("seed")["seconds"].sum().mean())
     out = []
     for agent in (*MODEL_AGENTS, *REFERENCES):
         files = sorted(episodes_dir.glob(f"{world}__{agent}__seed*.csv"))
@@ -82,7 +101,9 @@ def model_points(world: str, episodes_dir: Path) -> list[dict]:
         ml, ll, hl = mean_interval(length)
         ls, hs = clip_interval(ls, hs, (0.0, 1.0))  # intervals shown stay in the possible range
         ll, hl = clip_interval(ll, hl, (0.0, world_max_steps(world)))
-        out.append({"world": world, "agent": agent, "collect_steps": steps if agent in MODEL_AGENTS else 0,
+        model = agent in MODEL_AGENTS
+        out.append({"world": world, "agent": agent, "collect_steps": steps if model else 0,
+                    "train_seconds": round(secs, 1) if model else 0.0,
                     "seeds": len(files), "success": float(ms), "success_low": float(ls), "success_high": float(hs),
                     "length": float(ml), "length_low": float(ll), "length_high": float(hl)})
     return out
@@ -102,6 +123,41 @@ def summarize(curves: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows).round(4)
 
 
+def _reach(g: pd.DataFrame, level: float) -> str:
+    hit = g[g["success"] >= level]
+    if len(hit):
+        return f"{int(hit['steps'].iloc[0]):,}"
+    return f"not within {int(g['steps'].max()):,} steps"
+
+
+def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int) -> tuple[str, list[dict]]:
+    rows: list[dict] = []
+    c = curves[curves["world"] == world]
+    for (algo, seed), g in c.groupby(["algo", "seed"]):
+        g = g.sort_values("steps")
+        last = g.iloc[-1]
+        state = "finished" if bool(last["finished"]) else f"running / to resume (at {int(last['steps']):,} of {max_steps:,})"
+        rows.append({"world": world, "who": f"{algo} seed {seed}", "env_steps_used": int(last["steps"]),
+                     "steps_to_0.9": _reach(g, 0.9), "steps_to_0.95": _reach(g, 0.95),
+                     "final_success": round(float(last["success"]), 3), "final_length": round(float(last["length"]), 1),
+                     "train_seconds": round(float(last["train_seconds"]), 0), "state": state})
+    p = points[points["world"] == world]
+    for _, r in p.iterrows():
+        if r["agent"] in MODEL_AGENTS or r["agent"] == "bayes":
+            model = r["agent"] in MODEL_AGENTS
+            rows.append({"world": world, "who": f"{r['agent']} ({int(r['seeds'])} seeds)",
+                         "env_steps_used": int(r["collect_steps"]),
+                         "steps_to_0.9": "(no reward-driven training)" if model else "(exact model, no data)",
+                         "steps_to_0.95": "", "final_success": round(float(r["success"]), 3),
+                         "final_length": round(float(r["length"]), 1),
+                         "train_seconds": float(r["train_seconds"]) if model else 0.0,
+                         "state": "random collection (no reward) + VAE + RBM" if model else "reference"})
+    cols = list(rows[0]) if rows else []
+    md = [f"| {' | '.join(cols)} |", "|" + "---|" * len(cols)]
+    md += [f"| {' | '.join(str(r[k]) for k in cols)} |" for r in rows]
+    return "\n".join(md) + "\n", rows
+
+
 def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path) -> None:
     import matplotlib
 
@@ -113,22 +169,26 @@ def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path) -> None:
     for j, world in enumerate(worlds):
         s = summary[summary["world"] == world].sort_values("steps")
         p = points[points["world"] == world]
+        top_len = float(world_max_steps(world))
         for i, (m, label) in enumerate((("success", "success rate"), ("length", "mean episode length"))):
             ax = axes[i, j]
+            top = 1.0 if m == "success" else top_len
             for algo, g in s.groupby("algo"):
-                ax.plot(g["steps"], g[m], marker=".", label=f"{algo} + count bonus (training steps)")
-                # 3 seeds give wide skewness-corrected intervals: drawn clipped to the possible range
-                top = 1.0 if m == "success" else float(g[m].max() if g[m].max() > 200 else 200)
+                n = int(g["seeds"].max())
+                ax.plot(g["steps"], g[m], marker=".", label=f"{algo} + count bonus ({n} seed{'s' * (n > 1)})")
+                # intervals over 3 seeds are wide: drawn clipped to the possible range
                 ax.fill_between(g["steps"], g[f"{m}_low"].fillna(g[m]).clip(0, top),
                                 g[f"{m}_high"].fillna(g[m]).clip(0, top), alpha=0.25)
             for _, r in p.iterrows():
                 if r["agent"] in MODEL_AGENTS:
-                    ax.errorbar([r["collect_steps"]], [r[m]], yerr=[[r[m] - r[f"{m}_low"]], [r[f"{m}_high"] - r[m]]],
-                                fmt="o", capsize=3, label=f"{r['agent']} (collection steps)")
+                    lo, hi = max(r[f"{m}_low"], 0.0), min(r[f"{m}_high"], top)
+                    ax.errorbar([r["collect_steps"]], [r[m]], yerr=[[r[m] - lo], [hi - r[m]]],
+                                fmt="o", capsize=3, label=f"{r['agent']} (collection steps, no reward)")
                 else:
                     style = {"bayes": ("--", "k"), "oracle": (":", "grey"), "strl": ("-.", "tab:brown")}[r["agent"]]
                     ax.axhline(r[m], ls=style[0], color=style[1], label=f"{r['agent']} (reference, no training)")
             ax.set_xscale("log")
+            ax.set_ylim(0, top * 1.02)
             ax.set_xlabel("env steps used")
             ax.set_ylabel(label)
             ax.set_title(f"{world}: {label}")
@@ -140,33 +200,54 @@ def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--worlds", nargs="+", default=["bw-e", "bw-h"])
-    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    ap.add_argument("--steps", type=int, default=300_000)
-    ap.add_argument("--points", type=int, default=5)
-    ap.add_argument("--episodes", type=int, default=200)
-    ap.add_argument("--algo", default="ppo")
-    ap.add_argument("--bonus", default="count")
-    ap.add_argument("--runs", type=Path, default=Path("runs"))
-    ap.add_argument("--out", type=Path, default=Path("results/learning"))
-    ap.add_argument("--episodes-dir", type=Path, default=Path("results/episodes"))
-    ap.add_argument("--only-figure", action="store_true", help="Redraw from the CSVs already in --out.")
-    a = ap.parse_args()
+def report(a: argparse.Namespace) -> None:
     a.out.mkdir(parents=True, exist_ok=True)
-    if not a.only_figure:  # one file per world, so that worlds can run in separate processes
-        for world in a.worlds:
-            pts = pd.DataFrame(model_points(world, a.episodes_dir))
-            atomic_write_text(a.out / f"model_points_{world}.csv", pts.round(4).to_csv(index=False))
-            curves = pd.DataFrame([r for seed in a.seeds for r in learned_rows(world, seed, a, a.runs)])
-            atomic_write_text(a.out / f"curves_{world}.csv", curves.to_csv(index=False))
+    max_steps = _max_steps(a.config)
+    all_rows = []
+    for world in a.worlds:
+        pts = pd.DataFrame(model_points(world, a.episodes_dir, a.timings))
+        atomic_write_text(a.out / f"model_points_{world}.csv", pts.round(4).to_csv(index=False))
+        curves = pd.DataFrame(learned_rows(a.runs, world, a.algos, a.seeds))
+        if curves.empty:
+            print(f"{world}: no run logs under {a.runs}")
+            continue
+        atomic_write_text(a.out / f"curves_{world}.csv", curves.to_csv(index=False))
+        md, rows = table(curves, pts, world, max_steps)
+        atomic_write_text(a.out / f"table_{world}.md", md)
+        all_rows += rows
+        print(f"\n{world}\n{md}")
+    atomic_write_text(a.out / "table.csv", pd.DataFrame(all_rows).to_csv(index=False))
     curves = pd.concat([pd.read_csv(p) for p in sorted(a.out.glob("curves_*.csv"))])
     pts = pd.concat([pd.read_csv(p) for p in sorted(a.out.glob("model_points_*.csv"))])
     summary = summarize(curves)
     atomic_write_text(a.out / "summary.csv", summary.to_csv(index=False))
     figure(summary, pts, Path("results/figures/learning_curves.png"))
-    print(summary.to_string())
+
+
+def _max_steps(config: Path) -> int:
+    from mtrlx.learned.runs import read_experiment
+
+    return read_experiment(config, "rl2")[0].max_steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("mode", choices=["run", "report"])
+    ap.add_argument("--worlds", nargs="+", default=["bw-e", "bw-h"])
+    ap.add_argument("--algos", nargs="+", default=["ppo", "rl2"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--config", type=Path, default=ROOT / "experiments" / "learning.toml")
+    ap.add_argument("--runs", type=Path, default=Path("runs/learning"))
+    ap.add_argument("--out", type=Path, default=Path("results/learning"))
+    ap.add_argument("--episodes-dir", type=Path, default=Path("results/episodes"))
+    ap.add_argument("--timings", type=Path, default=Path("results/timings.csv"))
+    a = ap.parse_args()
+    if a.mode == "run":
+        a.runs.mkdir(parents=True, exist_ok=True)
+        print(json.dumps({"queue": [a.worlds, a.algos, a.seeds], "runs": str(a.runs)}), flush=True)
+        queue(a.worlds, a.algos, a.seeds, a.runs, a.config)
+    else:
+        report(a)
 
 
 if __name__ == "__main__":

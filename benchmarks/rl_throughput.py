@@ -1,8 +1,16 @@
-"""PPO training throughput: GridVecEnv (one BatchedGridEnv of N episodes) vs SB3 DummyVecEnv copies.
+"""Training throughput of the learned baselines, and of the SB3 env adapters.
 
     nice -n 10 python benchmarks/rl_throughput.py --world bw-e --steps 65536
+    nice -n 10 python benchmarks/rl_throughput.py --world bw-e --steps 65536 --adapters   # + the adapter table
 
-Three rows, measured in the same run: PPO (MlpPolicy 64x64, compact observation, one torch thread)
+First table, measured in the same run, one torch thread each, the experiment file's settings
+(``experiments/learning.toml``: 256 episodes, 32 steps per update, 4 epochs): ``ppo`` (SB3 PPO,
+MlpPolicy 64 x 64, on ``GridVecEnv``), ``rl2`` (the project's GRU loop, ``mtrlx.learned.rl2``, GRU
+64) and ``recurrent-ppo`` (sb3-contrib RecurrentPPO, LSTM 64, on ``GridVecEnv``, the reference);
+env steps of training per second of wall time (setup and the first update included), and rl2's
+ratio to recurrent-ppo.
+
+With ``--adapters``, three more rows: PPO (MlpPolicy 64x64, compact observation, one torch thread)
 on ``GridVecEnv`` with 256 episodes; the same PPO on a ``DummyVecEnv`` of 8 ``FeatureGridEnv``
 copies (the same observation, one Python env per episode); and the issue's probe, PPO with SB3's
 default ``MultiInputPolicy`` on 8 ``GridWorldEnv`` copies (dict observation). Plus the env alone
@@ -13,6 +21,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -31,6 +41,55 @@ def ppo_rate(env: object, steps: int, policy: str = "MlpPolicy", n_steps: int = 
     return model.num_timesteps / (time.perf_counter() - t)
 
 
+def _rates(train: Callable[[], int]) -> tuple[float, float]:
+    """(env steps per wall second, per CPU second of this process): on a loaded machine the second
+    says what one free core would give."""
+    t, c = time.perf_counter(), time.process_time()
+    n = train()
+    return n / (time.perf_counter() - t), n / (time.process_time() - c)
+
+
+def sb3_train(world: str, steps: int, num_envs: int, recurrent: bool) -> int:
+    env = GridVecEnv(world, num_envs, bonus="count")
+    if recurrent:
+        from sb3_contrib import RecurrentPPO
+
+        kw: dict = {"net_arch": {"pi": [64], "vf": [64]}, "lstm_hidden_size": 64}
+        model: object = RecurrentPPO("MlpLstmPolicy", env, n_steps=32, batch_size=2048, n_epochs=4, seed=0,
+                                     device="cpu", policy_kwargs=kw)
+    else:
+        kw = {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}
+        model = PPO("MlpPolicy", env, n_steps=32, batch_size=2048, n_epochs=4, seed=0, device="cpu", policy_kwargs=kw)
+    model.learn(total_timesteps=steps)  # type: ignore[attr-defined]
+    return int(model.num_timesteps)  # type: ignore[attr-defined]
+
+
+def rl2_train(world: str, steps: int) -> int:
+    from mtrlx.learned.rl2 import RL2Config, RL2Trainer
+    from mtrlx.learned.runs import _typed, read_experiment
+    from mtrlx.registry import get_world
+
+    _, hyper = read_experiment(Path(__file__).resolve().parent.parent / "experiments" / "learning.toml", "rl2")
+    tr = RL2Trainer(get_world(world), _typed(RL2Config, hyper, "rl2"))
+    while tr.steps < steps:
+        tr.update()
+    return tr.steps
+
+
+def algo_table(world: str, steps: int, num_envs: int) -> None:
+    ppo = _rates(lambda: sb3_train(world, steps, num_envs, False))
+    rl2 = _rates(lambda: rl2_train(world, steps))
+    rec = _rates(lambda: sb3_train(world, steps, num_envs, True))
+    print(f"| algo ({world}, {steps:,} steps, 1 torch thread) | policy | env steps/s (wall) | env steps per CPU s |")
+    print("|---|---|---:|---:|")
+    for name, pol, (w, c) in (("ppo (SB3 PPO on GridVecEnv, count bonus)", "MLP 64x64", ppo),
+                              ("rl2 (mtrlx.learned.rl2, count bonus)", "GRU 64", rl2),
+                              ("recurrent-ppo (sb3-contrib RecurrentPPO, count bonus)", "LSTM 64", rec)):
+        print(f"| {name} | {pol} | {w:,.0f} | {c:,.0f} |")
+    print(f"\nrl2 / recurrent-ppo: {rl2[0] / rec[0]:.1f}x (wall), {rl2[1] / rec[1]:.1f}x (CPU); "
+          f"rl2 / ppo: {rl2[0] / ppo[0]:.2f}x (wall)\n", flush=True)
+
+
 def env_rate(env: object, steps: int) -> float:
     n = env.num_envs  # type: ignore[attr-defined]
     env.reset()  # type: ignore[attr-defined]
@@ -46,8 +105,12 @@ def main() -> None:
     ap.add_argument("--world", default="bw-e")
     ap.add_argument("--steps", type=int, default=65536)
     ap.add_argument("--num-envs", type=int, default=256)
+    ap.add_argument("--adapters", action="store_true", help="Also the GridVecEnv vs DummyVecEnv table.")
     a = ap.parse_args()
     torch.set_num_threads(1)
+    algo_table(a.world, a.steps, a.num_envs)
+    if not a.adapters:
+        return
     rows = [
         ("GridVecEnv", a.num_envs, "compact MLP",
          env_rate(GridVecEnv(a.world, a.num_envs), a.steps),

@@ -5,7 +5,7 @@ One run is one command (``mtrlx train-policy --config experiments/learning.toml 
 algorithm's hyper-parameters (``[ppo]``: ``train.TrainConfig``, ``[rl2]``: ``rl2.RL2Config``). The
 run trains update by update and
 
-* every ``eval_every`` steps writes the policy (``<R>/<W>/<algo>_seed<K>/policies/steps<N>.zip``,
+* every ``eval_every`` steps (``eval_every_early`` up to ``early_until``) writes the policy (``<R>/<W>/<algo>_seed<K>/policies/steps<N>.zip``,
   the latest also as ``<R>/<W>/policy_<algo>_seed<K>.zip``, where ``--agent <algo> --runs R``
   finds it) and evaluates it with the ``evaluator`` it was given (``eval_episodes`` episodes at
   ``epsilon``, like any agent; the CLI passes ``mtrlx.evaluate``, an outer layer); it stops once the
@@ -58,11 +58,13 @@ class RunConfig:
     eval_episodes: int = 200
     epsilon: float = 0.1
     eval_every: int = 500_000
+    eval_every_early: int = 100_000  # finer while the curve rises: the model agents use ~300k steps
+    early_until: int = 1_000_000
     checkpoint_every: int = 1_000_000
     log_every: int = 100_000
 
     def check(self, where: str) -> None:
-        for k in ("max_steps", "eval_episodes", "eval_every", "checkpoint_every", "log_every"):
+        for k in ("max_steps", "eval_episodes", "eval_every", "eval_every_early", "checkpoint_every", "log_every"):
             if int(getattr(self, k)) < 1:
                 raise MtrlxError(f"{where}: [run] {k} must be >= 1, got {getattr(self, k)}")
         if not (0.0 <= self.target_success <= 1.0 and 0.0 <= self.epsilon <= 1.0):
@@ -231,6 +233,7 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
     log = _Log(p["log"], label, echo, keep if keep is not None else -1)
     spu = trainer.steps_per_update
     ev_u, ck_u, lg_u = _every(run.eval_every, spu), _every(run.checkpoint_every, spu), _every(run.log_every, spu)
+    early_u = _every(run.eval_every_early, spu)
     reason = ""
     last_t, last_steps = secs, trainer.steps
     while not reason:
@@ -244,7 +247,7 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
             sps = (trainer.steps - last_steps) / max(secs - last_t, 1e-9)
             log.add("train", trainer.steps, secs, cpu, sps, trainer.take_stats())
             last_t, last_steps = secs, trainer.steps
-        if u % ev_u == 0 or final:
+        if u % ev_u == 0 or final or (trainer.steps <= run.early_until and u % early_u == 0):
             pol = p["policies"] / f"steps{trainer.steps}.zip"
             trainer.save_policy(pol, secs)
             trainer.save_policy(p["policy"], secs)
