@@ -131,3 +131,11 @@ def test_readme_limits_table_names_every_limit():
     for limit in limits_table():
         if limit.how_to_raise != "-":
             assert f"`{limit.how_to_raise}`" in section, f"README Limits table lacks {limit.how_to_raise}"
+
+
+def test_readme_results_block_is_generated_from_the_committed_results() -> None:
+    """Every number and count of the README's results block comes from results/ (never typed):
+    a re-run reproduction that changes one fails here until the block is regenerated."""
+    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "readme_results.py"), "--check"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
