@@ -5,9 +5,10 @@
     # the tables, curves and figure from whatever has been run so far
     python benchmarks/learning_curves.py report --runs runs/learning
 
-``run``: for each seed, then world, then algorithm (so that every (world, algorithm) has a seed
-early), ``mtrlx train-policy --config experiments/learning.toml --algo A --world W --seed K --runs R``
-as a child process with one thread (``OMP_NUM_THREADS=1``; the CLI sets one torch thread). A
+``run``: in passes (``--passes``, default 1M, 3M, then to the end), for each seed, then world, then
+algorithm, ``mtrlx train-policy --config experiments/learning.toml --algo A --world W --seed K --runs R
+--pause-at B``: every run gets a curve before any takes the machine for 10M steps. Each is a child
+process with one thread (``OMP_NUM_THREADS=1``; the CLI sets one torch thread). A
 finished run says so and is skipped; an interrupted one resumes from its checkpoint bit for bit, so
 starting the queue again after an interruption continues where it stopped.
 
@@ -50,17 +51,23 @@ THRESHOLDS = (0.9, 0.95)
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def queue(worlds: list[str], algos: list[str], seeds: list[int], runs: Path, config: Path) -> None:
+def queue(worlds: list[str], algos: list[str], seeds: list[int], runs: Path, config: Path,
+          passes: list[int]) -> None:
+    """Every run, seed-major, in passes: pass ``b`` trains each unfinished run up to ``b`` env steps
+    and pauses it (a checkpoint), so every run has a curve before any takes the machine for 10M."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    for seed in seeds:
-        for world in worlds:
-            for algo in algos:
-                cmd = [sys.executable, "-m", "mtrlx.cli", "train-policy", "--config", str(config), "--algo", algo,
-                       "--world", world, "--seed", str(seed), "--runs", str(runs)]
-                print("$ " + " ".join(cmd[2:]), flush=True)
-                r = subprocess.run(cmd, env=env)  # one training process at a time
-                if r.returncode != 0:
-                    print(f"exit {r.returncode}: {world} {algo} seed {seed} (going on with the next)", flush=True)
+    for budget in passes:
+        for seed in seeds:
+            for world in worlds:
+                for algo in algos:
+                    cmd = [sys.executable, "-m", "mtrlx.cli", "train-policy", "--config", str(config), "--algo",
+                           algo, "--world", world, "--seed", str(seed), "--runs", str(runs)]
+                    if budget:
+                        cmd += ["--pause-at", str(budget)]
+                    print("$ " + " ".join(cmd[2:]), flush=True)
+                    r = subprocess.run(cmd, env=env)  # one training process at a time
+                    if r.returncode != 0:
+                        print(f"exit {r.returncode}: {world} {algo} seed {seed} (going on with the next)", flush=True)
 
 
 def learned_rows(runs: Path, world: str, algos: list[str], seeds: list[int]) -> list[dict]:
@@ -133,25 +140,39 @@ def _reach(g: pd.DataFrame, level: float) -> str:
 def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int) -> tuple[str, list[dict]]:
     rows: list[dict] = []
     c = curves[curves["world"] == world]
-    for (algo, seed), g in c.groupby(["algo", "seed"]):
-        g = g.sort_values("steps")
-        last = g.iloc[-1]
-        state = "finished" if bool(last["finished"]) else f"running / to resume (at {int(last['steps']):,} of {max_steps:,})"
-        rows.append({"world": world, "who": f"{algo} seed {seed}", "env_steps_used": int(last["steps"]),
-                     "steps_to_0.9": _reach(g, 0.9), "steps_to_0.95": _reach(g, 0.95),
-                     "final_success": round(float(last["success"]), 3), "final_length": round(float(last["length"]), 1),
-                     "train_seconds": round(float(last["train_seconds"]), 0), "state": state})
+    for algo, ga in c.groupby("algo"):
+        reached: dict[float, list[int]] = {t: [] for t in THRESHOLDS}
+        for seed, g in ga.groupby("seed"):
+            g = g.sort_values("steps")
+            last = g.iloc[-1]
+            state = ("finished" if bool(last["finished"])
+                     else f"stopped at {int(last['steps']):,} of {max_steps:,}: resumes from its checkpoint")
+            for t in THRESHOLDS:
+                hit = g[g["success"] >= t]
+                if len(hit):
+                    reached[t].append(int(hit["steps"].iloc[0]))
+            rows.append({"world": world, "who": f"{algo} + count bonus, seed {seed}", "env_steps": int(last["steps"]),
+                         "steps_to_0.9": _reach(g, 0.9), "steps_to_0.95": _reach(g, 0.95),
+                         "final_success": round(float(last["success"]), 3),
+                         "final_length": round(float(last["length"]), 1),
+                         "train_wall_s": round(float(last["train_seconds"])),
+                         "train_cpu_s": round(float(last["cpu_seconds"])), "state": state})
+        n = ga["seed"].nunique()
+        rows.append({"world": world, "who": f"**{algo}: {n} seed{'s' * (n > 1)}**", "env_steps": "",
+                     **{f"steps_to_{t}": (f"mean {np.mean(reached[t]):,.0f} ({len(reached[t])} of {n} reached)"
+                                          if reached[t] else f"none of {n} reached") for t in THRESHOLDS},
+                     "final_success": "", "final_length": "", "train_wall_s": "", "train_cpu_s": "", "state": ""})
     p = points[points["world"] == world]
     for _, r in p.iterrows():
         if r["agent"] in MODEL_AGENTS or r["agent"] == "bayes":
             model = r["agent"] in MODEL_AGENTS
             rows.append({"world": world, "who": f"{r['agent']} ({int(r['seeds'])} seeds)",
-                         "env_steps_used": int(r["collect_steps"]),
-                         "steps_to_0.9": "(no reward-driven training)" if model else "(exact model, no data)",
+                         "env_steps": int(r["collect_steps"]),
+                         "steps_to_0.9": "random collection, no reward" if model else "exact model, no data",
                          "steps_to_0.95": "", "final_success": round(float(r["success"]), 3),
                          "final_length": round(float(r["length"]), 1),
-                         "train_seconds": float(r["train_seconds"]) if model else 0.0,
-                         "state": "random collection (no reward) + VAE + RBM" if model else "reference"})
+                         "train_wall_s": round(float(r["train_seconds"])) if model else 0,
+                         "train_cpu_s": "", "state": "collect + VAE + RBM (timings.csv)" if model else "reference"})
     cols = list(rows[0]) if rows else []
     md = [f"| {' | '.join(cols)} |", "|" + "---|" * len(cols)]
     md += [f"| {' | '.join(str(r[k]) for k in cols)} |" for r in rows]
@@ -241,11 +262,13 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("results/learning"))
     ap.add_argument("--episodes-dir", type=Path, default=Path("results/episodes"))
     ap.add_argument("--timings", type=Path, default=Path("results/timings.csv"))
+    ap.add_argument("--passes", nargs="+", type=int, default=[1_000_000, 3_000_000, 0],
+                    help="run: pause every run at these step counts in turn (0: to the end)")
     a = ap.parse_args()
     if a.mode == "run":
         a.runs.mkdir(parents=True, exist_ok=True)
         print(json.dumps({"queue": [a.worlds, a.algos, a.seeds], "runs": str(a.runs)}), flush=True)
-        queue(a.worlds, a.algos, a.seeds, a.runs, a.config)
+        queue(a.worlds, a.algos, a.seeds, a.runs, a.config, a.passes)
     else:
         report(a)
 

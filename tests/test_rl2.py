@@ -101,8 +101,11 @@ def test_interrupted_run_resumes_bit_for_bit(tmp_path: Path, algo: str) -> None:
     hyper = dict(TINY) if algo == "rl2" else dict(num_envs=64, n_steps=16, batch_size=256, n_epochs=2, hidden=16)
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     run_to_end(world, algo, 0, run, hyper, whole, _noisy_evaluator, echo=lambda s: None)
+    # paused between two checkpoints (as the queue's passes do), then at a checkpoint
+    r = run_to_end(world, algo, 0, run, hyper, parts, _noisy_evaluator, echo=lambda s: None, stop_after_steps=1024)
+    assert r == {"reason": "paused", "steps": 1024}
     r = run_to_end(world, algo, 0, run, hyper, parts, _noisy_evaluator, echo=lambda s: None, stop_after_steps=2048)
-    assert r["reason"] == "stopped early"
+    assert r["reason"] == "paused"
     assert not run_paths(parts, "tmaze", algo, 0)["done"].is_file()
     lines: list[str] = []
     run_to_end(world, algo, 0, run, hyper, parts, _noisy_evaluator, echo=lines.append)

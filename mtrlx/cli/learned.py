@@ -32,6 +32,7 @@ def train_policy_cmd(
     num_envs: int = typer.Option(None, "--num-envs", help="Episodes stepped together. Default 256."),
     layout: str = typer.Option(None, "--obs", help="Observation: compact (crop + memory) or full map (ppo only)."),
     config: Path = typer.Option(None, "--config", help="Experiment file: run to the end with checkpoints (resumes)."),
+    pause_at: int = typer.Option(None, "--pause-at", help="With --config: stop (resumably, checkpoint written) once this many env steps are trained."),
     runs: Path = RUNS_OPT,
 ) -> None:
     """Train a PPO / RL² / RecurrentPPO policy; writes runs/<world>/policy_<algo>_seed<k>.zip and a .json recipe."""
@@ -42,6 +43,9 @@ def train_policy_cmd(
     chk.seed("--seed", seed)
     chk.at_least("--steps", steps, 1)
     chk.at_least("--num-envs", num_envs, 1)
+    chk.at_least("--pause-at", pause_at, 1)
+    if pause_at is not None and config is None:
+        raise MtrlxError("--pause-at needs --config (a run to the end is what can be paused and resumed)")
     if beta is not None and not (beta >= 0 and beta < float("inf")):
         raise MtrlxError(f"--beta must be a finite number >= 0, got {beta}")
     if layout is not None and layout not in LAYOUTS:
@@ -64,7 +68,7 @@ def train_policy_cmd(
     from mtrlx.registry import get_world
 
     if config is not None:
-        _run_to_end(algo, world, seed, steps, given, config, runs)
+        _run_to_end(algo, world, seed, steps, given, config, runs, pause_at)
         return
     cfg: Any
     if algo == "rl2":
@@ -95,7 +99,7 @@ def train_policy_cmd(
 
 
 def _run_to_end(algo: str, world: str, seed: int, steps: int | None, given: dict[str, Any], config: Path,
-                runs: Path) -> None:
+                runs: Path, pause_at: int | None) -> None:
     from mtrlx.learned.runs import make_trainer, read_experiment, run_paths, run_to_end
     from mtrlx.registry import get_world
 
@@ -118,4 +122,4 @@ def _run_to_end(algo: str, world: str, seed: int, steps: int | None, given: dict
                 "return": float(df["return"].mean()), "length": float(df["steps"].mean())}
 
     run_to_end(w, algo, seed, run, hyper, runs, evaluator, echo=lambda s: print(s, flush=True),
-               where=str(config))
+               where=str(config), stop_after_steps=pause_at)

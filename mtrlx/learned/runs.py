@@ -204,8 +204,9 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
                stop_after_steps: int | None = None) -> dict[str, Any]:
     """Train (or resume) one run until the target success or ``max_steps``; the ``done.json`` record.
 
-    ``stop_after_steps`` ends the process early (after the checkpoint at that step count, as if
-    interrupted there): for the resume test.
+    ``stop_after_steps`` pauses the run at the first update boundary at or past it: a checkpoint is
+    written there and the process returns without ``done.json`` (the queue's passes, and the resume
+    test: the same as an interruption just after a checkpoint).
     """
     import torch
 
@@ -259,12 +260,14 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
                 reason = f"success {st['success']:.3f} >= {run.target_success}"
             elif final:
                 reason = f"max_steps {run.max_steps:,} reached"
-        if u % ck_u == 0 or reason:
+        pause = stop_after_steps is not None and trainer.steps >= stop_after_steps and not reason
+        if u % ck_u == 0 or reason or pause:
             tensors, values = trainer.state()
             write_zip(p["checkpoint"], {"identity": identity, "trainer": values, "train_seconds": secs,
                                         "cpu_seconds": cpu, "provenance": provenance()}, tensors, _CKPT_NAMES)
-            if stop_after_steps is not None and trainer.steps >= stop_after_steps and not reason:
-                return {"reason": "stopped early", "steps": trainer.steps}
+        if pause:
+            echo(f"{label} paused at {trainer.steps:,} steps (checkpoint written; the same command resumes)")
+            return {"reason": "paused", "steps": trainer.steps}
     done = {"reason": reason, "steps": trainer.steps, "train_seconds": round(secs, 3), "cpu_seconds": round(cpu, 3),
             "policy": str(p["policy"])}
     atomic_write_json(p["done"], done)
