@@ -68,6 +68,9 @@ err_console = Console(stderr=True)
 F = TypeVar("F", bound=Callable[..., Any])
 
 RUNS_OPT = typer.Option(Path("runs"), "--runs", help="Folder of collected data and trained models.")
+#: The per-world commands that run an agent name both (evaluate, render, train-policy).
+AGENT_OPT = typer.Option(..., "--agent", "-a", help="Agent name (see `mtrlx agents list`).")
+WORLD_REQUIRED_OPT = typer.Option(..., "--world", "-w", help="World name or folder (`mtrlx worlds list`).")
 SEED_OPT = typer.Option(0, "--seed", help="Random seed (>= 0); the same seed gives the same output.")
 THREADS_OPT = typer.Option(
     None, "--threads", help="Torch threads (default: $MTRLX_THREADS, else 1: the networks are so small "

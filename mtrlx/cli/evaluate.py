@@ -13,9 +13,11 @@ import typer
 
 from mtrlx.cli import checks as chk
 from mtrlx.cli.base import (
+    AGENT_OPT,
     RUNS_OPT,
     SEED_OPT,
     THREADS_OPT,
+    WORLD_REQUIRED_OPT,
     LazyProgress,
     app,
     console,
@@ -72,8 +74,8 @@ def _models_missing(runs: Path, world: str, seed: int) -> bool:
 @app.command("evaluate")
 @friendly
 def evaluate_cmd(
-    agent: str = typer.Option(..., "--agent", "-a", help="Agent name (see `mtrlx agents list`)."),
-    world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
+    agent: str = AGENT_OPT,
+    world: str = WORLD_REQUIRED_OPT,
     episodes: int = typer.Option(500, "--episodes", "-n", help="Episodes to run."),
     seed: int = SEED_OPT,
     epsilon: float | None = typer.Option(None, "--epsilon", help="Exploration noise in [0, 1] (agent default: 0.1)."),
@@ -142,8 +144,8 @@ def evaluate_cmd(
 @app.command("render")
 @friendly
 def render_cmd(
-    agent: str = typer.Option(..., "--agent", "-a", help="Agent name (see `mtrlx agents list`)."),
-    world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
+    agent: str = AGENT_OPT,
+    world: str = WORLD_REQUIRED_OPT,
     out: Path | None = typer.Option(
         None, "--out", help="A .gif (seen map | samples' mean | bonus, animated) or .png (path on the map); default "
         "results/figures/episodes/<world>__<agent>__seed<k>__ep<e>.gif."),

@@ -21,6 +21,9 @@ WORKERS_OPT = typer.Option(None, "--workers", "-j", help="Local worker processes
 FORCE_OPT = typer.Option(None, "--force", help="Redo these kinds of step even if fresh (e.g. evaluate; all).")
 FRESH_OPT = typer.Option(False, "--fresh", help="Recompute committed outputs (tracked by git) instead of reusing them.")
 THREADS_OPT = typer.Option(None, "--threads", help="Torch threads per process (default 1: more only spin at this network size).")
+BASE_SEED_OPT = typer.Option(None, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1 (default: the file's).")
+EXP_RUNS_OPT = typer.Option(None, "--runs", help="Datasets and models folder (default: the file's).")
+EXP_RESULTS_OPT = typer.Option(None, "--results", help="Episode CSVs, figures and the report or SWEEP.md (default: the file's).")
 
 
 def _names(values: list[str] | None) -> list[str] | None:
@@ -50,6 +53,23 @@ def _run(mode: str, experiment: str, sets: list[str] | None, values: dict[str, A
                   f"timings: {exp.results / 'timings.csv'}", soft_wrap=True)
 
 
+def _run_controls(seed: int | None, runs: Path | None, results: Path | None, workers: int | None,
+                  threads: int | None, executor: str | None, scheduler: str | None, force: list[str] | None,
+                  fresh: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The options reproduce and sweep share, checked before any work, as (file values, run fields)."""
+    from mtrlx.cli import checks as chk
+
+    chk.seed("--seed", seed)
+    chk.at_least("--threads", threads, 1)
+    chk.at_least("--workers", workers, 0)
+    chk.out_dir("--runs", runs)
+    chk.out_dir("--results", results)
+    values = {"seed": seed, "runs": None if runs is None else str(runs),
+              "results": None if results is None else str(results), "workers": workers, "threads": threads}
+    fields = {"executor": executor, "scheduler": scheduler, "fresh": fresh, "force": tuple(_names(force) or ())}
+    return values, fields
+
+
 @app.command("reproduce")
 @friendly
 def reproduce_cmd(
@@ -60,11 +80,11 @@ def reproduce_cmd(
     episodes: int | None = typer.Option(None, "--episodes", "-n", help="Evaluation episodes per seed and agent row."),
     worlds: list[str] | None = typer.Option(None, "--worlds", help="Worlds, comma-separated."),
     agents: list[str] | None = typer.Option(None, "--agents", help="Agent rows, comma-separated specs: NAME or NAME[KEY=VALUE,...]."),
-    seed: int | None = typer.Option(None, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1 (default: the file's)."),
+    seed: int | None = BASE_SEED_OPT,
     collect_episodes: int | None = typer.Option(None, "--collect-episodes", help="Random episodes collected per seed."),
     vae_epochs: int | None = typer.Option(None, "--vae-epochs", help="VAE training epochs."),
-    runs: Path | None = typer.Option(None, "--runs", help="Datasets and models folder (default: the file's)."),
-    results: Path | None = typer.Option(None, "--results", help="Episode CSVs, figures, report (default: the file's)."),
+    runs: Path | None = EXP_RUNS_OPT,
+    results: Path | None = EXP_RESULTS_OPT,
     figures: bool | None = typer.Option(None, "--figures/--no-figures", help="Draw the figures (default: the file's)."),
     workers: int | None = WORKERS_OPT,
     threads: int | None = THREADS_OPT,
@@ -77,22 +97,15 @@ def reproduce_cmd(
     from mtrlx.cli import checks as chk
     from mtrlx.errors import MtrlxError
 
-    chk.seed("--seed", seed)
     for flag, v in (("--seeds", seeds), ("--episodes", episodes), ("--collect-episodes", collect_episodes),
-                    ("--vae-epochs", vae_epochs), ("--threads", threads)):
+                    ("--vae-epochs", vae_epochs)):
         chk.at_least(flag, v, 1)
-    chk.at_least("--workers", workers, 0)
-    chk.out_dir("--runs", runs)
-    chk.out_dir("--results", results)
+    values, fields = _run_controls(seed, runs, results, workers, threads, executor, scheduler, force, fresh)
     if quick and experiment:
         raise MtrlxError("--quick runs experiments/quick.toml; give either --quick or --experiment")
     name = "quick" if quick else (experiment or "reproduce")
-    values = {"seeds": seeds, "episodes": episodes, "worlds": _names(worlds), "agents": _agents(agents),
-              "seed": seed, "collect.episodes": collect_episodes, "vae.epochs": vae_epochs,
-              "runs": None if runs is None else str(runs), "results": None if results is None else str(results),
-              "figures": figures, "workers": workers, "threads": threads}
-    fields = {"executor": executor, "scheduler": scheduler, "fresh": fresh,
-              "force": tuple(_names(force) or ())}
+    values.update({"seeds": seeds, "episodes": episodes, "worlds": _names(worlds), "agents": _agents(agents),
+                   "collect.episodes": collect_episodes, "vae.epochs": vae_epochs, "figures": figures})
     _run("reproduce", name, sets, values, fields)
 
 
@@ -101,9 +114,9 @@ def reproduce_cmd(
 def sweep_cmd(
     file: str = typer.Argument(..., help="Experiment file with option grids (e.g. experiments/ablations.toml)."),
     sets: list[str] | None = SET_OPT,
-    seed: int | None = typer.Option(None, "--seed", help="Base seed: seeds are SEED .. SEED+SEEDS-1 (default: the file's)."),
-    runs: Path | None = typer.Option(None, "--runs", help="Datasets and models folder (default: the file's)."),
-    results: Path | None = typer.Option(None, "--results", help="Episode CSVs, sweep.csv, figures, SWEEP.md (default: the file's)."),
+    seed: int | None = BASE_SEED_OPT,
+    runs: Path | None = EXP_RUNS_OPT,
+    results: Path | None = EXP_RESULTS_OPT,
     workers: int | None = WORKERS_OPT,
     threads: int | None = THREADS_OPT,
     executor: str | None = EXECUTOR_OPT,
@@ -113,14 +126,6 @@ def sweep_cmd(
 ) -> None:
     """Evaluate every cell of an experiment's option grid (one model per world and seed, shared), then
     write sweep.csv (per-seed summaries), ablation figures and SWEEP.md; resumable."""
-    from mtrlx.cli import checks as chk
 
-    chk.seed("--seed", seed)
-    chk.at_least("--threads", threads, 1)
-    chk.at_least("--workers", workers, 0)
-    chk.out_dir("--runs", runs)
-    chk.out_dir("--results", results)
-    values = {"seed": seed, "runs": None if runs is None else str(runs),
-              "results": None if results is None else str(results), "workers": workers, "threads": threads}
-    fields = {"executor": executor, "scheduler": scheduler, "fresh": fresh, "force": tuple(_names(force) or ())}
+    values, fields = _run_controls(seed, runs, results, workers, threads, executor, scheduler, force, fresh)
     _run("sweep", file, sets, values, fields)
