@@ -97,7 +97,8 @@ def _noisy_evaluator(path: Path) -> dict[str, float]:
 @pytest.mark.parametrize("algo", ["rl2", "ppo"])
 def test_interrupted_run_resumes_bit_for_bit(tmp_path: Path, algo: str) -> None:
     world = load_world(_tmaze(tmp_path))
-    run = RunConfig(max_steps=6 * 1024, eval_every=2048, checkpoint_every=2048, log_every=1024)
+    run = RunConfig(max_steps=6 * 1024, eval_every=2048, eval_every_early=1024, early_until=2048,
+                    checkpoint_every=2048, log_every=1024)
     hyper = dict(TINY) if algo == "rl2" else dict(num_envs=64, n_steps=16, batch_size=256, n_epochs=2, hidden=16)
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     run_to_end(world, algo, 0, run, hyper, whole, _noisy_evaluator, echo=lambda s: None)
@@ -112,13 +113,13 @@ def test_interrupted_run_resumes_bit_for_bit(tmp_path: Path, algo: str) -> None:
     assert "resuming" in lines[0] and "2,048" in lines[0]
     a, b = run_paths(whole, "tmaze", algo, 0), run_paths(parts, "tmaze", algo, 0)
     assert _weights(a["policy"]) == _weights(b["policy"])
-    for n in (2048, 4096, 6144):
+    for n in (1024, 2048, 4096, 6144):  # the early evaluations, then every eval_every
         assert _weights(a["policies"] / f"steps{n}.zip") == _weights(b["policies"] / f"steps{n}.zip")
 
     def rows(p: Path) -> list[tuple[str, ...]]:  # the log without its timings
         return [tuple(x.split(",")[i] for i in (0, 1, 5, 6, 7, 8)) for x in p.read_text().splitlines()]
 
-    assert rows(a["log"]) == rows(b["log"]) and len(rows(a["log"])) == 1 + 6 + 3
+    assert rows(a["log"]) == rows(b["log"]) and len(rows(a["log"])) == 1 + 6 + 4
     assert json.loads(a["done"].read_text())["steps"] == 6144
 
 

@@ -248,7 +248,8 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
             sps = (trainer.steps - last_steps) / max(secs - last_t, 1e-9)
             log.add("train", trainer.steps, secs, cpu, sps, trainer.take_stats())
             last_t, last_steps = secs, trainer.steps
-        if u % ev_u == 0 or final or (trainer.steps <= run.early_until and u % early_u == 0):
+        early = trainer.steps <= run.early_until
+        if final or (u % early_u == 0 if early else u % ev_u == 0):
             pol = p["policies"] / f"steps{trainer.steps}.zip"
             trainer.save_policy(pol, secs)
             trainer.save_policy(p["policy"], secs)
