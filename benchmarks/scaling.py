@@ -88,9 +88,9 @@ def _stage(job: dict[str, Any], q: Any) -> None:
         elif job["stage"] == "train-rbm":
             from mtrlx.models.train import train_rbm_for
 
-            rbm, _, _ = train_rbm_for(runs, w, seed)
+            rbm, hist, _ = train_rbm_for(runs, w, seed)
             secs = time.perf_counter() - t0
-            out = {"n_hidden": rbm.n_hidden}
+            out = {"n_hidden": rbm.n_hidden, "states_found": hist["states_found"]}
         elif job["stage"] == "quality":
             from mtrlx.models.quality import measure
             from mtrlx.models.sampler import PosteriorSampler

@@ -30,7 +30,10 @@ import torch.nn.functional as F
 from mtrlx.data.collect import Dataset
 from mtrlx.models.rbm import GaussianBernoulliRBM, hidden_states
 from mtrlx.models.vae import MaskedConvVAE
-from mtrlx.worlds.world import EMPTY, PALETTE_F, START, rgb_to_cells
+from mtrlx.worlds.world import BLUE, EMPTY, MARKERS, PALETTE_F, RED, START, rgb_to_cells
+
+#: Palette codes of the cells that tell maps apart in the task family (goals and markers).
+GOALS_AND_MARKERS = (RED, BLUE, *MARKERS)
 
 
 def variable_cells(images: np.ndarray, masks: np.ndarray) -> np.ndarray:
@@ -178,10 +181,11 @@ def _mixing_weights(mism: np.ndarray, *, noise: float = 1e-3, iters: int = 1000,
 
 
 def _fill_unseen(maps: np.ndarray, known: np.ndarray, var: np.ndarray, obs: np.ndarray, seen: np.ndarray) -> np.ndarray:
-    """Fill each state's cells that none of its samples saw, on the variable cells and on the cells
-    no sample ever saw that touch them (one ``label_blocks`` region): the colour of the nearest cell
-    of the same region that the state's samples saw; where they saw none of it, a variable cell
-    takes the colour most samples saw there and a never-seen one keeps the decoder's.
+    """Fill each state's cells that none of its samples saw, on the variable cells, the cells ever
+    seen in a goal or marker colour and the cells no sample ever saw (``label_blocks`` regions of
+    their union): the colour of the nearest cell of the same region that the state's samples saw;
+    where they saw none of it, the colour most samples saw there (a never-seen cell keeps the
+    decoder's).
 
     Why: the EM leaves a variable cell no sample of the state saw at a flat frequency's argmax, the
     empty colour, and cells nobody saw stay as the decoder draws them (black): at 56 x 56 a 6 x 6
@@ -195,13 +199,18 @@ def _fill_unseen(maps: np.ndarray, known: np.ndarray, var: np.ndarray, obs: np.n
 
     out = maps.copy()
     never = ~seen.any(0)
-    lab = label_blocks(var | never)
     n_codes = PALETTE_F.shape[0]
     votes = np.stack([((obs == c) & seen).sum(0) for c in range(n_codes)])  # (C, H, W) over all samples
-    overall = np.where(var, votes.argmax(0), maps)  # (S, H, W): a variable cell's majority colour
+    # Cells ever seen in a goal or marker colour can differ between maps even when the data show
+    # them in one colour only (56 x 56, 8 variants: goal cells only one variant's walks saw, red,
+    # were drawn red in the state whose goal they are, blue; goal_acc_min 0.93).
+    coloured = votes[list(GOALS_AND_MARKERS)].sum(0) > 0
+    region = var | never | coloured
+    lab = label_blocks(region)
+    overall = np.where(region & ~never, votes.argmax(0), maps)  # (S, H, W): the majority colour seen
     for st in range(maps.shape[0]):  # one distance transform per state, not per cell
-        have = var & known[st]
-        gap = (var | never) & ~have
+        have = region & ~never & known[st]
+        gap = region & ~have
         if not gap.any() or not have.any():
             continue
         idx = ndimage.distance_transform_edt(~have, return_distances=False, return_indices=True)
