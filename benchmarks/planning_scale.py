@@ -1,16 +1,18 @@
 """Planning-scale benchmark (issue 21): exact vs approximate belief planning against variants and size.
 
-    nice -n 10 python benchmarks/planning_scale.py                      # default grid, ~6 min on 2 cores
+    nice -n 10 python benchmarks/planning_scale.py                      # default grid, ~15 min on 2 cores
     nice -n 10 python benchmarks/planning_scale.py --sizes 28,56,112 --variants 2,4,8,16 \
         --markers on-the-way,behind --episodes 100                      # the full grid (hours)
 
 For every (size, variants, marker) a world of the ``marker-goals`` family is generated (seed
 ``--seed``), then ``bayes`` is evaluated with ``planner=exact`` (the dense or the reachable-state
 solver; a world past the memory limit is refused, and the row says how many states it found) and
-with ``planner=approx`` (RTDP-Bel, ``--trials`` per decision), on the same episode seeds. Per run:
-mean steps and success over the episodes, the planner's build seconds, the exact planner's state
-count and expected steps (the floor), and decisions per second (episode steps / evaluation
-seconds, all episodes of a batch decided together). Writes ``results/planning/planning_scale.csv``,
+with ``planner=approx`` (RTDP-Bel, ``--trials`` per decision, default the planner's default), on the
+same episode seeds. Per run: mean steps and success over the episodes, the planner's build seconds,
+the exact planner's state count and expected steps (the floor), and decisions per second (episode
+steps / evaluation seconds, all episodes of a batch decided together) with the CPU milliseconds per
+decision and episode (process time, less sensitive to a shared machine than the wall clock). The
+approx / exact ratio of mean steps comes with a 95% bootstrap interval over the paired episodes. Writes ``results/planning/planning_scale.csv``,
 ``planning_scale.md`` (the table, with approx / exact step ratios) and ``planning_scale.png``.
 """
 
@@ -33,7 +35,8 @@ def ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x]
 
 
-def run_one(world: Any, planner: str, episodes: int, trials: int) -> dict[str, Any]:
+def run_one(world: Any, planner: str, episodes: int, trials: int) -> tuple[dict[str, Any], Any]:
+    """One planner on ``world``: the row and the per-episode steps (for the paired ratio)."""
     from mtrlx.agents.bayes import BayesAgent
     from mtrlx.errors import MtrlxError
     from mtrlx.evaluate.runner import evaluate
@@ -42,39 +45,53 @@ def run_one(world: Any, planner: str, episodes: int, trials: int) -> dict[str, A
     try:
         agent = BayesAgent(world, planner=planner, trials=trials)
     except MtrlxError as e:
-        return {"planner": planner, "refused": str(e), "build_s": round(time.perf_counter() - t0, 2)}
+        return {"planner": planner, "refused": str(e), "build_s": round(time.perf_counter() - t0, 2)}, None
     build = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     df = evaluate(world, "bayes", episodes=episodes, seed=0, batch_size=min(100, episodes), agent=agent)
-    secs = time.perf_counter() - t1
+    secs, cpu = time.perf_counter() - t1, time.process_time() - c1
     p = agent.planner
     return {
         "planner": planner, "refused": "", "build_s": round(build, 2), "eval_s": round(secs, 2),
         "steps": round(float(df["steps"].mean()), 3), "success": round(float((df["outcome"] == "success").mean()), 3),
         "decisions_per_s": round(float(df["steps"].sum()) / secs, 1),
         "ms_per_decision": round(1000 * secs / float(df["steps"].sum()), 3),
+        "cpu_ms_per_decision": round(1000 * cpu / float(df["steps"].sum()), 3),
         "states": int(getattr(p, "states", 0) or 0) or (len(p.subsets) * world.shape[0] * world.shape[1]
                                                         if planner == "exact" else 0),
         "expected_steps": round(agent.expected_steps(), 3) if planner == "exact" else float("nan"),
         "solver": p.describe(),
-    }
+    }, df["steps"].to_numpy(float)
+
+
+def paired_ratio(exact: Any, approx: Any, seed: int = 0) -> tuple[float, float]:
+    """95% bootstrap interval of mean(approx) / mean(exact) over episodes resampled in pairs (the
+    same episode seeds: variant and start noise shared)."""
+    import numpy as np
+
+    idx = np.random.default_rng(seed).integers(0, len(exact), (2000, len(exact)))
+    r = approx[idx].sum(axis=1) / exact[idx].sum(axis=1)
+    return float(np.quantile(r, 0.025)), float(np.quantile(r, 0.975))
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    head = ("| size | variants | marker | exact steps | approx steps | approx / exact | exact floor | exact states "
-            "| exact build s | approx decisions/s | approx ms/decision | success exact / approx |")
-    lines = [head, "|" + "---|" * 12]
+    head = ("| size | variants | marker | exact steps | approx steps | approx / exact [95%] | exact floor | exact states "
+            "| exact build s | approx decisions/s | approx ms/decision (wall) | approx CPU ms/decision "
+            "| success exact / approx |")
+    lines = [head, "|" + "---|" * 13]
     keyed: dict[tuple[int, int, str], dict[str, dict[str, Any]]] = {}
     for r in rows:
         keyed.setdefault((r["size"], r["variants"], r["marker"]), {})[r["planner"]] = r
     for (size, v, m), d in sorted(keyed.items()):
         e, a = d.get("exact", {}), d.get("approx", {})
         ratio = f"{a['steps'] / e['steps']:.3f}" if e.get("steps") and a.get("steps") else "–"
+        if ratio != "–" and a.get("ratio_lo") == a.get("ratio_lo") and a.get("ratio_lo") is not None:
+            ratio += f" [{a['ratio_lo']:.3f}, {a['ratio_hi']:.3f}]"
         es = f"{e['steps']:.2f}" if e.get("steps") else f"refused ({e.get('refused', '')[:60]}…)"
         lines.append(
             f"| {size} | {v} | {m} | {es} | {a.get('steps', float('nan')):.2f} | {ratio} | "
             f"{e.get('expected_steps', float('nan')):.2f} | {e.get('states', '–')} | {e.get('build_s', '–')} | "
-            f"{a.get('decisions_per_s', '–')} | {a.get('ms_per_decision', '–')} | "
+            f"{a.get('decisions_per_s', '–')} | {a.get('ms_per_decision', '–')} | {a.get('cpu_ms_per_decision', '–')} | "
             f"{e.get('success', '–')} / {a.get('success', '–')} |")
     return "\n".join(lines) + "\n"
 
@@ -111,8 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", type=ints, default=[28, 56])
     ap.add_argument("--variants", type=ints, default=[2, 4, 8, 16])
     ap.add_argument("--markers", default="behind")
-    ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--trials", type=int, default=None, help="default: the planner's DEFAULT_TRIALS")
     ap.add_argument("--seed", type=int, default=3, help="the world family's seed")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--replot", action="store_true", help="only redraw table and figure from the CSV in --out")
@@ -121,9 +138,11 @@ def main(argv: list[str] | None = None) -> int:
     import pandas as pd
 
     from mtrlx.io_utils import atomic_path
+    from mtrlx.planning.belief_search import DEFAULT_TRIALS
     from mtrlx.worlds.generate import FamilyParams, generate_world
     from mtrlx.worlds.world import load_world
 
+    a.trials = DEFAULT_TRIALS if a.trials is None else a.trials
     rows: list[dict[str, Any]] = []
     if a.replot:
         rows = [{k: v for k, v in r.items() if not (isinstance(v, float) and v != v) or k == "expected_steps"}
@@ -136,8 +155,12 @@ def main(argv: list[str] | None = None) -> int:
                     folder = Path(tmp) / f"s{size}v{v}{marker}"
                     generate_world(FamilyParams(height=size, width=size, variants=v, marker=marker, seed=a.seed), folder)
                     w = load_world(folder)
+                    steps: dict[str, Any] = {}
                     for planner in ("exact", "approx"):
-                        r = {"size": size, "variants": v, "marker": marker, **run_one(w, planner, a.episodes, a.trials)}
+                        row, steps[planner] = run_one(w, planner, a.episodes, a.trials)
+                        r = {"size": size, "variants": v, "marker": marker, **row}
+                        if planner == "approx" and steps["exact"] is not None and steps["approx"] is not None:
+                            r["ratio_lo"], r["ratio_hi"] = (round(x, 4) for x in paired_ratio(steps["exact"], steps["approx"]))
                         rows.append(r)
                         print({k: r[k] for k in r if k != "solver"}, flush=True)
     a.out.mkdir(parents=True, exist_ok=True)
@@ -150,7 +173,9 @@ def main(argv: list[str] | None = None) -> int:
             f"# Planning scale: exact vs approximate `bayes` ({a.episodes} episodes per cell, trials={a.trials}, "
             f"family seed {a.seed})\n\n" + md + "\nexact states: reachable (position, belief) states (reachable solver) or "
             "subsets x cells (dense solver); exact floor: the planner's expected steps from the start, no step limit. "
-            "Step means over 50 episodes carry about +-1 step (28) and +-2 steps (56) of sampling noise.\n", encoding="utf-8")
+            "[95%]: bootstrap interval of the ratio over the paired episodes (both planners ran the same episode seeds). "
+            "ms/decision: per decision and episode (batches of 100 decided together); the wall clock counts the "
+            "other work on a shared machine, the CPU column does not.\n", encoding="utf-8")
     with atomic_path(a.out / "planning_scale.png") as p:
         figure(rows, Path(p))
     print(md)

@@ -68,6 +68,33 @@ def test_approx_within_3_percent_of_exact() -> None:
     assert approx["steps"].mean() <= 1.03 * exact["steps"].mean()
 
 
+def test_approx_within_3_percent_where_the_old_budget_missed(tmp_path: Path) -> None:
+    """The generated world where 8 trials without the resolved-belief cut came out 1.037x exact (50
+    episodes): the default search is within 1.03x on the same episode seeds."""
+    generate_world(FamilyParams(height=28, width=28, variants=8, marker="behind", seed=3), tmp_path / "w")
+    w = load_world(tmp_path / "w")
+    exact = evaluate(w, "bayes", episodes=100, seed=0, options={"planner": "exact"})
+    approx = evaluate(w, "bayes", episodes=100, seed=0, options={"planner": "approx"})
+    assert (exact["planner_used"] == "exact").all() and (approx["planner_used"] == "approx").all()
+    assert (approx["outcome"] == "success").all()
+    assert approx["steps"].mean() <= 1.03 * exact["steps"].mean()
+
+
+def test_a_resolved_belief_costs_no_trial() -> None:
+    """One hypothesis left: the bound is exact, so the decision is one backup and equals the exact Q."""
+    w = get_world("bw-h")
+    cells, prior = hyps(w)
+    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    flat = np.array([w.start[0] * w.shape[1] + w.start[1]])
+    q = s.search(np.array([1]), flat)
+    assert s.backups == 1
+    exact = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    np.testing.assert_allclose(q[0], exact.q_table(np.array([1]), np.array([w.start]))[0][:, w.start[0], w.start[1]],
+                               rtol=1e-5)
+    s.search(np.array([3]), flat)  # both hypotheses: the trials run
+    assert s.backups > 1 + 5
+
+
 def test_memory_limit_refuses_in_one_line_or_hands_over(sixteen: World, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("MTRLX_BELIEF_MEMORY_MB", "1")
     cells, prior = hyps(sixteen)

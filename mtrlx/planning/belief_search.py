@@ -23,6 +23,21 @@ action on the Q of the current state after the trials. Because the bound is admi
 on it is optimistic: unexplored beliefs look good, so trials are drawn to the information that
 resolves them, the property RTDP-Bel's convergence rests on.
 
+Where the search spends its budget. A belief down to one hypothesis is *resolved*: its bound is
+its exact value (the map is known and stays known), so a decision there runs no trial (one backup
+gives the exact Q) and a trial ends when it reaches one. Search therefore goes only where there is
+something to learn, and the budget ``trials`` buys depth of search in the unresolved beliefs, not
+walks to the goal along a known map. Measured (``bayes``, 300 episodes paired on the same episode
+seeds, ratio of mean steps approx / exact with a 95% paired bootstrap interval; CPU ms per decision
+per episode, batches of 100, one core of the 2-core machine under load): generated ``marker-goals``
+worlds, family seed 3, 56 x 56, 8 variants, marker behind: trials 8 without the cut 1.051
+[1.029, 1.074] at 3.1 ms; with it, trials 8 1.035 [1.026, 1.045] at 1.8 ms, trials 32 0.999
+[0.997, 1.001] at 3.3 ms; family seed 0, trials 32: 0.997 [0.994, 1.000] at 4.4 ms. 56 x 56 with 8
+variants on the way and a wall, 28 x 28 with 8 variants behind, 12 and 16 on the way: 0.998-1.000 at
+trials 16 and 32 (<= 1.6 ms). Hence ``DEFAULT_TRIALS = 32``: within 1.03x of exact on every world
+measured where exact fits, at a fraction of the 20 ms per decision budget; the cut is what scales
+the budget with the world (work only in unresolved beliefs; trial depth ``DEPTH_PER_SIDE (H + W)``).
+
 The table holds one float32 row of ``H * W`` values per subset met (``MAX_TABLE_MB``, then new
 subsets fall back to the bound); its memory is what bounds the search, never the world's size.
 """
@@ -37,8 +52,9 @@ from mtrlx.planning.belief_model import BeliefModel
 
 #: Memory of the value table, MiB: past it, subsets met later keep the bound (no new rows).
 MAX_TABLE_MB = 1024
-#: Default trials per decision and per episode, and trial depth as a multiple of H + W.
-DEFAULT_TRIALS = 8
+#: Default trials per decision and per episode (module docstring: measured within 1.03x of exact),
+#: and trial depth as a multiple of H + W.
+DEFAULT_TRIALS = 32
 DEPTH_PER_SIDE = 2
 
 
@@ -137,19 +153,27 @@ class SearchPlanner(BeliefModel):
         return Qx
 
     # -------------------------------------------------------------- search
+    def unresolved(self, subs: np.ndarray) -> np.ndarray:
+        """``(N,) bool``: the subset still holds two or more hypotheses. A resolved (single-hypothesis)
+        belief's bound is its exact value (the map is known and stays known), so no trial is spent
+        there and a trial ends on reaching one."""
+        return (subs & (subs - 1)) != 0
+
     def search(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Run the trials from every (subset, flat position) at once; ``(N, 4)`` Q after them."""
         subs = np.asarray(subs, dtype=np.int64)
         pos = np.asarray(pos, dtype=np.int64)
         N = len(subs)
-        for _ in range(self.trials):
+        todo = self.unresolved(subs)
+        for _ in range(self.trials if todo.any() else 0):
             mem = self.members(subs) * self.prior
             cum = np.cumsum(mem, axis=1)
             truth = (cum < self.rng.random(N)[:, None] * cum[:, -1:]).sum(axis=1)  # u ~ posterior
             s, p = subs.copy(), pos.copy()
-            alive = np.ones(N, dtype=bool)
+            alive = todo.copy()
             path: list[tuple[np.ndarray, np.ndarray]] = []
             for _ in range(self.depth):
+                alive &= self.unresolved(s)  # past here the bound is exact: nothing left to learn
                 idx = np.flatnonzero(alive)
                 if not idx.size:
                     break
