@@ -18,13 +18,14 @@ seed = the training seed, every 500k steps) writes to ``--out`` (``results/learn
 * ``curves_<world>.csv``: rows ``world, algo, seed, steps, success, length`` (+ return, training
   seconds and CPU seconds up to that point, and ``finished``: whether the run has ended);
 * ``summary.csv``: mean and 95% interval over seeds per (world, algo, steps), clipped to [0, 1]
-  and [0, max_steps] (``mtrlx.evaluate.stats``);
+  and [0, max_steps] (``mtrlx.evaluate.stats``); a run that stopped at the target keeps its final
+  evaluation at later steps, one still going counts only up to its last evaluation (``seeds``);
 * ``table_<world>.md`` and ``table.csv``: per algorithm and seed the env steps to the first
   evaluation at success >= 0.9 and >= 0.95 ("not within N steps" where not reached; N the steps the
   run got to), final success and mean length, beside ``bayes`` (the length floor) and the model
   agents' cost: the env steps of their random collection (no reward) and their training seconds
   (collect + VAE + RBM, ``results/timings.csv`` of the committed reproduction);
-* ``model_points_<world>.csv`` and ``results/figures/learning_curves.png``.
+* ``model_points_<world>.csv`` and ``learning_curves.png`` (success and length against env steps).
 """
 
 from __future__ import annotations
@@ -116,9 +117,26 @@ def model_points(world: str, episodes_dir: Path, timings: Path) -> list[dict]:
     return out
 
 
+def carried(curves: pd.DataFrame) -> pd.DataFrame:
+    """Each seed's evaluations on the grid of its (world, algo)'s step counts; a run that stopped at
+    the target keeps its final evaluation at the later steps (its policy no longer changes), a run
+    still going has no value past its last evaluation."""
+    out = []
+    for (world, algo), g in curves.groupby(["world", "algo"]):
+        grid = np.sort(g["steps"].unique())
+        for seed, gs in g.groupby("seed"):
+            gs = gs.sort_values("steps").set_index("steps")
+            last = gs.iloc[-1]
+            extra = [t for t in grid if t > gs.index.max()] if bool(last["finished"]) else []
+            rows = gs.reset_index().to_dict("records")
+            rows += [{**last.to_dict(), "steps": int(t)} for t in extra]
+            out += [{**r, "world": world, "algo": algo, "seed": seed} for r in rows]
+    return pd.DataFrame(out)
+
+
 def summarize(curves: pd.DataFrame) -> pd.DataFrame:
     rows = []
-    for (world, algo, steps), g in curves.groupby(["world", "algo", "steps"]):
+    for (world, algo, steps), g in carried(curves).groupby(["world", "algo", "steps"]):
         ms, ls, hs = mean_interval(g["success"].to_numpy())
         ml, ll, hl = mean_interval(g["length"].to_numpy())
         ls, hs = clip_interval(ls, hs, (0.0, 1.0))
@@ -179,7 +197,7 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
     return "\n".join(md) + "\n", rows
 
 
-def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path) -> None:
+def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path, curves: pd.DataFrame | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -194,12 +212,17 @@ def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path) -> None:
         for i, (m, label) in enumerate((("success", "success rate"), ("length", "mean episode length"))):
             ax = axes[i, j]
             top = 1.0 if m == "success" else top_len
-            for algo, g in s.groupby("algo"):
+            for k, (algo, g) in enumerate(s.groupby("algo")):
                 n = int(g["seeds"].max())
-                ax.plot(g["steps"], g[m], marker=".", label=f"{algo} + count bonus ({n} seed{'s' * (n > 1)})")
+                colour = f"C{k}"
+                ax.plot(g["steps"], g[m], marker=".", color=colour,
+                        label=f"{algo} + count bonus: mean of {n} seed{'s' * (n > 1)}")
+                if curves is not None:  # each seed, thin
+                    for _, gs in curves[(curves["world"] == world) & (curves["algo"] == algo)].groupby("seed"):
+                        ax.plot(gs["steps"], gs[m], color=colour, lw=0.7, alpha=0.45)
                 # intervals over 3 seeds are wide: drawn clipped to the possible range
                 ax.fill_between(g["steps"], g[f"{m}_low"].fillna(g[m]).clip(0, top),
-                                g[f"{m}_high"].fillna(g[m]).clip(0, top), alpha=0.25)
+                                g[f"{m}_high"].fillna(g[m]).clip(0, top), color=colour, alpha=0.15)
             for _, r in p.iterrows():
                 if r["agent"] in MODEL_AGENTS:
                     lo, hi = max(r[f"{m}_low"], 0.0), min(r[f"{m}_high"], top)
@@ -242,7 +265,7 @@ def report(a: argparse.Namespace) -> None:
     pts = pd.concat([pd.read_csv(p) for p in sorted(a.out.glob("model_points_*.csv"))])
     summary = summarize(curves)
     atomic_write_text(a.out / "summary.csv", summary.to_csv(index=False))
-    figure(summary, pts, Path("results/figures/learning_curves.png"))
+    figure(summary, pts, a.out / "learning_curves.png", curves)
 
 
 def _max_steps(config: Path) -> int:
