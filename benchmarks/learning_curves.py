@@ -226,8 +226,9 @@ def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path, curves: pd.D
             for _, r in p.iterrows():
                 if r["agent"] in MODEL_AGENTS:
                     lo, hi = max(r[f"{m}_low"], 0.0), min(r[f"{m}_high"], top)
-                    ax.errorbar([r["collect_steps"]], [r[m]], yerr=[[r[m] - lo], [hi - r[m]]],
-                                fmt="o", capsize=3, label=f"{r['agent']} (collection steps, no reward)")
+                    colour = {"mtrl0": "tab:green", "mtrl-alpha": "tab:red", "mtrl-info": "tab:purple"}[r["agent"]]
+                    ax.errorbar([r["collect_steps"]], [r[m]], yerr=[[r[m] - lo], [hi - r[m]]], fmt="s",
+                                color=colour, mec="k", capsize=3, label=f"{r['agent']} (collection steps, no reward)")
                 else:
                     style = {"bayes": ("--", "k"), "oracle": (":", "grey"), "strl": ("-.", "tab:brown")}[r["agent"]]
                     ax.axhline(r[m], ls=style[0], color=style[1], label=f"{r['agent']} (reference, no training)")
