@@ -156,6 +156,17 @@ def test_train_policy_config_runs_to_the_end_and_says_so_again(tmp_path: Path) -
     assert p["log"].read_text().splitlines()[0].startswith("kind,steps,train_seconds")
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0 and "already finished" in r.output
+    # a finished run continued under another [run] table (longer, a length target too), from its checkpoint
+    import shutil
+
+    long = tmp_path / "long"
+    shutil.copytree(p["dir"], long / "tmaze" / "rl2_seed0")
+    (long / "tmaze" / "rl2_seed0" / "done.json").unlink()
+    (tmp_path / "long.toml").write_text('extends = "learning.toml"\n[run]\nmax_steps = 6144\ntarget_success = 1.0\n'
+                                        'target_length = 1.0\n')
+    r = CliRunner().invoke(app, [*args[:2], str(tmp_path / "long.toml"), *args[3:-2], "--runs", str(long)])
+    assert r.exit_code == 0, r.output
+    assert "resuming" in r.output and "4,096" in r.output and "max_steps 6,144 reached" in r.output
     cfg.write_text("[rl2]\nhidden = 'big'\n")
     r = CliRunner().invoke(app, [*args[:-2], "--runs", str(tmp_path / "r2")])
     assert r.exit_code == 2 and "hidden must be a int" in r.output

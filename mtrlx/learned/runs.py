@@ -9,7 +9,8 @@ run trains update by update and
   the latest also as ``<R>/<W>/policy_<algo>_seed<K>.zip``, where ``--agent <algo> --runs R``
   finds it) and evaluates it with the ``evaluator`` it was given (``eval_episodes`` episodes at
   ``epsilon``, like any agent; the CLI passes ``mtrlx.evaluate``, an outer layer); it stops once the
-  success rate reaches ``target_success`` or after ``max_steps``;
+  success rate reaches ``target_success`` (and, if ``target_length`` > 0, the mean length is at
+  most that) or after ``max_steps``;
 * every ``checkpoint_every`` steps writes ``checkpoint.zip`` (the trainer's whole state: weights,
   optimizer, random generators, the env's episodes): a run started again with the same command
   resumes from it and continues bit for bit (evaluations do not touch the training's generators:
@@ -55,6 +56,7 @@ class RunConfig:
 
     max_steps: int = 10_000_000
     target_success: float = 0.95
+    target_length: float = 0.0  # > 0: the stop also needs a mean evaluation length at most this
     eval_episodes: int = 200
     epsilon: float = 0.1
     eval_every: int = 500_000
@@ -69,6 +71,8 @@ class RunConfig:
                 raise MtrlxError(f"{where}: [run] {k} must be >= 1, got {getattr(self, k)}")
         if not (0.0 <= self.target_success <= 1.0 and 0.0 <= self.epsilon <= 1.0):
             raise MtrlxError(f"{where}: [run] target_success and epsilon must be in [0, 1]")
+        if not (self.target_length >= 0.0 and math.isfinite(self.target_length)):
+            raise MtrlxError(f"{where}: [run] target_length must be a finite number >= 0 (0: none)")
 
 
 class Trainer(Protocol):
@@ -109,6 +113,15 @@ def read_experiment(path: Path, algo: str) -> tuple[RunConfig, dict[str, Any]]:
     if algo not in RUN_ALGOS:
         raise MtrlxError(f"--config runs algo {' or '.join(RUN_ALGOS)}, got {algo!r} (recurrent-ppo: one-shot only)")
     data = read_toml_bounded(path)
+    base = data.pop("extends", None)
+    if base is not None:  # a variant of another file: its tables, these values on top
+        if not isinstance(base, str) or not (Path(path).parent / base).is_file():
+            raise MtrlxError(f"{path}: extends: no such file {base!r} beside it")
+        parent = read_toml_bounded(Path(path).parent / base)
+        parent.pop("extends", None)  # one level: enough for a variant, and no cycle to guard
+        for k, v in data.items():
+            parent[k] = {**parent[k], **v} if isinstance(v, dict) and isinstance(parent.get(k), dict) else v
+        data = parent
     unknown = sorted(set(data) - {"run", *RUN_ALGOS, "description"})
     if unknown:
         raise MtrlxError(f"{path}: unknown table(s) {', '.join(unknown)} (known: run, ppo, rl2)")
@@ -223,7 +236,9 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
     keep: int | None = None
     if p["checkpoint"].is_file():
         meta, tensors = read_zip(p["checkpoint"], _CKPT_NAMES, what="run checkpoint")
-        if meta.get("identity") != json.loads(json.dumps(identity)):
+        # The stopping rule and the evaluation schedule do not change the training: a run may be
+        # continued under another [run] table (e.g. a finished one, past its target).
+        if _training(meta.get("identity")) != _training(json.loads(json.dumps(identity))):
             raise MtrlxError(f"{p['checkpoint']}: a run with other settings or another world; delete "
                              f"{p['dir']} or use another --runs to start afresh")
         trainer.load_state(tensors, meta["trainer"])
@@ -257,8 +272,9 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
             st = evaluator(pol)
             _put_rng_states(saved)  # the evaluation must not move the training's generators
             log.add("eval", trainer.steps, secs, cpu, float("nan"), st)
-            if st["success"] >= run.target_success:
-                reason = f"success {st['success']:.3f} >= {run.target_success}"
+            if st["success"] >= run.target_success and (not run.target_length or st["length"] <= run.target_length):
+                reason = f"success {st['success']:.3f} >= {run.target_success}" + (
+                    f", length {st['length']:.1f} <= {run.target_length}" if run.target_length else "")
             elif final:
                 reason = f"max_steps {run.max_steps:,} reached"
         pause = stop_after_steps is not None and trainer.steps >= stop_after_steps and not reason
@@ -274,6 +290,10 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
     atomic_write_json(p["done"], done)
     echo(f"{label} done: {reason} ({trainer.steps:,} steps, {secs:.0f} s of training)")
     return done
+
+
+def _training(identity: Any) -> Any:
+    return {k: v for k, v in identity.items() if k != "run"} if isinstance(identity, dict) else identity
 
 
 def _config_of(trainer: Any) -> dict[str, Any]:
