@@ -167,6 +167,14 @@ def test_train_policy_config_runs_to_the_end_and_says_so_again(tmp_path: Path) -
     r = CliRunner().invoke(app, [*args[:2], str(tmp_path / "long.toml"), *args[3:-2], "--runs", str(long)])
     assert r.exit_code == 0, r.output
     assert "resuming" in r.output and "4,096" in r.output and "max_steps 6,144 reached" in r.output
+    # ... and one whose checkpoint's own evaluation already meets the new rule ends there, untrained
+    met = tmp_path / "met"
+    shutil.copytree(p["dir"], met / "tmaze" / "rl2_seed0")
+    (met / "tmaze" / "rl2_seed0" / "done.json").unlink()
+    (tmp_path / "long.toml").write_text('extends = "learning.toml"\n[run]\nmax_steps = 6144\ntarget_success = 0.0\n'
+                                        'target_length = 1000.0\n')
+    r = CliRunner().invoke(app, [*args[:2], str(tmp_path / "long.toml"), *args[3:-2], "--runs", str(met)])
+    assert r.exit_code == 0 and "done: success" in r.output and "(4,096 steps" in r.output, r.output
     cfg.write_text("[rl2]\nhidden = 'big'\n")
     r = CliRunner().invoke(app, [*args[:-2], "--runs", str(tmp_path / "r2")])
     assert r.exit_code == 2 and "hidden must be a int" in r.output

@@ -251,6 +251,10 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
     ev_u, ck_u, lg_u = _every(run.eval_every, spu), _every(run.checkpoint_every, spu), _every(run.log_every, spu)
     early_u = _every(run.eval_every_early, spu)
     reason = ""
+    last = log.rows[-1] if keep is not None and log.rows else None
+    if last is not None and last["kind"] == "eval" and int(last["steps"]) == trainer.steps:
+        # resumed under a new stopping rule that the checkpoint's own evaluation already meets
+        reason = _stop_reason(run, {k: float(last[k]) for k in ("success", "length")})
     last_t, last_steps = secs, trainer.steps
     while not reason:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -272,10 +276,8 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
             st = evaluator(pol)
             _put_rng_states(saved)  # the evaluation must not move the training's generators
             log.add("eval", trainer.steps, secs, cpu, float("nan"), st)
-            if st["success"] >= run.target_success and (not run.target_length or st["length"] <= run.target_length):
-                reason = f"success {st['success']:.3f} >= {run.target_success}" + (
-                    f", length {st['length']:.1f} <= {run.target_length}" if run.target_length else "")
-            elif final:
+            reason = _stop_reason(run, st)
+            if not reason and final:
                 reason = f"max_steps {run.max_steps:,} reached"
         pause = stop_after_steps is not None and trainer.steps >= stop_after_steps and not reason
         if u % ck_u == 0 or reason or pause:
@@ -290,6 +292,13 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
     atomic_write_json(p["done"], done)
     echo(f"{label} done: {reason} ({trainer.steps:,} steps, {secs:.0f} s of training)")
     return done
+
+
+def _stop_reason(run: RunConfig, st: dict[str, float]) -> str:
+    if st["success"] >= run.target_success and (not run.target_length or st["length"] <= run.target_length):
+        return f"success {st['success']:.3f} >= {run.target_success}" + (
+            f", length {st['length']:.1f} <= {run.target_length}" if run.target_length else "")
+    return ""
 
 
 def _training(identity: Any) -> Any:
