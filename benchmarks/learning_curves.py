@@ -36,6 +36,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -155,8 +156,12 @@ def _reach(g: pd.DataFrame, level: float) -> str:
     return f"not within {int(g['steps'].max()):,} steps"
 
 
-def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int) -> tuple[str, list[dict]]:
+def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int,
+          length_target: float = 0.0) -> tuple[str, list[dict]]:
+    """Per seed and algorithm; with ``length_target`` also the steps to success >= 0.95 *and* mean
+    length <= it (the run file's ``target_length``)."""
     rows: list[dict] = []
+    both = f"steps_to_0.95_len<={length_target:g}"
     c = curves[curves["world"] == world]
     for algo, ga in c.groupby("algo"):
         reached: dict[float, list[int]] = {t: [] for t in THRESHOLDS}
@@ -169,8 +174,15 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
                 hit = g[g["success"] >= t]
                 if len(hit):
                     reached[t].append(int(hit["steps"].iloc[0]))
+            extra = {}
+            if length_target:
+                ok = g[(g["success"] >= 0.95) & (g["length"] <= length_target)]
+                extra[both] = (f"{int(ok['steps'].iloc[0]):,}" if len(ok)
+                               else f"not within {int(g['steps'].max()):,} steps")
+                if len(ok):
+                    reached.setdefault(-1.0, []).append(int(ok["steps"].iloc[0]))
             rows.append({"world": world, "who": f"{algo} + count bonus, seed {seed}", "env_steps": int(last["steps"]),
-                         "steps_to_0.9": _reach(g, 0.9), "steps_to_0.95": _reach(g, 0.95),
+                         "steps_to_0.9": _reach(g, 0.9), "steps_to_0.95": _reach(g, 0.95), **extra,
                          "final_success": round(float(last["success"]), 3),
                          "final_length": round(float(last["length"]), 1),
                          "train_wall_s": round(float(last["train_seconds"])),
@@ -179,6 +191,8 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
         rows.append({"world": world, "who": f"**{algo}: {n} seed{'s' * (n > 1)}**", "env_steps": "",
                      **{f"steps_to_{t}": (f"mean {np.mean(reached[t]):,.0f} ({len(reached[t])} of {n} reached)"
                                           if reached[t] else f"none of {n} reached") for t in THRESHOLDS},
+                     **({both: (f"mean {np.mean(reached[-1.0]):,.0f} ({len(reached[-1.0])} of {n} reached)"
+                                if reached.get(-1.0) else f"none of {n} reached")} if length_target else {}),
                      "final_success": "", "final_length": "", "train_wall_s": "", "train_cpu_s": "", "state": ""})
     p = points[points["world"] == world]
     for _, r in p.iterrows():
@@ -187,7 +201,8 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
             rows.append({"world": world, "who": f"{r['agent']} ({int(r['seeds'])} seeds)",
                          "env_steps": int(r["collect_steps"]),
                          "steps_to_0.9": "random collection, no reward" if model else "exact model, no data",
-                         "steps_to_0.95": "", "final_success": round(float(r["success"]), 3),
+                         "steps_to_0.95": "", **({both: ""} if length_target else {}),
+                         "final_success": round(float(r["success"]), 3),
                          "final_length": round(float(r["length"]), 1),
                          "train_wall_s": round(float(r["train_seconds"])) if model else 0,
                          "train_cpu_s": "", "state": "collect + VAE + RBM (timings.csv)" if model else "reference"})
@@ -247,7 +262,8 @@ def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path, curves: pd.D
 
 def report(a: argparse.Namespace) -> None:
     a.out.mkdir(parents=True, exist_ok=True)
-    max_steps = _max_steps(a.config)
+    run_cfg = _run_config(a.config)
+    max_steps, length_target = run_cfg.max_steps, run_cfg.target_length
     all_rows = []
     for world in a.worlds:
         pts = pd.DataFrame(model_points(world, a.episodes_dir, a.timings))
@@ -257,7 +273,7 @@ def report(a: argparse.Namespace) -> None:
             print(f"{world}: no run logs under {a.runs}")
             continue
         atomic_write_text(a.out / f"curves_{world}.csv", curves.to_csv(index=False))
-        md, rows = table(curves, pts, world, max_steps)
+        md, rows = table(curves, pts, world, max_steps, length_target)
         atomic_write_text(a.out / f"table_{world}.md", md)
         all_rows += rows
         print(f"\n{world}\n{md}")
@@ -269,10 +285,10 @@ def report(a: argparse.Namespace) -> None:
     figure(summary, pts, a.out / "learning_curves.png", curves)
 
 
-def _max_steps(config: Path) -> int:
+def _run_config(config: Path) -> Any:
     from mtrlx.learned.runs import read_experiment
 
-    return read_experiment(config, "rl2")[0].max_steps
+    return read_experiment(config, "rl2")[0]
 
 
 def main() -> None:
