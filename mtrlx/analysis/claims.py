@@ -202,7 +202,9 @@ def _corrected(claims: list[Claim]) -> list[Claim]:
         c = replace(c, p_holm=float(q))
         if math.isfinite(q) and q >= ALPHA:
             note = f"; Holm-adjusted p = {_p(float(q))} >= {ALPHA}"
-            if c.verdict == "holds" and c.test.startswith("paired t"):
+            # a claimed difference (or margin) needs significance to hold; the floor claim ("no
+            # agent significantly shorter") and claims against a number need it only to fail
+            if c.verdict == "holds" and c.test in ("paired t over seeds", "paired t interval over seeds"):
                 c = replace(c, verdict="fails", why=c.why + note)
             elif c.verdict == "fails" and c.test in ("95% interval over seeds", "paired t over seeds (each agent vs bayes)"):
                 c = replace(c, verdict="inconclusive", why=c.why + note)
