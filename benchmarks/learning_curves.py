@@ -96,8 +96,9 @@ def model_points(world: str, episodes_dir: Path, timings: Path) -> list[dict]:
     if timings.is_file():  # the committed reproduction's wall seconds: collect + train-vae + train-rbm
         t = pd.read_csv(timings)
         t = t[(t["world"] == world) & t["step"].isin(["collect", "train-vae", "train-rbm"])]
+        col = "original_seconds" if "original_seconds" in t.columns else "seconds"  # a skipped (fresh) step: 0 s now
         if len(t):
-            secs = float(t.groupby("seed")["seconds"].sum().mean())
+            secs = float(t.groupby("seed")[col].sum().mean())
     out = []
     for agent in (*MODEL_AGENTS, *REFERENCES):
         files = sorted(episodes_dir.glob(f"{world}__{agent}__seed*.csv"))
