@@ -10,6 +10,7 @@ number fails the suite until the README is regenerated with ``python benchmarks/
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
@@ -65,12 +66,24 @@ def block(results: Path) -> list[str]:
     return L
 
 
+INCLUDE = re.compile(r"(<!-- include: (\S+) \(generated; do not edit\) -->\n)(.*?)(<!-- /include -->)", re.S)
+
+
+def _includes(readme: str, root: Path) -> str:
+    """Blocks ``<!-- include: PATH (generated; do not edit) -->`` ... ``<!-- /include -->`` hold
+    the file PATH (relative to the repository) as it is: tables a report script wrote."""
+    def sub(m: re.Match[str]) -> str:
+        return m.group(1) + (root / m.group(2)).read_text(encoding="utf-8").rstrip("\n") + "\n" + m.group(4)
+
+    return INCLUDE.sub(sub, readme)
+
+
 def render(readme: str, results: Path) -> str:
     if BEGIN not in readme or END not in readme:
         raise SystemExit(f"README.md: the markers are missing ({BEGIN!r} ... {END!r})")
     head, rest = readme.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
-    return head + "\n".join(block(results)) + tail
+    return _includes(head + "\n".join(block(results)) + tail, results.parent)
 
 
 def main() -> int:
