@@ -117,7 +117,7 @@ def test_api_pages_are_in_the_site_navigation():
 
 def test_readme_paths_exist():
     text = README.read_text(encoding="utf-8")
-    paths = sorted(set(re.findall(r"\bmtrlx/[a-z_/]+(?:\.py)?", text)))
+    paths = sorted(set(re.findall(r"\bmtrlx/[a-z0-9_/]+(?:\.py)?", text)))
     missing = [p for p in paths if not (ROOT / p.rstrip("/")).exists()]
     assert not missing, f"README names paths that do not exist: {missing}"
 
