@@ -68,6 +68,9 @@ err_console = Console(stderr=True)
 F = TypeVar("F", bound=Callable[..., Any])
 
 RUNS_OPT = typer.Option(Path("runs"), "--runs", help="Folder of collected data and trained models.")
+WORLD_HELP = "World name or folder (default bw-h; `mtrlx worlds list` shows the names)."
+#: The per-world commands with a default world (collect, train-vae, train-rbm, train, model-quality, model-figures).
+WORLD_OPT = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP)
 #: The per-world commands that run an agent name both (evaluate, render, train-policy).
 AGENT_OPT = typer.Option(..., "--agent", "-a", help="Agent name (see `mtrlx agents list`).")
 WORLD_REQUIRED_OPT = typer.Option(..., "--world", "-w", help="World name or folder (`mtrlx worlds list`).")

@@ -18,6 +18,7 @@ from mtrlx.cli.base import (
     RUNS_OPT,
     SEED_OPT,
     THREADS_OPT,
+    WORLD_OPT,
     LazyProgress,
     app,
     console,
@@ -29,14 +30,13 @@ from mtrlx.cli.base import (
 )
 from mtrlx.data.collect import CollectConfig
 
-WORLD_HELP = "World name or folder (default bw-h; `mtrlx worlds list` shows the names)."
 # The numbers in the help below are the configs' defaults; tests/test_cli_flags.py checks they agree.
 
 
 @app.command("collect")
 @friendly
 def collect_cmd(
-    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    world: str = WORLD_OPT,
     episodes: int = typer.Option(CollectConfig.episodes, "--episodes", "-n", help="Random episodes to collect."),
     seed: int = SEED_OPT,
     runs: Path = RUNS_OPT,
@@ -118,7 +118,7 @@ def _model_files(runs: Path, world: str, seed: int, rbm: bool) -> list[Path]:
 @app.command("train-vae")
 @friendly
 def train_vae_cmd(
-    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    world: str = WORLD_OPT,
     seed: int = SEED_OPT,
     runs: Path = RUNS_OPT,
     epochs: int | None = typer.Option(None, "--epochs", help="Training epochs (default: 40)."),
@@ -161,7 +161,7 @@ def train_vae_cmd(
 @app.command("train-rbm")
 @friendly
 def train_rbm_cmd(
-    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    world: str = WORLD_OPT,
     seed: int = SEED_OPT,
     runs: Path = RUNS_OPT,
     epochs: int | None = typer.Option(None, "--epochs", help="CD epochs per restart (default: 60)."),
@@ -234,7 +234,7 @@ def _ensure_models_locked(runs: Path, world: Any, seed: int) -> list[Path]:
 @app.command("model-quality")
 @friendly
 def model_quality_cmd(
-    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    world: str = WORLD_OPT,
     seeds: list[int] = typer.Option([0, 1, 2], "--seeds", help="Seeds to measure (repeat the option)."),
     runs: Path = RUNS_OPT,
     train: bool = typer.Option(True, "--train/--no-train", help="Collect and train missing models with the defaults."),
@@ -267,7 +267,7 @@ def model_quality_cmd(
 @app.command("model-figures")
 @friendly
 def model_figures_cmd(
-    world: str = typer.Option("bw-h", "--world", "-w", help=WORLD_HELP),
+    world: str = WORLD_OPT,
     seed: int = SEED_OPT,
     runs: Path = RUNS_OPT,
     out: Path = typer.Option(Path("results/figures"), "--out", help="Folder for the PNGs."),

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from mtrlx.cli.base import RUNS_OPT, SEED_OPT, app, console, friendly, print_table
+from mtrlx.cli.base import RUNS_OPT, SEED_OPT, WORLD_OPT, app, console, friendly, print_table
 from mtrlx.errors import MtrlxError
 
 models_app = typer.Typer(no_args_is_help=True, help="List generative models (built-in and plugins).")
@@ -33,7 +33,7 @@ def parse_config(items: list[str]) -> dict[str, object]:
 @friendly
 def train_cmd(
     model: str = typer.Option("vae-rbm", "--model", "-m", help="Model name (`mtrlx models list`); default the built-in VAE + RBM."),
-    world: str = typer.Option("bw-h", "--world", "-w", help="World name or folder."),
+    world: str = WORLD_OPT,
     seed: int = SEED_OPT,
     runs: Path = RUNS_OPT,
     config: list[str] | None = typer.Option(None, "--config", "-c", help="Model config KEY=VALUE (JSON values), over its defaults."),
