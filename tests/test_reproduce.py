@@ -459,7 +459,7 @@ def test_quick_end_to_end(tmp_path: Path) -> None:
     assert summary["episodes"].eq(4).all()
     figs = {p.name for p in (res / "figures").iterdir() if not p.name.endswith(".stamp.json")}
     assert figs == {"bw-h_variants.png", "bonus_bw-h.png", "path_bw-h_mtrl0.png", "path_bw-h_mtrl-alpha.png",
-                    "path_bw-h_mtrl-info.png",
+                    "path_bw-h_mtrl-info.png", "performance_profile.png",
                     "episode_bw-h_mtrl-alpha.gif", "episode_bw-h_mtrl-info.gif"}
     md = (res / "REPORT.md").read_text()
     assert "(figures/episode_bw-h_mtrl-info.gif)" in md and "quick smoke run" in md
