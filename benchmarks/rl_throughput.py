@@ -76,11 +76,12 @@ def rl2_train(world: str, steps: int) -> int:
     return tr.steps
 
 
-def algo_table(world: str, steps: int, num_envs: int) -> None:
+def algo_table(world: str, steps: int, num_envs: int, threads: int = 1) -> None:
     ppo = _rates(lambda: sb3_train(world, steps, num_envs, False))
     rl2 = _rates(lambda: rl2_train(world, steps))
     rec = _rates(lambda: sb3_train(world, steps, num_envs, True))
-    print(f"| algo ({world}, {steps:,} steps, 1 torch thread) | policy | env steps/s (wall) | env steps per CPU s |")
+    print(f"| algo ({world}, {steps:,} steps, {threads} torch thread{'s' if threads > 1 else ''}) | policy "
+          "| env steps/s (wall) | env steps per CPU s |")
     print("|---|---|---:|---:|")
     for name, pol, (w, c) in (("ppo (SB3 PPO on GridVecEnv, count bonus)", "MLP 64x64", ppo),
                               ("rl2 (mtrlx.learned.rl2, count bonus)", "GRU 64", rl2),
@@ -106,9 +107,11 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=65536)
     ap.add_argument("--num-envs", type=int, default=256)
     ap.add_argument("--adapters", action="store_true", help="Also the GridVecEnv vs DummyVecEnv table.")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="Torch threads for every algorithm (2: the issue's '2 cores'; the runs used 1).")
     a = ap.parse_args()
-    torch.set_num_threads(1)
-    algo_table(a.world, a.steps, a.num_envs)
+    torch.set_num_threads(a.threads)
+    algo_table(a.world, a.steps, a.num_envs, a.threads)
     if not a.adapters:
         return
     rows = [
