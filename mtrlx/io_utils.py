@@ -62,6 +62,19 @@ def file_lock(path: str | os.PathLike[str], what: str = "") -> Iterator[None]:
         yield
 
 
+def remove_partial(path: str | os.PathLike[str]) -> int:
+    """Delete the temp files ``atomic_path`` left beside ``path`` when its writer was killed
+    (a SIGKILL or a broken process pool runs no cleanup); returns how many. Called before a
+    task is run again, so an interrupted run leaves nothing behind once it is resumed."""
+    p = Path(path)
+    n = 0
+    for tmp in p.parent.glob(f".{p.name}.*.tmp"):
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+            n += 1
+    return n
+
+
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")

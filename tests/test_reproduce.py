@@ -498,3 +498,18 @@ def test_a_dead_local_worker_loses_only_its_tasks(tmp_path: Path) -> None:
     csvs = sorted((c.results / "episodes").glob("*.csv"))
     assert len(csvs) == 2 * 2 * 2 and not list(c.results.rglob("*.tmp"))
     assert (c.results / "episodes" / "bw-e__mtrl0__seed1.csv.died").exists()
+
+
+def test_a_killed_writers_temp_file_is_removed_before_its_task_runs_again(tmp_path: Path) -> None:
+    """A worker killed inside ``atomic_path`` (a broken pool kills its neighbours too) leaves its
+    temp file; ``remove_partial`` clears exactly those beside the output, the output's stamp's
+    included, and nothing else."""
+    from mtrlx.io_utils import remove_partial
+
+    out = tmp_path / "bw-h__mtrl0__seed1.csv"
+    left = [tmp_path / ".bw-h__mtrl0__seed1.csv.ab12cd.tmp", tmp_path / ".bw-h__mtrl0__seed1.csv.stamp.json.x9.tmp"]
+    keep = [tmp_path / ".bw-h__mtrl0__seed2.csv.zz.tmp", tmp_path / "bw-h__mtrl0__seed1.csv.died"]
+    for p in left + keep:
+        p.write_text("partial")
+    assert remove_partial(out) == 2
+    assert not any(p.exists() for p in left) and all(p.exists() for p in keep)

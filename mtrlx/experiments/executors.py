@@ -29,6 +29,7 @@ from typing import Any
 
 from mtrlx.errors import MtrlxError
 from mtrlx.experiments.tasks import Progress, RunContext, Task, execute, skip_record, skippable
+from mtrlx.io_utils import remove_partial
 
 DASK_RETRIES = 2
 LOCAL_RETRIES = 2
@@ -173,6 +174,7 @@ def run_graph(
                 t = tasks[i]
                 emit({"step": t.step, "world": t.world, "seed": t.seed, "agent": t.agent or "",
                       "output": str(t.output), "status": f"retry {attempts[i]} (worker died)"})
+                remove_partial(t.output)  # the dead worker's half-written temp file, if any
                 running[executor.submit(t, ctx)] = i
                 return None
             return e
