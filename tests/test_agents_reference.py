@@ -94,7 +94,7 @@ def test_bayes_with_noise_matches_an_independent_markov_solve(tmp_path: Path) ->
 
 def test_bayes_floor_on_bw_h() -> None:
     assert BayesAgent("bw-h", epsilon=0.0).expected_steps() == pytest.approx(37.5)  # 4 north + 33.5
-    assert BayesAgent("bw-h").expected_steps() == pytest.approx(41.66, abs=0.02)  # SPEC 8: about 41.7
+    assert BayesAgent("bw-h").expected_steps() == pytest.approx(41.66, abs=0.02)  # the floor under eps = 0.1: about 41.7
 
 
 def test_bayes_handles_walls_and_four_variants(tmp_path: Path) -> None:

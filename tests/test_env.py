@@ -1,4 +1,4 @@
-"""The environment: gymnasium conformance for every registered world, SPEC section 2 semantics
+"""The environment: gymnasium conformance for every registered world, the paper's environment semantics
 hand-checked on small maps, and the batched core against B single envs."""
 
 from __future__ import annotations

@@ -124,7 +124,7 @@ def test_report_markdown_contents(episodes: Path, tmp_path: Path) -> None:
     (out / "provenance.json").write_text('{"seeds": [0, 1, 2], "software": {"git_commit": "abc123"}}')
     report(episodes, out)
     md = (out / "REPORT.md").read_text()
-    # the paper's Tables 1 and 2 beside the paper's agents; no SPEC in the report
+    # the paper's Tables 1 and 2 beside the paper's agents; no design notes in the report
     assert "| `mtrl0` | " in md and " | 0.92 |" in md and " | 54.00 |" in md and "SPEC" not in md
     assert "![bw-h_variants](figures/bw-h_variants.png)" in md and "(figures/rollout.gif)" in md
     assert "abc123" in md and "epsilon=0.1" in md and "bw-h__mtrl0__seed2.csv" in md

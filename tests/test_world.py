@@ -46,7 +46,7 @@ def _blank() -> np.ndarray:
 
 
 def bw_layout(kind: str, variant: str) -> np.ndarray:
-    """BW-E / BW-H written out from SPEC section 2, independently of the world files."""
+    """BW-E / BW-H written out from the paper's layouts, independently of the world files."""
     g = _blank()
     if kind == "bw-e":
         g[2:5, 11:17] = GREEN if variant == "A" else YELLOW
@@ -102,7 +102,7 @@ def test_shipped_world_matches_independent_layout(name: str) -> None:
 
 
 def test_bw_variant_a_semantics() -> None:
-    # Variant A: green marker, left goal red, right goal blue (SPEC section 2), for both worlds.
+    # Variant A: green marker, left goal red, right goal blue (the paper's BW-E / BW-H), for both worlds.
     for name in ("bw-e", "bw-h"):
         w = load_world(WORLDS / name)
         a = w.variants[0]
@@ -144,7 +144,7 @@ def test_export_into_own_folder_refused(runner: CliRunner, make_world: Callable[
 
 
 def test_png_palette_colours() -> None:
-    # SPEC section 5's 8-bit values, and the float palette round-trips through rgb_to_cells.
+    # the world-file format's 8-bit values (README "Add a world"), and the float palette round-trips through rgb_to_cells.
     expect = {EMPTY: (0, 0, 0), START: (255, 255, 255), WALL: (128, 128, 128), RED: (255, 0, 0),
               BLUE: (0, 0, 255), GREEN: (0, 255, 0), YELLOW: (255, 255, 0), CYAN: (0, 255, 255),
               MAGENTA: (255, 0, 255)}

@@ -19,8 +19,8 @@ the agent's table row; a record is what that resolved to in each episode (``plan
 ``sweeps_used=140``) and names nothing: ``mtrlx.evaluate.episodes`` treats record columns as data,
 so adding one never changes an agent's spec or row label. ``evaluate`` calls ``records()`` at the end
 of each batch (``batch_records``) and appends the columns after the option columns, so the columns
-before them are what they were before records existed. ``RECORDS`` are the built-in names (SPEC
-section 6); a plugin agent adds its own by naming them in its class's ``record_names``, which the
+before them are what they were before records existed. ``RECORDS`` are the built-in names (README
+"Episode CSV columns"); a plugin agent adds its own by naming them in its class's ``record_names``, which the
 CSV reader looks up in the registry.
 
 ``PlanningAgent`` adds the paper's action loop: every ``persist`` (tau) steps the agent replans
@@ -60,7 +60,7 @@ Info = dict[str, Any]
 
 # ----------------------------------------------------------------------------- records
 
-#: The built-in record columns and what each holds (SPEC section 6).
+#: The built-in record columns and what each holds (README "Episode CSV columns").
 RECORDS: dict[str, str] = {
     "planner_used": "the belief planner that planned the episode: exact, or approx if the search planned any "
                     "of its decisions (bayes, mtrl-bayes)",

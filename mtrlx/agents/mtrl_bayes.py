@@ -174,7 +174,7 @@ class MTRLBayesAgent(BeliefAgent):
         self.fallbacks = np.zeros(batch_size, dtype=np.int64)  # re-draws and frontier switches, per episode
 
     def records(self) -> dict[str, Any]:
-        """Adds ``fallback`` (SPEC section 6): 1 where the episode's model hypotheses were all
+        """Adds ``fallback`` (README "Episode CSV columns"): 1 where the episode's model hypotheses were all
         contradicted (or hopeless) and it re-drew or explored, else 0."""
         return {**super().records(), "fallback": (self.fallbacks > 0).astype(np.int64)}
 

@@ -1,4 +1,4 @@
-"""Which belief planner plans a hypothesis set: ``planner=exact|approx|auto`` (SPEC section 6).
+"""Which belief planner plans a hypothesis set: ``planner=exact|approx|auto`` (docs/agents.md, "Belief planning at scale").
 
 - ``exact``: the dense solver (:class:`~mtrlx.planning.belief.BeliefPlanner`, every cell of every
   subset) where the subsets that occur are few (``MAX_SUBSETS``), else the reachable-state solver
