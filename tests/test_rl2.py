@@ -59,7 +59,7 @@ def test_observation_is_the_agents_features() -> None:
     assert np.array_equal(x[:, :ref.shape[1]], ref)
     assert np.array_equal(x[:, ref.shape[1]:], np.eye(5)[prev.numpy()][:, :4])
     # the first layer on that vector is the embed the GRU reads
-    assert torch.allclose(net.embed(w, p, pr, prev), torch.relu(net.inp(torch.from_numpy(x))))
+    assert torch.allclose(net.embed(w, p, pr, prev), torch.relu(net.inp(torch.from_numpy(x))), atol=1e-6)
 
 
 def test_rl2_learns_a_world_that_needs_memory(tmp_path: Path) -> None:

@@ -35,6 +35,7 @@ from mtrlx.identity import world_digest
 from mtrlx.io_utils import provenance
 from mtrlx.learned.ckpt import check_recipe_world, read_zip, write_zip
 from mtrlx.learned.features import N_CATS
+from mtrlx.learned.gru import replay
 from mtrlx.learned.rl2_env import RL2_BONUSES, RL2Env
 from mtrlx.worlds.world import World
 
@@ -102,13 +103,32 @@ def _layer(layer: nn.Linear, std: float) -> nn.Linear:
     return layer
 
 
+class SparseInput(torch.autograd.Function):
+    """``Linear(x)`` for an ``x`` given by its non-zero ``(columns, values)``: the forward pass sums
+    ~94 weight columns per row (``embedding_bag``, ~6x faster than the dense product of an 880-wide,
+    ~11%-full input); the weight gradient is the dense product ``grad^T x`` (``embedding_bag``'s own
+    scatter-add backward was slower still)."""
+
+    @staticmethod
+    def forward(ctx: Any, idx: torch.Tensor, val: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor,
+                n_in: int) -> torch.Tensor:
+        ctx.save_for_backward(idx, val)
+        ctx.n_in = n_in
+        return F.embedding_bag(idx, weight.t().contiguous(), per_sample_weights=val, mode="sum") + bias
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[Any, ...]:  # type: ignore[override]
+        idx, val = ctx.saved_tensors
+        x = torch.zeros(idx.shape[0], ctx.n_in, dtype=grad.dtype).scatter_(1, idx, val)
+        return None, None, grad.t() @ x, grad.sum(0), None
+
+
 class RL2Net(nn.Module):
     """observation + previous action -> ReLU layer -> GRU cell -> (policy logits, value).
 
-    The input vector (``encode``) is built with one ``scatter`` of the ~95 non-zero entries into a
-    zero matrix rather than by concatenating one-hot blocks (``features.featurize``'s compact
-    layout, then the previous action): the same floats, fewer passes over memory. (An
-    ``embedding_bag`` sum of the non-zero columns was tried: its sort-based backward was slower.)
+    The input vector (``encode``: ``features.featurize``'s compact layout, then the previous action)
+    is ~89% zeros, so the first layer works from its non-zero entries (``SparseInput``); the PPO
+    epochs replay the GRU with ``mtrlx.learned.gru.replay`` (the cell's weights, fewer ops).
     """
 
     _win_base: torch.Tensor
@@ -128,21 +148,31 @@ class RL2Net(nn.Module):
         self.pi = _layer(nn.Linear(hidden, 4), 0.01)
         self.v = _layer(nn.Linear(hidden, 1), 1.0)
 
-    def encode(self, window: torch.Tensor, pos: torch.Tensor, present: torch.Tensor,
-               prev_action: torch.Tensor) -> torch.Tensor:
-        """``(N, n_in)`` float: ``features.featurize``'s compact vector (the window one-hot, row,
-        column, presence flags), then the previous action one-hot (all zero at an episode's start)."""
+    def _index(self, window: torch.Tensor, pos: torch.Tensor, present: torch.Tensor,
+               prev_action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(columns, values)``, both ``(N, 94)`` at a 9 x 9 window: where ``encode``'s vector is
+        non-zero (ascending within a row) and what it holds there."""
         n = window.shape[0]
         b0, b1, _, b3 = self._bases
         idx = torch.cat([window + self._win_base, pos[:, :1] + b0, pos[:, 1:] + b1,
                          self._pres_base.expand(n, -1), (prev_action.clamp(max=3) + b3)[:, None]], dim=1)
         val = torch.cat([torch.ones(n, idx.shape[1] - N_CATS - 1), present.float(),
                          (prev_action < NO_ACTION).float()[:, None]], dim=1)
-        return torch.zeros(n, self.n_in).scatter_(1, idx, val)
+        return idx, val
+
+    def encode(self, window: torch.Tensor, pos: torch.Tensor, present: torch.Tensor,
+               prev_action: torch.Tensor) -> torch.Tensor:
+        """``(N, n_in)`` float: ``features.featurize``'s compact vector (the window one-hot, row,
+        column, presence flags), then the previous action one-hot (all zero at an episode's start)."""
+        idx, val = self._index(window, pos, present, prev_action)
+        return torch.zeros(window.shape[0], self.n_in).scatter_(1, idx, val)
 
     def embed(self, window: torch.Tensor, pos: torch.Tensor, present: torch.Tensor,
               prev_action: torch.Tensor) -> torch.Tensor:
-        return F.relu(self.inp(self.encode(window, pos, present, prev_action)))
+        """``relu(inp(encode(...)))``, without building the mostly-zero input (``SparseInput``)."""
+        idx, val = self._index(window, pos, present, prev_action)
+        out: torch.Tensor = SparseInput.apply(idx, val, self.inp.weight, self.inp.bias, self.n_in)
+        return F.relu(out)
 
     def core(self, x: torch.Tensor, h: torch.Tensor, start: torch.Tensor) -> torch.Tensor:
         """The next hidden state; ``start`` (float, 1 at an episode's first step) resets it."""
@@ -237,11 +267,9 @@ class RL2Trainer:
                 x = net.embed(buf["window"][:, idx].reshape(T * per, -1), buf["pos"][:, idx].reshape(T * per, 2),
                               buf["present"][:, idx].reshape(T * per, -1),
                               buf["prev_action"][:, idx].reshape(-1)).view(T, per, -1)
-                h, start, hs = h0[idx], buf["start"][:, idx], []
-                for t in range(T):  # truncated BPTT: the GRU replayed over the rollout
-                    h = net.core(x[t], h, start[t])
-                    hs.append(h)
-                logits, value = net.heads(torch.stack(hs).view(T * per, -1))
+                # truncated BPTT: the GRU replayed over the rollout from its starting state
+                hs = replay(net.gru, x, h0[idx], buf["start"][:, idx])
+                logits, value = net.heads(hs.view(T * per, -1))
                 logp_all = F.log_softmax(logits, dim=1)
                 act = buf["action"][:, idx].reshape(-1)
                 logp = logp_all.gather(1, act[:, None]).squeeze(1)
