@@ -169,7 +169,7 @@ def cmd_run(a: argparse.Namespace) -> None:
     rows = _read(path)
     done = {tuple(str(r[k]) for k in KEYS) for r in rows if str(r.get("status")) == "done"}
     sizes, variants, seeds = (list(map(int, x.split(","))) for x in (a.sizes, a.variants, a.seeds))
-    agents = a.agents.split(",")
+    agents = [x for x in a.agents.split(",") if x]  # --agents "": models and quality only
     order = [(s, v, sd) for sd in seeds for s in sizes for v in variants]
     order.sort(key=lambda t: (t[2], t[1] != 2, t[0], t[1]))  # per seed: the 2-variant size sweep first
     note = a.note or f"sizes {a.sizes} x variants {a.variants} x seeds {a.seeds}; vae_epochs {a.vae_epochs}; " \

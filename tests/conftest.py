@@ -53,3 +53,37 @@ def make_world(tmp_path: Path) -> Callable[..., Path]:
         return folder
 
     return make
+
+
+QUAD_BASE = """\
+RR......RR
+RR......RR
+..........
+...XXXX...
+..........
+....S.....
+..........
+..........
+RR......RR
+RR......RR
+"""
+
+
+def _quad_variant(marker: str, corner: int) -> str:
+    rows = [list(r) for r in QUAD_BASE.splitlines()]
+    r0, c0 = [(0, 0), (0, 8), (8, 0), (8, 8)][corner]
+    for r in range(r0, r0 + 2):
+        for c in range(c0, c0 + 2):
+            rows[r][c] = "B"
+    return "\n".join("".join(r) for r in rows).replace("X", marker) + "\n"
+
+
+def quad_toy(tmp_path: Path) -> Path:
+    """A 10 x 10 world of four variants: the marker's colour (green, yellow, cyan, magenta) says
+    which corner is blue; the other three are red."""
+    folder = tmp_path / "quadtoy"
+    folder.mkdir()
+    for i, m in enumerate("GYCM"):
+        (folder / f"{chr(97 + i)}_{m}.txt").write_text(_quad_variant(m, i))
+    (folder / "world.toml").write_text("max_steps = 20\n")
+    return folder

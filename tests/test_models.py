@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import quad_toy
 
 from mtrlx.data.collect import collect, dataset_path, save_dataset
 from mtrlx.errors import DataError, MtrlxError
@@ -335,43 +336,15 @@ def test_cli_train_commands(toy, tmp_path: Path) -> None:
     assert r.exit_code == 2 and "fit_codes" in r.output
 
 
-QUAD_BASE = """\
-RR......RR
-RR......RR
-..........
-...XXXX...
-..........
-....S.....
-..........
-..........
-RR......RR
-RR......RR
-"""
-
-
-def _quad_variant(marker: str, corner: int) -> str:
-    rows = [list(r) for r in QUAD_BASE.splitlines()]
-    r0, c0 = [(0, 0), (0, 8), (8, 0), (8, 8)][corner]
-    for r in range(r0, r0 + 2):
-        for c in range(c0, c0 + 2):
-            rows[r][c] = "B"
-    return "\n".join("".join(r) for r in rows).replace("X", marker) + "\n"
-
-
 def test_decoder_tuning_gives_every_state_a_variant(tmp_path: Path) -> None:
-    """Four variants, two hidden units: the state means are a parallelogram the VAE's clusters need
-    not follow; after tuning, the four decoded state maps are exactly the four variants (on every
+    """Four variants, two binary hidden units (the paper's kind): the state means are a parallelogram
+    the VAE's clusters need not follow; after tuning, the four decoded state maps are exactly the four variants (on every
     cell) and the uninformed start window gets a fair share of each."""
-    folder = tmp_path / "quadtoy"
-    folder.mkdir()
-    for i, m in enumerate("GYCM"):
-        (folder / f"{chr(97 + i)}_{m}.txt").write_text(_quad_variant(m, i))
-    (folder / "world.toml").write_text("max_steps = 20\n")
-    world = load_world(folder)
+    world = load_world(quad_toy(tmp_path))
     ds = collect(world, 600, 0)
     vae, _ = train_vae(ds, VAEConfig(epochs=10, lr=1e-2, batch_size=64), seed=0)
-    rbm, rhist = fit_rbm_to_dataset(vae, ds, RBMConfig(epochs=20, restarts=1), seed=0)
-    assert rbm.n_hidden == 2 and rhist["decoder_tuning"]["em_converged"]
+    rbm, rhist = fit_rbm_to_dataset(vae, ds, RBMConfig(epochs=20, restarts=1, hidden="binary"), seed=0)
+    assert rbm.n_hidden == 2 and not rbm.softmax and rhist["decoder_tuning"]["em_converged"]
     s = PosteriorSampler(vae, rbm)
     cells = s.state_cells()
     truth = np.stack([world.cells(v) for v in range(4)])

@@ -124,7 +124,7 @@ def train_vae_cmd(
     epochs: int | None = typer.Option(None, "--epochs", help="Training epochs (default: 40)."),
     lr: float | None = typer.Option(None, "--lr", help="Adam learning rate (default: 0.003)."),
     batch_size: int | None = typer.Option(None, "--batch-size", help="Minibatch size (default: 128)."),
-    latent_dim: int | None = typer.Option(None, "--latent-dim", help="Latent dimension (default: 2)."),
+    latent_dim: int | None = typer.Option(None, "--latent-dim", help="Latent dimension (default: 2). Not given: the number of states the data show where that is more than 2."),
     recon_sigma: float | None = typer.Option(None, "--recon-sigma", help="Reconstruction sigma (default: 0.1)."),
     rbm: bool = typer.Option(True, "--rbm/--no-rbm", help="Then fit the RBM to the new VAE (as `train-rbm` does)."),
     threads: int | None = THREADS_OPT,
@@ -143,7 +143,8 @@ def train_vae_cmd(
     n = chk.threads_from_env(threads)
     w = get_world(world)
     with torch_threads(n):
-        cfg = _vae_config(epochs=epochs, lr=lr, batch_size=batch_size, latent_dim=latent_dim, recon_sigma=recon_sigma)
+        cfg = _vae_config(epochs=epochs, lr=lr, batch_size=batch_size, latent_dim=latent_dim, recon_sigma=recon_sigma,
+                          latent_from_states=None if latent_dim is None else False)
         rcfg = _rbm_config() if rbm else None
         with LazyProgress(f"train-vae {w.name} seed {seed}", cfg.epochs) as bar:
             _, hist, _ = train_vae_for(runs, w, seed, cfg, epoch_progress(bar, "loss"))
@@ -167,7 +168,8 @@ def train_rbm_cmd(
     epochs: int | None = typer.Option(None, "--epochs", help="CD epochs per restart (default: 60)."),
     lr: float | None = typer.Option(None, "--lr", help="CD learning rate (default: 0.05)."),
     sigma: float | None = typer.Option(None, "--sigma", help="Fixed visible sigma (default: 0.3)."),
-    n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units, 1..16 (default: ceil(log2(states found in the data)))."),
+    n_hidden: int | None = typer.Option(None, "--hidden", help="Hidden units (default: from the states found in the data, see --hidden-kind)."),
+    hidden_kind: str | None = typer.Option(None, "--hidden-kind", help="auto (default: one binary unit for 2 states found, one S-way softmax unit for S > 2), binary (ceil(log2 S) units, the paper's kind) or softmax."),
     k: int | None = typer.Option(None, "--cd-k", help="Gibbs steps of CD-k (default: 1)."),
     restarts: int | None = typer.Option(None, "--restarts", help="Independent fits; the best likelihood is kept (default: 4)."),
     fit_codes: str | None = typer.Option(None, "--fit-codes", help="informative (default) or all (paper)."),
@@ -187,7 +189,7 @@ def train_rbm_cmd(
     n = chk.threads_from_env(threads)
     w = get_world(world)
     with torch_threads(n):
-        cfg = _rbm_config(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, k=k, restarts=restarts,
+        cfg = _rbm_config(epochs=epochs, lr=lr, sigma=sigma, n_hidden=n_hidden, hidden=hidden_kind, k=k, restarts=restarts,
                           fit_codes=fit_codes, calibrate=False if no_calibrate else None)
         _fit_rbm(runs, w, seed, cfg)
     wrote([p for p in _model_files(runs, w.name, seed, True) if "vae_seed" not in p.name])

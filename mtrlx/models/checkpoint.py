@@ -132,7 +132,7 @@ def save_rbm(
 ) -> None:
     meta = {
         "kind": "rbm", "config": config.to_dict(), "n_visible": rbm.n_visible, "n_hidden": rbm.n_hidden,
-        "sigma": rbm.sigma, "history": history, **(extra or {}),
+        "softmax": rbm.softmax, "sigma": rbm.sigma, "history": history, **(extra or {}),
     }
     _save(rbm, path, meta)
 
@@ -140,7 +140,8 @@ def save_rbm(
 def load_rbm(path: Path, *, make_cmd: str = "mtrlx train-rbm") -> tuple[GaussianBernoulliRBM, dict[str, Any]]:
     meta, state = _read(path, "rbm", make_cmd)
     try:
-        rbm = GaussianBernoulliRBM(int(meta["n_visible"]), int(meta["n_hidden"]), float(meta["sigma"]))
+        rbm = GaussianBernoulliRBM(int(meta["n_visible"]), int(meta["n_hidden"]), float(meta["sigma"]),
+                                   softmax=bool(meta.get("softmax", False)))
         rbm.load_state_dict(state, strict=True)
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
         raise DataError(f"{path}: weights do not match the config in {json_path(path).name} ({type(e).__name__})") from None

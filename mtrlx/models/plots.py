@@ -130,7 +130,7 @@ def rbm_figure(
         p = hist["snapshots"].get(str(e))
         if p is None:
             continue
-        snap = GaussianBernoulliRBM(rbm.n_visible, rbm.n_hidden, rbm.sigma)
+        snap = GaussianBernoulliRBM(rbm.n_visible, rbm.n_hidden, rbm.sigma, rbm.softmax)
         snap.set_params(np.array(p["W"]), np.array(p["b"]), np.array(p["c"]))
         means = snap.state_means()
         prior = np.exp(snap.state_log_prior())

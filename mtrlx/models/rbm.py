@@ -1,11 +1,25 @@
 """Gaussian-Bernoulli RBM on the VAE's latent means (the paper's experimental setup), trained by contrastive divergence.
 
 Energy ``E(v, h) = ||v - b||^2 / (2 sigma^2) - c.h - v.W h / sigma^2`` with a fixed visible sigma.
-Completing the square shows the model is exactly a mixture of ``2^n_hidden`` Gaussians
-``N(b + W h, sigma^2 I)`` with weights ``pi_h ~ exp(c.h + (||b + W h||^2 - ||b||^2) / (2 sigma^2))``,
-so for the few hidden units used here the likelihood, the prior over hidden states and the
-conditionals are all exact and cheap: ``p(h_j = 1 | v) = sigmoid(c_j + W_j.v / sigma^2)`` and the
-mean of ``p(v | h)`` is ``b + W h`` (the "MAP z" of Algorithm 1).
+Completing the square shows the model is exactly a mixture of Gaussians ``N(b + W h, sigma^2 I)``,
+one per hidden state ``h``, with weights ``pi_h ~ exp(c.h + (||b + W h||^2 - ||b||^2) / (2 sigma^2))``,
+so for the few hidden states used here the likelihood, the prior over hidden states and the
+conditionals are all exact and cheap, and the mean of ``p(v | h)`` is ``b + W h`` (the "MAP z" of
+Algorithm 1).
+
+The hidden layer is one of two kinds (``RBMConfig.hidden``):
+
+- **binary** units, as in the paper: ``2^n`` states, ``p(h_j = 1 | v) = sigmoid(c_j + W_j.v / sigma^2)``
+  independently per unit. Its ``2^n`` means are ``b`` plus every subset sum of the columns of
+  ``W``: with 2 units the four means are the corners of a parallelogram, which four arbitrary
+  clusters are not (measured on ``quad``, 4 variants: the fourth state decoded to a blend and one
+  variant was never drawn at an episode's start, ``start_share_min`` 0.00 on every seed).
+- **softmax**: one K-way unit (a "multinomial" hidden unit, Hinton's *Practical guide to training
+  RBMs*, section 13.1): exactly one of K units is on, ``p(h = k | v) = softmax_k(c_k + W_k.v /
+  sigma^2)``, and the K means ``b + W_k`` are free. A binary unit is the K = 2 case.
+
+``"auto"`` (default) takes one binary unit where the data show at most 2 states (the paper's
+setting, unchanged) and a softmax unit with one state per state found otherwise.
 
 Training is CD-k with minibatches (64 by default), as in the paper; because a CD fit can land in a
 poor local optimum (an earlier prototype: "its means land off the true codes"), ``restarts`` independent fits
@@ -28,6 +42,14 @@ from torch import nn
 from mtrlx.errors import MtrlxError
 
 
+def hidden_layout(n_states: int, kind: str = "auto") -> tuple[int, bool]:
+    """``(units, softmax)`` of the hidden layer for ``n_states`` mixture components (what the data
+    need, ``state_count.count_states``, never the variant files) under ``RBMConfig.hidden`` ``kind``."""
+    if kind == "binary" or (kind == "auto" and n_states <= 2):
+        return hidden_for_states(n_states), False
+    return max(2, int(n_states)), True
+
+
 def hidden_for_states(n_states: int) -> int:
     """Enough binary hidden units for ``n_states`` mixture components: ceil(log2(S)), at least 1.
     ``n_states`` is what the data need (``state_count.count_states``), never the variant files."""
@@ -38,6 +60,10 @@ def hidden_for_states(n_states: int) -> int:
 FIT_CODES = ("informative", "all")
 #: ``RBMConfig.calibrate_at`` values: the default first.
 CALIBRATE_AT = ("start", "uninformed")
+#: ``RBMConfig.hidden`` values: the default first (see the module docstring).
+HIDDEN_KINDS = ("auto", "binary", "softmax")
+#: Most units of a softmax hidden layer (one per state).
+MAX_SOFTMAX_UNITS = 1024
 
 
 @dataclass
@@ -45,7 +71,8 @@ class RBMConfig:
     """RBM hyperparameters.
 
     ``sigma`` 0.3: sigma >= 1 merged both hidden states onto one map and 0.1 collapsed for some
-    seeds (measured). ``n_hidden`` None means ``hidden_for_states(states found in the data)``.
+    seeds (measured). ``hidden`` picks the hidden layer (module docstring); ``n_hidden`` None means
+    as many units as ``hidden_layout(states found in the data, hidden)`` gives.
 
     Two project fixes that Algorithm 1 needs to work at all, each with the paper's value reachable
     (``mtrlx train-rbm --fit-codes all --no-calibrate``; ``fit_rbm_to_dataset`` applies them):
@@ -65,6 +92,7 @@ class RBMConfig:
     """
 
     n_hidden: int | None = None
+    hidden: str = "auto"
     sigma: float = 0.3
     lr: float = 0.05
     momentum: float = 0.9
@@ -88,8 +116,11 @@ class RBMConfig:
         return cls(**d)
 
     def validate(self) -> None:
-        if self.n_hidden is not None and not 1 <= self.n_hidden <= 16:
-            raise MtrlxError(f"RBM n_hidden must be in 1..16, got {self.n_hidden}")
+        if self.hidden not in HIDDEN_KINDS:
+            raise MtrlxError(f"RBM hidden must be one of {', '.join(HIDDEN_KINDS)}, got {self.hidden!r}")
+        top = MAX_SOFTMAX_UNITS if self.hidden == "softmax" else 16
+        if self.n_hidden is not None and not 1 <= self.n_hidden <= top:
+            raise MtrlxError(f"RBM n_hidden must be in 1..{top} for hidden {self.hidden!r}, got {self.n_hidden}")
         if self.sigma <= 0 or self.lr <= 0 or self.batch_size < 1 or self.k < 1 or self.restarts < 1:
             raise MtrlxError("RBM sigma, lr, batch_size, k and restarts must be positive")
         if self.epochs < 0 or not 0 <= self.momentum < 1:
@@ -109,23 +140,34 @@ def hidden_states(n_hidden: int) -> np.ndarray:
 
 
 class GaussianBernoulliRBM(nn.Module):
-    """Parameters as buffers (trained by CD, not autograd), so ``state_dict`` round-trips them."""
+    """Parameters as buffers (trained by CD, not autograd), so ``state_dict`` round-trips them;
+    ``softmax`` makes the hidden layer one ``n_hidden``-way unit (module docstring)."""
 
     W: torch.Tensor
     b: torch.Tensor
     c: torch.Tensor
     log_prior: torch.Tensor
 
-    def __init__(self, n_visible: int, n_hidden: int, sigma: float = 0.3) -> None:
+    def __init__(self, n_visible: int, n_hidden: int, sigma: float = 0.3, softmax: bool = False) -> None:
         super().__init__()
         self.n_visible, self.n_hidden, self.sigma = int(n_visible), int(n_hidden), float(sigma)
+        self.softmax = bool(softmax)
         self.register_buffer("W", torch.zeros(n_visible, n_hidden, dtype=torch.float64))
         self.register_buffer("b", torch.zeros(n_visible, dtype=torch.float64))
         self.register_buffer("c", torch.zeros(n_hidden, dtype=torch.float64))
-        # Prior over the 2^n hidden states used by the sampler's "likelihood" posterior: the state
+        # Prior over the hidden states used by the sampler's "likelihood" posterior: the state
         # frequencies of the informative training codes (set by ``set_state_prior``); uniform until then.
-        n_states = 2**n_hidden
+        n_states = self.n_states
         self.register_buffer("log_prior", torch.full((n_states,), -math.log(n_states), dtype=torch.float64))
+
+    @property
+    def n_states(self) -> int:
+        return self.n_hidden if self.softmax else 2**self.n_hidden
+
+    def states(self) -> np.ndarray:
+        """``(n_states, n_hidden)`` every hidden state as a 0/1 row: the one-hot rows (softmax) or
+        ``hidden_states(n_hidden)`` (binary). State indices everywhere are rows of this."""
+        return np.eye(self.n_hidden) if self.softmax else hidden_states(self.n_hidden)
 
     # numpy views of the parameters
     def params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -139,18 +181,37 @@ class GaussianBernoulliRBM(nn.Module):
     def set_state_prior(self, codes: np.ndarray, smoothing: float = 1e-3) -> np.ndarray:
         """Set ``log_prior`` to the frequencies with which ``codes`` fall in each hidden state
         (most probable state under ``p(h | v)``), lightly smoothed; returns the frequencies."""
-        H = hidden_states(self.n_hidden)
-        p = self.hidden_probs(codes)  # (N, n)
-        logp = H @ np.log(p.T + 1e-300) + (1 - H) @ np.log(1 - p.T + 1e-300)  # (S, N)
-        counts = np.bincount(logp.argmax(0), minlength=H.shape[0]).astype(np.float64)
-        freq = (counts + smoothing) / (counts.sum() + smoothing * H.shape[0])
+        S = self.n_states
+        counts = np.bincount(self.state_log_posterior(codes).argmax(1), minlength=S).astype(np.float64)
+        freq = (counts + smoothing) / (counts.sum() + smoothing * S)
         self.log_prior.copy_(torch.from_numpy(np.log(freq)))
         return freq
 
     def hidden_probs(self, v: np.ndarray) -> np.ndarray:
-        """``p(h_j = 1 | v)`` for ``v (B, D)`` -> ``(B, n_hidden)``."""
+        """``p(h_j = 1 | v)`` for ``v (B, D)`` -> ``(B, n_hidden)`` (softmax: rows sum to 1)."""
         W, _, c = self.params()
-        return _sigmoid(c + np.asarray(v, dtype=np.float64) @ W / self.sigma**2)
+        a = c + np.asarray(v, dtype=np.float64) @ W / self.sigma**2
+        if self.softmax:
+            e = np.exp(a - a.max(1, keepdims=True))
+            return np.asarray(e / e.sum(1, keepdims=True))
+        return _sigmoid(a)
+
+    def state_log_posterior(self, v: np.ndarray) -> np.ndarray:
+        """``log p(h | v)`` of every state (``states()`` order) for ``v (B, D)`` -> ``(B, n_states)``."""
+        p = self.hidden_probs(v)
+        if self.softmax:
+            return np.log(p + 1e-300)
+        H = self.states()
+        return np.asarray(np.log(p + 1e-300) @ H.T + np.log(1 - p + 1e-300) @ (1 - H).T)
+
+    def sample_hidden(self, p: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A 0/1 draw of the hidden layer from ``p = hidden_probs(...)`` (any leading shape)."""
+        if not self.softmax:
+            return (rng.random(p.shape) < p).astype(np.float64)
+        cdf = np.cumsum(p, axis=-1)
+        u = rng.random(p.shape[:-1] + (1,)) * cdf[..., -1:]
+        k = np.minimum((u >= cdf).sum(-1), p.shape[-1] - 1)
+        return np.asarray(np.eye(p.shape[-1])[k])
 
     def visible_mean(self, h: np.ndarray) -> np.ndarray:
         """Mean of ``p(v | h)`` = ``b + W h`` for ``h (..., n_hidden)`` -> ``(..., D)``."""
@@ -158,16 +219,16 @@ class GaussianBernoulliRBM(nn.Module):
         return b + np.asarray(h, dtype=np.float64) @ W.T
 
     def state_log_prior(self) -> np.ndarray:
-        """``log p(h)`` of every hidden state in ``hidden_states(n_hidden)`` order."""
+        """``log p(h)`` of every hidden state in ``states()`` order."""
         W, b, c = self.params()
-        H = hidden_states(self.n_hidden)
+        H = self.states()
         m = b + H @ W.T
         lp = H @ c + ((m**2).sum(1) - (b**2).sum()) / (2 * self.sigma**2)
         return lp - _logsumexp(lp, axis=0)
 
     def state_means(self) -> np.ndarray:
-        """``(2^n, D)`` mixture means ``b + W h`` in ``hidden_states`` order."""
-        return self.visible_mean(hidden_states(self.n_hidden))
+        """``(n_states, D)`` mixture means ``b + W h`` in ``states()`` order."""
+        return self.visible_mean(self.states())
 
     def log_likelihood(self, v: np.ndarray) -> np.ndarray:
         """Exact ``log p(v)`` per row (the model is a Gaussian mixture)."""
@@ -205,30 +266,33 @@ RBMProgressFn = Callable[[int, int, dict[str, float]], None]
 
 
 def _cd_fit(
-    codes: np.ndarray, n_hidden: int, cfg: RBMConfig, rng: np.random.Generator,
+    codes: np.ndarray, n_hidden: int, softmax: bool, cfg: RBMConfig, rng: np.random.Generator,
     progress: Callable[[int, float], None] | None, snap: dict[int, Any] | None,
+    init_means: np.ndarray | None = None,
 ) -> tuple[GaussianBernoulliRBM, list[float]]:
     n, D = codes.shape
-    s2 = cfg.sigma**2
     b = codes.mean(0)
     std = codes.std(0).mean() + 1e-6
     W = rng.normal(0.0, 0.5 * std, size=(D, n_hidden))
+    if init_means is not None:  # softmax: state k's mean b + W_k starts at init_means[k]
+        W = np.asarray(init_means, dtype=np.float64).T - b[:, None]
     c = np.zeros(n_hidden)
     vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
-    rbm = GaussianBernoulliRBM(D, n_hidden, cfg.sigma)
+    rbm = GaussianBernoulliRBM(D, n_hidden, cfg.sigma, softmax)
     curve: list[float] = []
     bs = min(cfg.batch_size, n)
     for epoch in range(1, cfg.epochs + 1):
         perm = rng.permutation(n)
         for lo in range(0, n, bs):
             v0 = codes[perm[lo:lo + bs]]
-            ph0 = _sigmoid(c + v0 @ W / s2)
-            h = (rng.random(ph0.shape) < ph0).astype(np.float64)
+            rbm.set_params(W, b, c)
+            ph0 = rbm.hidden_probs(v0)
+            h = rbm.sample_hidden(ph0, rng)
             vk = v0
             for _ in range(cfg.k):
                 vk = b + h @ W.T + cfg.sigma * rng.standard_normal(v0.shape)
-                phk = _sigmoid(c + vk @ W / s2)
-                h = (rng.random(phk.shape) < phk).astype(np.float64)
+                phk = rbm.hidden_probs(vk)
+                h = rbm.sample_hidden(phk, rng)
             m = v0.shape[0]
             # Gradients of the log-likelihood with the 1/sigma^2 factors folded into the step size
             # (otherwise a small sigma makes the steps explode).
@@ -258,17 +322,21 @@ def train_rbm(
     *,
     n_states: int = 2,
     snapshot_epochs: tuple[int, ...] = (),
+    init_means: np.ndarray | None = None,
 ) -> tuple[GaussianBernoulliRBM, dict[str, Any]]:
     """Fit the RBM to latent codes ``(N, D)`` by CD-k with ``restarts`` initialisations; keep the fit
-    with the best exact mean log-likelihood. ``n_states`` (found in the data) sets the default number
-    of hidden units.
+    with the best exact mean log-likelihood. ``n_states`` (found in the data) sets the default hidden
+    layer (``hidden_layout``). ``init_means`` ``(n_states, D)``, for a softmax layer: the first
+    restart starts its state means there (e.g. the mean code of the samples each state found in the
+    data explains), the others at random; the likelihood picks among them as always.
     ``snapshot_epochs`` records the parameters of the kept restart at those epochs (for figures)."""
     cfg = config or RBMConfig()
     cfg.validate()
     codes = np.asarray(codes, dtype=np.float64)
     if codes.ndim != 2 or codes.shape[0] < 2 or not np.isfinite(codes).all():
         raise MtrlxError(f"RBM needs at least 2 finite codes (N, D), got shape {codes.shape}")
-    n_hidden = cfg.n_hidden or hidden_for_states(n_states)
+    units, softmax = hidden_layout(n_states, cfg.hidden)
+    n_hidden = cfg.n_hidden or units
     t0 = time.perf_counter()
     hist = RBMHistory()
     best: tuple[float, GaussianBernoulliRBM, list[float], dict[int, Any]] | None = None
@@ -282,7 +350,9 @@ def train_rbm(
             if progress is not None:
                 progress(r * cfg.epochs + epoch, total, {"loglik": ll, "restart": float(r)})
 
-        rbm, curve = _cd_fit(codes, n_hidden, cfg, rng, prog, snaps if snapshot_epochs else None)
+        init = init_means if (r == 0 and softmax and init_means is not None
+                              and np.shape(init_means) == (n_hidden, codes.shape[1])) else None
+        rbm, curve = _cd_fit(codes, n_hidden, softmax, cfg, rng, prog, snaps if snapshot_epochs else None, init)
         ll = curve[-1] if curve else float(rbm.log_likelihood(codes).mean())
         hist.restart_log_likelihood.append(ll)
         if best is None or ll > best[0]:
@@ -307,7 +377,8 @@ def calibrate_hidden_bias(rbm: GaussianBernoulliRBM, z_uninformed: np.ndarray, t
     """
     W, b, c = rbm.params()
     t = np.clip(np.asarray(target, dtype=np.float64), 1e-6, 1 - 1e-6)
-    want = np.log(t / (1 - t))
+    # softmax: ``target`` is the share of each state; logits are free up to a constant
+    want = np.log(t) if rbm.softmax else np.log(t / (1 - t))
     have = c + np.asarray(z_uninformed, dtype=np.float64) @ W / rbm.sigma**2
     shift = want - have
     rbm.set_params(W, b, c + shift)

@@ -20,7 +20,7 @@ Two posteriors share one trained model (``runs/<world>/{vae,vae_tuned,rbm}_seed<
 
 Tuning changes the decoder's weights only, so the encoder, and with it ``encode`` and the Jacobian
 bonus, is the same in both files. The MAP latent depends only on ``h``, so there are only
-``2^n_hidden`` distinct decoded maps: they are decoded once and cached, and sampling is an index
+``n_states`` (``2^n_hidden`` binary, ``n_hidden`` softmax) distinct decoded maps: they are decoded once and cached, and sampling is an index
 into that table (exact, and ~1000x cheaper than decoding B x K latents). ``hypotheses()`` returns
 that finite set with its prior, for planners over the model's own hypotheses (``mtrl-bayes``).
 
@@ -40,7 +40,7 @@ import torch
 
 from mtrlx.errors import DataError, MtrlxError
 from mtrlx.models.checkpoint import load_rbm, load_vae, rbm_path, tuned_vae_path, vae_path
-from mtrlx.models.rbm import GaussianBernoulliRBM, hidden_states
+from mtrlx.models.rbm import GaussianBernoulliRBM
 from mtrlx.models.vae import MaskedConvVAE
 from mtrlx.worlds.world import EMPTY, START, World, rgb_to_cells
 
@@ -71,7 +71,7 @@ class PosteriorSampler:
         self.cell_noise = float(cell_noise)
         self.height, self.width = vae.height, vae.width
         self.n_hidden = rbm.n_hidden
-        self._states = hidden_states(rbm.n_hidden)  # (S, n)
+        self._states = rbm.states()  # (S, n)
         self._maps: np.ndarray | None = None
         self._cells: np.ndarray | None = None
 
@@ -128,7 +128,7 @@ class PosteriorSampler:
 
     def state_maps(self) -> np.ndarray:
         """``(S, 3, H, W)`` float32 decoded MAP latents ``b + W h`` of every hidden state
-        (``hidden_states`` order), decoded by this sampler's VAE; cached."""
+        (``rbm.states()`` order), decoded by this sampler's VAE; cached."""
         if self._maps is None:
             z = torch.from_numpy(self.rbm.state_means().astype(np.float32))
             with torch.no_grad():
@@ -154,7 +154,7 @@ class PosteriorSampler:
     def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
         """The model's finite hypothesis set with its prior: ``cells (S, H, W)`` int palette codes of
         every hidden state's decoded map (start as empty; ``state_cells``) and ``prior (S,)``
-        float64 summing to 1 (``exp(state_log_prior())``). Rows are in ``hidden_states`` order,
+        float64 summing to 1 (``exp(state_log_prior())``). Rows are in ``rbm.states()`` order,
         the columns of ``state_probs``."""
         lp = self.state_log_prior()
         p = np.exp(lp - lp.max())
@@ -169,11 +169,9 @@ class PosteriorSampler:
         return np.asarray(mu.numpy())
 
     def state_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        """``(B, S)`` posterior over the ``2^n_hidden`` hidden states (``hidden_states`` order)."""
+        """``(B, S)`` posterior over the hidden states (``rbm.states()`` order)."""
         if self.posterior == "alg1":
-            p = self.rbm.hidden_probs(self.encode(images, masks))  # (B, n)
-            H = self._states
-            return np.exp(np.log(p + 1e-300) @ H.T + np.log(1 - p + 1e-300) @ (1 - H).T)
+            return np.exp(self.rbm.state_log_posterior(self.encode(images, masks)))
         img = np.asarray(images, dtype=np.float32)
         msk = np.asarray(masks) > 0
         if img.ndim == 3:
@@ -195,15 +193,18 @@ class PosteriorSampler:
         return np.asarray(self.state_probs(images, masks) @ self._states)
 
     def sample_states(self, images: np.ndarray, masks: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
-        """``(B, k)`` indices of sampled hidden states (rows of ``hidden_states``)."""
+        """``(B, k)`` indices of sampled hidden states (rows of ``rbm.states()``)."""
         if k < 1:
             raise MtrlxError(f"k must be >= 1, got {k}")
         if self.posterior == "alg1":
-            # Algorithm 1: one encoder pass, then k independent Bernoulli draws per hidden unit.
+            # Algorithm 1: one encoder pass, then k independent draws of the hidden layer (a
+            # Bernoulli per binary unit, or one categorical for a softmax unit).
             p = self.rbm.hidden_probs(self.encode(images, masks))  # (B, n)
-            h = rng.random((p.shape[0], k, p.shape[1])) < p[:, None, :]
-            return np.asarray((h * (1 << np.arange(self.n_hidden))).sum(-1), dtype=np.int64)
-        p = self.state_probs(images, masks)
+            if not self.rbm.softmax:
+                h = rng.random((p.shape[0], k, p.shape[1])) < p[:, None, :]
+                return np.asarray((h * (1 << np.arange(self.n_hidden))).sum(-1), dtype=np.int64)
+        else:
+            p = self.state_probs(images, masks)
         cdf = np.cumsum(p, axis=1)
         u = rng.random((p.shape[0], k)) * cdf[:, -1:]
         return np.minimum((u[:, :, None] >= cdf[:, None, :]).sum(-1), p.shape[1] - 1).astype(np.int64)

@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from mtrlx.data.collect import Dataset
-from mtrlx.models.rbm import GaussianBernoulliRBM, hidden_states
+from mtrlx.models.rbm import GaussianBernoulliRBM
 from mtrlx.models.vae import MaskedConvVAE
 from mtrlx.worlds.world import BLUE, EMPTY, MARKERS, PALETTE_F, RED, START, rgb_to_cells
 
@@ -248,14 +248,12 @@ def tune_decoder_to_states(
     t0 = time.perf_counter()
     rows = np.flatnonzero(info)
     obs, seen = _observed_cells(ds, rows)  # (n, H, W)
-    H = hidden_states(rbm.n_hidden)
-    S = H.shape[0]
+    S = rbm.n_states
     means = torch.from_numpy(rbm.state_means().astype(np.float32))
     with torch.no_grad():
         cur = rgb_to_cells(vae.decode(means).numpy()).astype(np.int64)
     cur[cur == START] = EMPTY
-    p = rbm.hidden_probs(codes[rows])
-    logp = np.log(p + 1e-300) @ H.T + np.log(1 - p + 1e-300) @ (1 - H).T  # (n, S)
+    logp = rbm.state_log_posterior(codes[rows])  # (n, S)
     n_codes = PALETTE_F.shape[0]
     maps = _greedy_templates(obs, seen, informative_cells(ds), S) if templates is None else templates.copy()
     # Give each template to the state whose p(h | z) assignments agree with it most, so that the

@@ -11,8 +11,9 @@ biases (``RBMConfig.calibrate``, a project fix; off is the paper's) and the stat
 informative codes.
 
 How many states: ``state_count.count_states`` finds the fewest whole-map templates that explain
-every informative sample, from the data alone; the RBM gets ``hidden_for_states`` of that count
-(``RBMConfig.n_hidden`` overrides it) and the JSON records it as ``states_found``. The number of
+every informative sample, from the data alone; the RBM's hidden layer is sized from that count
+(``rbm.hidden_layout``: one binary unit for 2 states, one softmax unit of S states for S > 2;
+``RBMConfig.n_hidden`` and ``hidden`` override it) and the JSON records it as ``states_found``. The number of
 variant files is never read: a user of a real task family does not have it.
 
 The calibration's code (``RBMConfig.calibrate_at`` "start") is the encoder mean of the window the
@@ -50,8 +51,7 @@ from mtrlx.models.rbm import (
     GaussianBernoulliRBM,
     RBMConfig,
     calibrate_hidden_bias,
-    hidden_for_states,
-    hidden_states,
+    hidden_layout,
     train_rbm,
 )
 from mtrlx.models.state_count import count_states, prior_of_states
@@ -101,10 +101,17 @@ def fit_rbm_to_dataset(
     if info.sum() < 2:
         raise DataError("fewer than 2 samples show anything that differs between maps: collect more episodes")
     found = count_states(ds, info)
-    n_hidden = cfg.n_hidden or hidden_for_states(found.n_states)
     fit = codes[info] if cfg.fit_codes == "informative" else codes
-    rbm, hist = train_rbm(fit, RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": n_hidden}), seed, progress,
-                          snapshot_epochs=snapshot_epochs)
+    units, softmax = hidden_layout(found.n_states, cfg.hidden)
+    init = None
+    if softmax and (cfg.n_hidden or units) == found.n_states:
+        # A softmax state per state found: start each mean at the mean code of the samples whose
+        # template it is (CD-1 from random means left three of quad's four on one cluster).
+        zi = codes[info]
+        init = np.stack([zi[found.assign == k].mean(0) if (found.assign == k).any() else zi.mean(0)
+                         for k in range(found.n_states)])
+    rbm, hist = train_rbm(fit, cfg, seed, progress, n_states=found.n_states, snapshot_epochs=snapshot_epochs,
+                          init_means=init)
     hist["states_found"] = found.n_states
     hist["state_count"] = found.summary()
     freq = rbm.set_state_prior(codes[info])
@@ -121,17 +128,17 @@ def fit_rbm_to_dataset(
                 zs = vae.encode(torch.from_numpy(img), torch.from_numpy(msk.astype(np.float32)))[0].numpy()[0]
             z0, at = zs.astype(np.float64), "start"
     if cfg.calibrate and z0 is not None:
-        H = hidden_states(rbm.n_hidden)
+        H = rbm.states()
         # Marginal share of h_j = 1 under the templates' weights carried to the RBM's states (see
         # prior_of_states): a blank window gets the data's prior, whatever the CD fit's frequencies.
-        p = rbm.hidden_probs(codes[info])
-        state = (np.log(p + 1e-300) @ H.T + np.log(1 - p + 1e-300) @ (1 - H).T).argmax(1)
+        # (A softmax unit's marginals are the state shares themselves.)
+        state = rbm.state_log_posterior(codes[info]).argmax(1)
         target = prior_of_states(found, state, H.shape[0]) @ H
         shift = calibrate_hidden_bias(rbm, z0, target)
         calib.update(z_calibrated=z0.tolist(), calibrated_at=at, target=target.tolist(), bias_shift=shift.tolist())
     hist["calibration"] = calib
     if tune_decoder:
-        S = 2**rbm.n_hidden
+        S = rbm.n_states
         templates = None
         # The greedy start of tune_decoder_to_states is count_states's own greedy start: pass the
         # fitted templates only where another start won or the count is not a power of two.
@@ -156,7 +163,10 @@ def train_vae_for(
     ds = load_dataset(dpath, world)
     _check_dataset(ds, world, dpath)
     cfg = config or VAEConfig()
-    model, hist = train_vae(ds, cfg, seed, progress)
+    found = count_states(ds, informative_mask(ds.images, ds.masks)) if cfg.latent_from_states else None
+    model, hist = train_vae(ds, cfg, seed, progress, n_states=found.n_states if found else None)
+    if found is not None:
+        hist["states_found"] = found.n_states
     out = vae_path(runs, world.name, seed)
     save_vae(model, out, history=hist, extra={
         "world": world.name, "world_digest": world_digest(world), "seed": seed, "dataset": str(dpath),
@@ -196,7 +206,8 @@ def train_rbm_for(
             "decoder_tuning": hist.get("decoder_tuning")})
         extra = {"tuned_vae": str(tp), "tuned_vae_sha256": sha256(tp)}
     out = rbm_path(runs, world.name, seed)
-    cfg_used = RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": rbm.n_hidden})
+    cfg_used = RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": rbm.n_hidden,
+                                    "hidden": "softmax" if rbm.softmax else "binary"})
     save_rbm(rbm, out, config=cfg_used, history=hist, extra={
         "world": world.name, "world_digest": world_digest(world), "seed": seed, "vae": str(vp),
         "vae_sha256": vmeta["sha256"],

@@ -8,8 +8,7 @@ Any ``H x W`` works, and the architecture follows from it: the encoder adds stri
 doubling the channels, at most 64) beyond ``enc_channels`` until the coarsest grid is at most
 ``max_grid`` cells a side, so the dense layer after the convolutions sees about 7 x 7 cells at any
 size (28: the two levels of ``enc_channels``, 56: three, 112: four), and the decoder upsamples back
-to exactly the encoder's sizes. At 28 x 28 this is the network of a fixed two-level encoder.
-"""
+to exactly the encoder's sizes."""
 
 from __future__ import annotations
 
@@ -52,6 +51,7 @@ class VAEConfig:
     """
 
     latent_dim: int = 2
+    latent_from_states: bool = True  # see latent_for; train_vae(..., n_states=) applies it
     enc_channels: tuple[int, ...] = (8, 16)
     enc_kernel: int = 3
     downsample: str = "stride"  # "stride" (conv stride 2) or "pool" (conv stride 1 + 2x2 max-pool)
@@ -72,6 +72,15 @@ class VAEConfig:
     # (``uses_enc_norm``), "on", "off".
     enc_norm: str = "auto"
 
+    def latent_for(self, n_states: int | None) -> int:
+        """``latent_dim``, or ``n_states`` (the states the data show) where ``latent_from_states``
+        and that is more. With 2 dimensions even the mean code of one quad variant's samples decoded
+        as a blend (5 of 12 over 3 seeds) and Algorithm 1 never drew one variant at the start; with
+        4, map 1.00 and start shares 0.24-0.26. Two states keep the paper's 2."""
+        if self.latent_from_states and n_states is not None:
+            return max(int(self.latent_dim), int(n_states))
+        return int(self.latent_dim)
+
     def uses_enc_norm(self, height: int, width: int) -> bool:
         """Whether the encoder normalises its dense layer's input to the tanh.
 
@@ -90,7 +99,8 @@ class VAEConfig:
         decoder (dense 64, dense 128 x 7 x 7, upsample + conv 5x5 (64), upsample + conv 5x5 (3),
         sigmoid); Gaussian reconstruction with sigma 0.1; Adam lr 1e-4, minibatches of 128, 120
         epochs. The output bias starts at 0 (the paper states no initialisation)."""
-        kw: dict[str, Any] = dict(latent_dim=2, enc_channels=(64, 128), enc_kernel=5, downsample="pool", hidden=64,
+        kw: dict[str, Any] = dict(latent_dim=2, latent_from_states=False, enc_channels=(64, 128), enc_kernel=5,
+                                  downsample="pool", hidden=64,
                                   dec_kernel=5, decoder="conv", recon="gauss", recon_sigma=0.1, out_bias=0.0,
                                   lr=1e-4, batch_size=128, epochs=120)
         kw.update(overrides)
@@ -291,12 +301,8 @@ class TrainHistory:
 @contextlib.contextmanager
 def torch_threads(n: int | None) -> Iterator[None]:
     """Run a block with ``n`` intra-op threads and denormals flushed, restoring both afterwards.
-
-    The networks are so small that one thread is faster than two: each op is too short to split,
-    and on a shared machine OpenMP's spin-waiting made two threads cost 9x the CPU time of one
-    (measured, ``benchmarks/model_training.py``). Near-zero sigmoid outputs make denormal floats
-    in the backward pass, which cost another 2x unless flushed.
-    """
+    One thread: the ops are too short to split, and OpenMP's spin-waiting made two cost 9x the CPU
+    (``benchmarks/model_training.py``); denormals from near-zero sigmoids cost another 2x."""
     old = torch.get_num_threads()
     if n is not None:
         torch.set_num_threads(n)
@@ -325,13 +331,19 @@ def train_vae(
     *,
     on_epoch: Callable[[int, MaskedConvVAE], None] | None = None,
     threads: int | None = 1,
+    n_states: int | None = None,
 ) -> tuple[MaskedConvVAE, dict[str, Any]]:
     """Fit the VAE on a collected ``Dataset`` (or any object with ``images`` uint8 (N,3,H,W) and
     ``masks`` (N,H,W)). ``progress(epoch, epochs, {"loss": ...})`` is called after every epoch and
     ``on_epoch(epoch, model)`` too (used for the reconstruction figure). Same seed, same weights.
-    ``threads`` torch threads while training (None: leave as is; see ``torch_threads``)."""
+    ``threads`` torch threads while training (None: leave as is; see ``torch_threads``).
+    ``n_states``: the states the data show (``state_count.count_states``), which sets the latent
+    dimension (``VAEConfig.latent_for``); the model's config records the dimension used."""
+    cfg = config or VAEConfig()
+    if cfg.latent_for(n_states) != cfg.latent_dim:
+        cfg = VAEConfig.from_dict({**cfg.to_dict(), "latent_dim": cfg.latent_for(n_states)})
     with torch_threads(threads):
-        return _train_vae(dataset, config, seed, progress, on_epoch)
+        return _train_vae(dataset, cfg, seed, progress, on_epoch)
 
 
 def _train_vae(
