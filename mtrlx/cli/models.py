@@ -47,10 +47,27 @@ def collect_cmd(
     max_steps: int | None = typer.Option(
         None, "--max-steps", help="Steps per collection walk (default: the world's max_steps x max(1, sqrt(free cells "
         "/ 784)), mtrlx.data.collect.walk_steps); longer walks cover large worlds better."),
+    explore: int = typer.Option(
+        0, "--explore", help="Instead: append N directed episodes to RUNS/<world>/dataset_seed<k>.npz, walks to "
+        "the cells where the model trained on it disagrees with itself (mtrlx.agents.explore); retrain after."),
 ) -> None:
-    """Collect end-of-episode seen maps with the random collector (random actions, never off the grid)."""
+    """Collect end-of-episode seen maps with the random collector (random actions, never off the grid),
+    or (--explore N) a directed round aimed by the trained model."""
     from mtrlx.data.collect import collect, dataset_path, save_dataset
     from mtrlx.registry import get_world
+
+    if explore:
+        chk.seed("--seed", seed)
+        chk.at_least("--explore", explore, 1)
+        chk.probability("--persistence", persistence, below_one=True)
+        from mtrlx.agents.explore import explore_round
+        from mtrlx.identity import command
+
+        wx = get_world(world)
+        path, ds = explore_round(runs, wx, seed, explore, persistence=persistence, max_steps=max_steps)
+        wrote([path], f"({len(ds)} episodes, {explore} of them directed; now retrain: "
+                      f"`{command('train-vae', wx, seed, runs)}`)")
+        return
 
     chk.seed("--seed", seed)
     chk.at_least("--episodes", episodes, 1)

@@ -1,0 +1,168 @@
+"""Directed collection: episodes that go where the trained model's hypotheses disagree.
+
+The random collector (``mtrlx.data.collect``) knows nothing; on large worlds few of its walks see the
+marker and the good goal together, and a model can only learn which goal goes with which marker from
+samples that show both. A second round uses the model trained on the first: its hypotheses (the
+decoded maps of the RBM's states, ``PosteriorSampler.hypotheses``) differ exactly on the cells that
+decide the variant (marker and goal sites, as the model currently draws them), so a walker that
+keeps going to the nearest such cell it has not yet seen gathers the evidence the model lacks. That
+is the paper's exploration idea (look where the model is unsure) used to collect data for the model
+rather than to act; the episodes still carry no reward signal and read nothing of the variant files.
+
+The walker, per step and episode: targets are the unseen disputed cells (once none is left, every
+unseen cell); it moves to a neighbour that is one step closer to a target by breadth-first
+distance over its seen map (seen walls and goals block: a goal ends the walk), ties and the
+no-target case broken by the same per-episode uniforms as the random walk (persistence included).
+Distances are recomputed only for episodes whose target count changed or whose last move bumped,
+so a step costs a BFS only where the plan went stale. Episode ``i`` does not depend on the batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from mtrlx.data.collect import Dataset, walk_steps
+from mtrlx.env import MOVES, BatchedGridEnv, resolve_world
+from mtrlx.errors import DataError
+from mtrlx.io_utils import provenance
+from mtrlx.planning.horizon import UNREACHED, bfs_distance
+from mtrlx.worlds.cells import BLUE, RED, WALL
+from mtrlx.worlds.world import World, rgb_to_cells
+
+
+def disputed_cells(cells: np.ndarray) -> np.ndarray:
+    """``(H, W)`` bool: cells where the hypotheses ``cells (S, H, W)`` do not all agree."""
+    c = np.asarray(cells)
+    return np.asarray((c != c[:1]).any(0))
+
+
+def directed_collect(
+    world: World | str, hypotheses: np.ndarray, episodes: int, seed: int, *, batch_size: int = 256,
+    persistence: float = 0.8, max_steps: int | None = None,
+) -> Dataset:
+    """``episodes`` end-of-episode seen maps of the directed walker (module docstring) on ``world``,
+    aiming at the cells where ``hypotheses (S, H, W)`` (palette codes) disagree."""
+    w = resolve_world(world)
+    steps = walk_steps(w) if max_steps is None else max_steps
+    if steps != w.max_steps:
+        from mtrlx.limits import check_max_steps
+
+        w = replace(w, max_steps=check_max_steps("--max-steps", steps, *w.shape))
+    if episodes < 1:
+        raise DataError(f"episodes must be >= 1, got {episodes}")
+    H, W = w.shape
+    hyp = np.asarray(hypotheses)
+    if hyp.ndim != 3 or hyp.shape[1:] != (H, W):
+        raise DataError(f"hypotheses must be (S, {H}, {W}) maps, got {hyp.shape}")
+    disputed = disputed_cells(hyp)
+    ss = np.random.SeedSequence([seed, 0xD1EC7])  # another stream than the random round's
+    env_seeds = ss.generate_state(episodes, dtype=np.uint32).astype(np.int64)
+    action_seqs = ss.spawn(episodes)
+    out = (np.zeros((episodes, 3, H, W), np.uint8), np.zeros((episodes, H, W), np.uint8),
+           np.zeros(episodes, np.int64), np.zeros(episodes, np.int64), np.zeros(episodes, np.int8))
+    for lo in range(0, episodes, batch_size):
+        hi = min(episodes, lo + batch_size)
+        env = BatchedGridEnv(w, hi - lo, copy_obs=False)
+        obs, _ = env.reset(seed=env_seeds[lo:hi].tolist())
+        u = np.stack([np.random.default_rng(action_seqs[i]).random((env.max_steps, 2)) for i in range(lo, hi)])
+        _walk(env, obs, disputed, u, persistence)
+        obs = env.observation()
+        out[0][lo:hi] = np.round(obs["image"] * 255).astype(np.uint8)
+        out[1][lo:hi] = obs["mask"]
+        out[2][lo:hi], out[3][lo:hi] = env.variant, env.t
+        out[4][lo:hi] = np.sign(env.final_reward).astype(np.int8)
+    meta = {"world": w.name, "shape": [H, W], "n_variants": w.n_variants, "variant_names": list(w.variant_names),
+            "collector": f"directed (nearest unseen cell where the model's {len(hyp)} hypotheses disagree; "
+                         f"persistence={persistence})",
+            "config": {"episodes": episodes, "seed": seed, "persistence": persistence, "max_steps": max_steps,
+                       "disputed_cells": int(disputed.sum())},
+            "walk_steps": int(w.max_steps), "provenance": provenance()}
+    return Dataset(out[0], out[1], out[2], out[3], out[4], meta)
+
+
+def _walk(env: BatchedGridEnv, obs: dict, disputed: np.ndarray, u: np.ndarray, persistence: float) -> None:
+    B, H, W = env.seen.shape
+    rows = np.arange(B)
+    dist = np.full((B, H, W), UNREACHED, dtype=np.int64)
+    blocked = np.zeros((B, H, W), dtype=bool)  # seen walls and goals, as of the last plan
+    n_targets = np.full(B, -1, dtype=np.int64)
+    stale = np.ones(B, dtype=bool)
+    prev = np.full(B, -1, dtype=np.int64)
+    step = 0
+    while not env.done.all():
+        seen = env.seen
+        targets = disputed[None] & ~seen
+        none = ~targets.any((1, 2))
+        targets[none] = ~seen[none]  # nothing disputed left unseen: the unseen rest
+        count = targets.sum((1, 2))
+        redo = (stale | (count != n_targets)) & ~env.done
+        if redo.any():
+            codes = rgb_to_cells(obs["image"][redo])
+            blocked[redo] = seen[redo] & np.isin(codes, (WALL, RED, BLUE))
+            dist[redo] = bfs_distance(~blocked[redo], targets[redo])
+            n_targets[redo] = count[redo]
+        valid = env.valid_actions()
+        nb = env.pos[:, None, :] + MOVES[None]  # (B, 4, 2)
+        r, c = np.clip(nb[..., 0], 0, H - 1), np.clip(nb[..., 1], 0, W - 1)
+        d = dist[rows[:, None], r, c]
+        # A blocked cell has the distance at which BFS entered it; never step onto it (a goal ends the walk).
+        d = np.where(valid & (d != UNREACHED) & ~blocked[rows[:, None], r, c], d, np.iinfo(np.int64).max)
+        here = dist[rows, env.pos[:, 0], env.pos[:, 1]]
+        closer = d < np.where(here == UNREACHED, np.iinfo(np.int64).max, here)[:, None]
+        best = closer & (d == d.min(1, keepdims=True))
+        # No step closer (no target in reach, or standing where the plan ran out): the random walk.
+        safe = valid & ~blocked[rows[:, None], r, c]
+        pool = np.where(best.any(1)[:, None], best, np.where(safe.any(1)[:, None], safe, valid))
+        n_pool = pool.sum(1)
+        k = np.minimum((u[:, step, 1] * n_pool).astype(np.int64), np.maximum(n_pool - 1, 0))
+        a = np.argmax(np.cumsum(pool, axis=1) > k[:, None], axis=1)
+        keep = (prev >= 0) & (u[:, step, 0] < persistence) & pool[rows, np.maximum(prev, 0)]
+        a = np.where(keep, prev, a)
+        before = env.pos.copy()
+        obs, *_ = env.step(a)
+        stale = (env.pos == before).all(1)  # a bump: a wall the plan did not know
+        prev = a
+        step += 1
+
+
+def append_datasets(first: Dataset, second: Dataset) -> Dataset:
+    """``first`` then ``second`` as one dataset; ``meta["rounds"]`` lists both collections."""
+    if first.images.shape[1:] != second.images.shape[1:]:
+        raise DataError(f"datasets of different maps: {first.images.shape[1:]} vs {second.images.shape[1:]}")
+    rounds = list(first.meta.get("rounds") or [{k: first.meta.get(k) for k in ("collector", "config", "walk_steps")}])
+    rounds.append({k: second.meta.get(k) for k in ("collector", "config", "walk_steps")})
+    meta = {**first.meta, "rounds": rounds, "collector": "; then ".join(str(r["collector"]) for r in rounds)}
+    cat = [np.concatenate([a, b]) for a, b in zip(
+        (first.images, first.masks, first.variants, first.lengths, first.outcomes),
+        (second.images, second.masks, second.variants, second.lengths, second.outcomes), strict=True)]
+    return Dataset(cat[0], cat[1], cat[2], cat[3], cat[4], meta)
+
+
+def explore_round(runs: object, world: World, seed: int, episodes: int, **kwargs: object) -> tuple[object, Dataset]:
+    """``mtrlx collect --explore``: append ``episodes`` directed episodes to
+    ``runs/<world>/dataset_seed<k>.npz``, aimed by the model trained on that very file (refused in
+    one line when the model is missing or was trained on other data). Returns the path and the
+    whole new dataset; the model is then stale (its ``dataset_sha256``), so ``train-vae`` retrains."""
+    import json
+    from pathlib import Path
+
+    from mtrlx.data.collect import dataset_path, load_dataset, save_dataset
+    from mtrlx.identity import command
+    from mtrlx.models.checkpoint import rbm_path, sha256
+    from mtrlx.models.sampler import PosteriorSampler
+
+    runs = Path(str(runs))
+    path = dataset_path(runs, world.name, seed)
+    first = load_dataset(path, world)
+    sampler = PosteriorSampler.load(runs, world, seed, posterior="likelihood")
+    rmeta = json.loads(rbm_path(runs, world.name, seed).with_suffix(".json").read_text())
+    if rmeta.get("dataset_sha256") not in (None, sha256(path)):
+        raise DataError(f"{rbm_path(runs, world.name, seed)}: trained on another dataset than {path.name} "
+                        f"(retrain with `{command('train-vae', world, seed, runs)}` before exploring again)")
+    cells, _ = sampler.hypotheses()
+    more = directed_collect(world, cells, episodes, seed, **kwargs)  # type: ignore[arg-type]
+    both = append_datasets(first, more)
+    save_dataset(both, path)
+    return path, both
