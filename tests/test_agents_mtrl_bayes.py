@@ -102,6 +102,33 @@ def test_a_corrupted_model_still_succeeds(small: World, how: str) -> None:
     assert (m0.final_reward > 0).mean() <= ok.mean() + 0.05
 
 
+def test_identical_redraws_share_one_planner(small: World) -> None:
+    """A model without variant a's blue goal: every episode in a is hopeless at its first step and
+    re-draws the same set from the same seen window. The planner is built once and shared (it was
+    rebuilt per episode: 64% of the time at 112 x 112), and the episodes are those of one planner
+    per episode, to the byte."""
+    from mtrlx.env import BatchedGridEnv
+
+    hyp = (corrupted(small, "missing"), np.ones(2))
+    agent = MTRLBayesAgent(small, hypotheses=hyp)
+    builds: list[int] = []
+    make = agent.make_planner
+    agent.make_planner = lambda *a, **k: builds.append(1) or make(*a, **k)  # type: ignore[method-assign]
+    env = BatchedGridEnv(small, 40)
+    obs, info = env.reset(seed=0)
+    agent.reset(40, np.random.default_rng(0))
+    agent.act(obs, info, ~env.done)
+    a = np.flatnonzero(env.variant == 0)
+    assert len(a) >= 5 and (agent.fallbacks[a] == 1).all() and (agent.fallbacks[env.variant == 1] == 0).all()
+    assert len(builds) == 1 == agent.planner_builds and len({id(agent.own[int(i)]) for i in a}) == 1
+    shared = evaluate(small, "mtrl-bayes", episodes=60, seed=2, batch_size=30, agent=MTRLBayesAgent(small, hypotheses=hyp))
+    alone = MTRLBayesAgent(small, hypotheses=hyp)
+    alone._redrawn_planner = lambda cells, prior, at: alone.make_planner(cells, prior, at)  # type: ignore[method-assign]
+    unshared = evaluate(small, "mtrl-bayes", episodes=60, seed=2, batch_size=30, agent=alone)
+    assert shared["fallback"].sum() >= 10
+    assert shared.to_csv(index=False) == unshared.to_csv(index=False)
+
+
 def test_a_contradicted_belief_never_stalls(small: World) -> None:
     """A model with no blue goal at all: every belief is hopeless from the start, so the frontier
     step explores until it sees a goal, and it takes it."""

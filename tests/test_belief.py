@@ -92,3 +92,52 @@ def test_bad_hypotheses_are_refused() -> None:
         BeliefPlanner(cells, np.zeros(2), w.offsets, w.start, epsilon=0.1)
     with pytest.raises(MtrlxError, match="at most 1 distinct"):
         BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, max_hypotheses=1)
+
+
+def test_checking_only_the_newly_seen_cells_gives_the_same_belief() -> None:
+    """``consistent_new`` (what the belief agents call each step) against ``consistent`` on every
+    seen cell, along growing seen maps of each variant of a world, starting from every mask size."""
+    from mtrlx.env import BatchedGridEnv
+
+    cells, prior, w = world_cells("quad")
+    p = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    env = BatchedGridEnv(w, 12)
+    obs, _ = env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    full = new = np.full(12, p.universe)
+    checked = np.zeros(env.seen.shape, dtype=bool)
+    for _ in range(30):
+        full = full & p.consistent(obs["image"], obs["mask"])
+        new = new & p.consistent_new(obs["image"], obs["mask"], checked)
+        checked = obs["mask"].astype(bool)
+        assert (full == new).all()
+        obs, *_ = env.step(rng.integers(0, 4, 12))
+    assert len(set(full.tolist())) > 1  # the walks told some variants apart
+    # a wrong colour among the new cells rules its hypotheses out; nothing new leaves the universe
+    img = obs["image"].copy()
+    img[:, :, 0, 0] = 1.0 - img[:, :, 0, 0]
+    seen = np.zeros_like(checked)
+    seen[:, 0, 0] = True
+    assert (p.consistent_new(img, seen, seen) == p.universe).all()
+    assert (p.consistent_new(img, seen, np.zeros_like(seen)) == p.consistent(img, seen)).all()
+
+
+def test_success_reachable_is_the_flood_fill() -> None:
+    """The labelling against a plain walk from the agent's cell, on random maps."""
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        c = rng.choice([EMPTY, WALL, RED, BLUE], p=[0.55, 0.3, 0.08, 0.07], size=(3, *rng.integers(1, 12, 2)))
+        at = (int(rng.integers(c.shape[1])), int(rng.integers(c.shape[2])))
+        want = []
+        for m in c:
+            todo, seen, hit = [at], {at}, bool(m[at] == BLUE)  # (as the old dilation had it)
+            while todo:
+                r, k = todo.pop()
+                for rr, kk in ((r + 1, k), (r - 1, k), (r, k + 1), (r, k - 1)):
+                    if 0 <= rr < m.shape[0] and 0 <= kk < m.shape[1] and (rr, kk) not in seen:
+                        hit |= bool(m[rr, kk] == BLUE)
+                        if m[rr, kk] not in (WALL, RED, BLUE):
+                            seen.add((rr, kk))
+                            todo.append((rr, kk))
+            want.append(hit)
+        assert success_reachable(c, at).tolist() == want

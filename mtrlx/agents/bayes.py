@@ -89,6 +89,7 @@ class BeliefAgent(PlanningAgent):
     def reset(self, batch_size: int, rng: np.random.Generator) -> None:
         super().reset(batch_size, rng)
         self.belief = np.full(batch_size, self.planner.universe, dtype=np.int64)
+        self._checked = np.zeros((batch_size, *self.world.shape), dtype=bool)  # seen cells already tested
         self._last_pos: np.ndarray | None = None
         self._last_action = np.zeros(batch_size, dtype=np.int64)
         # per episode: did the search plan any of its decisions (record planner_used)
@@ -108,8 +109,13 @@ class BeliefAgent(PlanningAgent):
         return active if self.planner.kind == "approx" else super().replan_mask(obs, info, active)
 
     def update_belief(self, obs: Obs, pos: np.ndarray, active: np.ndarray) -> None:
-        """Intersect each active episode's belief with what it sees now (and its last bump)."""
-        belief = self.belief & self.planner.consistent(obs["image"], obs["mask"])
+        """Intersect each active episode's belief with what it sees now (and its last bump). Only the
+        cells seen since the last step are tested (``BeliefModel.consistent_new``: the same belief);
+        an episode whose seen map shrank (restarted) is tested afresh."""
+        mask = np.asarray(obs["mask"]).astype(bool)
+        self._checked &= ~(self._checked & ~mask).any(axis=(1, 2))[:, None, None]
+        belief = self.belief & self.planner.consistent_new(obs["image"], mask, self._checked)
+        self._checked[active] = mask[active]
         if self._last_pos is not None:
             # a bump (or not) is evidence too where the view does not show the neighbours
             belief &= self.planner.bump_consistent(self._last_pos, self._last_action, pos)

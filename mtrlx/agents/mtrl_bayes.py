@@ -41,6 +41,8 @@ on a table of equal values. With a right model neither ever fires.
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
@@ -52,7 +54,8 @@ from mtrlx.agents.base import Info, Obs, choice, probability
 from mtrlx.agents.bayes import BayesAgent, BeliefAgent
 from mtrlx.agents.bonus import maps_to_cells
 from mtrlx.env import MOVES
-from mtrlx.planning.belief_model import success_reachable
+from mtrlx.planning.belief import BeliefPlanner
+from mtrlx.planning.belief_model import merge_duplicates, success_reachable
 from mtrlx.planning.horizon import bfs_distance
 from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, WALL
 from mtrlx.worlds.world import World
@@ -60,6 +63,8 @@ from mtrlx.worlds.world import World
 MODE_MODEL, MODE_REDRAWN, MODE_FRONTIER = 0, 1, 2
 #: Smallest weight a re-drawn hypothesis keeps, relative to the most likely one.
 MIN_REDRAWN_WEIGHT = 1e-9
+#: Memory of the re-drawn planners kept for reuse after no episode acts on them any more, MiB.
+REDRAWN_CACHE_MB = 1024
 
 
 def model_hypotheses(sampler: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -159,6 +164,9 @@ class MTRLBayesAgent(BeliefAgent):
         # Where the model's hypotheses differ (marker, goals): where the frontier fallback looks first.
         self._disputed_lab = ndimage.label((self._hyp[0] != self._hyp[0][:1]).any(axis=0))[0]
         self._init_planner()
+        # re-drawn planners by what they are a function of (``_redrawn_planner``), least recent first
+        self._redrawn: OrderedDict[bytes, Any] = OrderedDict()
+        self.planner_builds = 0  # re-drawn planners built (a reused one is not counted)
 
     def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
         return self._hyp
@@ -170,6 +178,7 @@ class MTRLBayesAgent(BeliefAgent):
         self.mode = np.zeros(batch_size, dtype=np.int64)
         self.own: dict[int, Any] = {}  # episode -> its re-drawn planner
         self.own_belief = np.zeros(batch_size, dtype=np.int64)
+        self.own_checked = np.zeros((batch_size, H, W), dtype=bool)  # seen cells tested against own[i]
         self.walls = np.zeros((batch_size, H, W), dtype=bool)  # bumps into cells the view did not show
         self.fallbacks = np.zeros(batch_size, dtype=np.int64)  # re-draws and frontier switches, per episode
 
@@ -184,15 +193,53 @@ class MTRLBayesAgent(BeliefAgent):
         bad = np.zeros(len(check), dtype=bool)
         if check.any():
             bad[check] = self.planner.hopeless_at(self.belief[check], pos[check])
-        for i in np.flatnonzero(active & (self.mode == MODE_REDRAWN)).tolist():
-            p = self.own[i]
-            b = self.own_belief[i] & int(p.consistent(obs["image"][i : i + 1], obs["mask"][i : i + 1])[0])
+        mask = np.asarray(obs["mask"]).astype(bool)
+        for g in self._by_planner(np.flatnonzero(active & (self.mode == MODE_REDRAWN))):
+            p = self.own[int(g[0])]  # the episodes acting on one shared planner, checked at once
+            b = self.own_belief[g] & p.consistent_new(obs["image"][g], mask[g], self.own_checked[g])
+            self.own_checked[g] = mask[g]
             if self._last_pos is not None:
-                b &= int(p.bump_consistent(self._last_pos[i : i + 1], self._last_action[i : i + 1], pos[i : i + 1])[0])
-            self.own_belief[i] = b
-            bad[i] = bool(p.hopeless_at(np.array([b]), pos[i : i + 1])[0])
+                b &= p.bump_consistent(self._last_pos[g], self._last_action[g], pos[g])
+            self.own_belief[g] = b
+            bad[g] = p.hopeless_at(b, pos[g])
         for i in np.flatnonzero(bad).tolist():
             self._redraw(i, obs, pos[i])
+
+    def _by_planner(self, eps: np.ndarray) -> list[np.ndarray]:
+        """Episodes ``eps`` (in ``MODE_REDRAWN``) grouped by the planner they act on, in order."""
+        groups: dict[int, list[int]] = {}
+        for i in eps.tolist():
+            groups.setdefault(id(self.own[i]), []).append(i)
+        return [np.array(g, dtype=np.int64) for g in groups.values()]
+
+    def _redrawn_planner(self, cells: np.ndarray, prior: np.ndarray, at: tuple[int, int]) -> Any:
+        """The planner of a re-drawn set, built once per distinct set and shared by every episode and
+        re-draw that asks for it again. An exact planner is a pure function of the merged maps, their
+        weights (to the bit) and the first beliefs at ``at`` (which hypotheses agree on the window
+        there); the dense one does not depend on ``at`` otherwise, the reachable-state one does. The
+        search keeps state (its table, its random stream) and is never shared."""
+        cells, prior, _ = merge_duplicates(cells, prior)
+        H, W = self.world.shape
+        rr, cc = self.world.offsets[:, 0] + at[0], self.world.offsets[:, 1] + at[1]
+        inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
+        view = cells[:, rr[inside], cc[inside]]  # (S, cells of the window at ``at``)
+        first = ((view[:, None] == view[None]).all(axis=2) & (prior > 0)[None]).astype(np.uint8)
+        h = hashlib.blake2b(digest_size=20)
+        for part in (np.array(cells.shape, dtype=np.int64), cells.astype(np.int8), prior, first):
+            h.update(part.tobytes())
+        key, key_at = h.digest(), h.digest() + np.array(at, dtype=np.int64).tobytes()
+        for k in (key, key_at):
+            if k in self._redrawn:
+                self._redrawn.move_to_end(k)
+                return self._redrawn[k]
+        p = self.make_planner(cells, prior, at)
+        self.planner_builds += 1
+        if p.kind == "exact":
+            self._redrawn[key if isinstance(p, BeliefPlanner) else key_at] = p
+            size = {id(q): _nbytes(q) for q in self._redrawn.values()}
+            while len(self._redrawn) > 1 and sum(size.values()) > REDRAWN_CACHE_MB * 2**20:
+                size.pop(id(self._redrawn.popitem(last=False)[1]), None)  # episodes keep theirs
+        return p
 
     def _note_bumps(self, obs: Obs, pos: np.ndarray, active: np.ndarray) -> None:
         if self._last_pos is None:
@@ -223,10 +270,11 @@ class MTRLBayesAgent(BeliefAgent):
         drawn = overlay_seen(cells, codes, seen)
         ok = success_reachable(drawn, at)
         if ok.any():
-            p = self.make_planner(drawn[ok], w[ok], at)
+            p = self._redrawn_planner(drawn[ok], w[ok], at)
             self.approx_used[i] |= p.kind == "approx"  # a re-drawn set may be too large for exact
             self.own[i] = p
             self.own_belief[i] = p.universe
+            self.own_checked[i] = False  # the next check tests every seen cell against the new set
             self.mode[i] = MODE_REDRAWN
         else:
             self.own.pop(i, None)
@@ -260,13 +308,20 @@ class MTRLBayesAgent(BeliefAgent):
         pos = np.asarray(obs["position"], dtype=np.int64)
         if m.any():
             out[m] = -self.planner.q_table(self.belief[idx[m]], pos[m]).astype(np.float32)
-        for j in np.flatnonzero(mode == MODE_REDRAWN).tolist():
-            p = self.own[int(idx[j])]
-            out[j] = -p.q_table(np.array([self.own_belief[idx[j]]]), pos[j : j + 1])[0].astype(np.float32)
+        red = np.flatnonzero(mode == MODE_REDRAWN)
+        at = {int(i): j for j, i in zip(red.tolist(), idx[red].tolist(), strict=True)}
+        for g in self._by_planner(idx[red]):
+            j = np.array([at[int(i)] for i in g], dtype=np.int64)
+            out[j] = -self.own[int(g[0])].q_table(self.own_belief[g], pos[j]).astype(np.float32)
         f = np.flatnonzero(mode == MODE_FRONTIER)
         if f.size:
             out[f] = self._frontier_q(obs["image"][f], obs["mask"][f], np.asarray(obs["position"])[f], idx[f])
         return out
+
+
+def _nbytes(planner: Any) -> int:
+    """Bytes of a planner's arrays (what its cache entry holds)."""
+    return sum(v.nbytes for v in vars(planner).values() if isinstance(v, np.ndarray))
 
 
 __all__ = ["MTRLBayesAgent", "distance_q", "model_hypotheses", "overlay_seen"]

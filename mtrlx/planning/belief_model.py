@@ -16,6 +16,7 @@ Identical hypotheses are merged first (their prior summed): they can never be to
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from mtrlx import limits
 from mtrlx.env import MOVES
@@ -45,27 +46,24 @@ def merge_duplicates(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray, 
 
 def success_reachable(cells: np.ndarray, pos: tuple[int, int]) -> np.ndarray:
     """``(S,) bool``: in hypothesis u a blue cell can be entered from ``pos`` through open cells
-    (walls block; red and blue end the walk). A flood fill, vectorised over hypotheses."""
+    (walls block; red and blue end the walk). One 4-connected labelling per hypothesis (the flood
+    fill it replaces took one dilation per step of the longest path: ~0.3 s at 112 x 112)."""
     c = np.asarray(cells)
     S, H, W = c.shape
-    open_ = (c != WALL) & (c != RED) & (c != BLUE)
-
-    def dilate(m: np.ndarray) -> np.ndarray:
-        g = m.copy()
-        g[:, 1:] |= m[:, :-1]
-        g[:, :-1] |= m[:, 1:]
-        g[:, :, 1:] |= m[:, :, :-1]
-        g[:, :, :-1] |= m[:, :, 1:]
-        return g
-
-    reach = np.zeros((S, H, W), dtype=bool)
-    reach[:, pos[0], pos[1]] = True
-    while True:
-        grow = (dilate(reach) & open_) | reach
-        if np.array_equal(grow, reach):
-            break
-        reach = grow
-    return np.asarray((dilate(reach) & (c == BLUE)).any(axis=(1, 2)))
+    r0, c0 = int(pos[0]), int(pos[1])
+    out = np.zeros(S, dtype=bool)
+    for u in range(S):
+        walk = (c[u] != WALL) & (c[u] != RED) & (c[u] != BLUE)
+        walk[r0, c0] = True  # the walk starts where the agent stands
+        lab, _ = ndimage.label(walk)  # 4-connected
+        reach = lab == lab[r0, c0]
+        near = reach.copy()  # the cells one step from the reached ones
+        near[1:] |= reach[:-1]
+        near[:-1] |= reach[1:]
+        near[:, 1:] |= reach[:, :-1]
+        near[:, :-1] |= reach[:, 1:]
+        out[u] = bool((near & (c[u] == BLUE)).any())
+    return out
 
 
 class BeliefModel:
@@ -203,6 +201,20 @@ class BeliefModel:
         img = np.asarray(image, dtype=np.float32)
         off = (np.abs(img[:, None] - self.rgb[None]) > 0.25).any(axis=2)  # (B, S, H, W)
         mismatch = (off & seen[:, None]).any(axis=(2, 3))  # (B, S)
+        return ((~mismatch) * self.bits).sum(axis=1) & self.universe
+
+    def consistent_new(self, image: np.ndarray, mask: np.ndarray, checked: np.ndarray) -> np.ndarray:
+        """``consistent`` over the cells of ``mask`` not in ``checked (B, H, W) bool`` only (all of
+        the ``universe`` where there are none). The seen map only grows and a seen cell keeps its
+        colour, so a belief intersected with this at every step equals one intersected with
+        ``consistent`` (the same colour test, cell by cell), at the cost of the newly seen cells only
+        (``consistent`` on every seen cell took 80% of ``bayes``'s step time at 112 x 112)."""
+        b, r, c = np.nonzero(np.asarray(mask).astype(bool) & ~checked)
+        img = np.asarray(image, dtype=np.float32)
+        off = (np.abs(img[b, :, r, c][:, None, :] - self.rgb[:, :, r, c].transpose(2, 0, 1)) > 0.25).any(axis=2)
+        hit, hyp = np.nonzero(off)  # (new cell, hypothesis) pairs that disagree
+        mismatch = np.zeros((len(img), self.n), dtype=bool)
+        mismatch[b[hit], hyp] = True
         return ((~mismatch) * self.bits).sum(axis=1) & self.universe
 
     def bump_consistent(self, last_pos: np.ndarray, last_action: np.ndarray, pos: np.ndarray) -> np.ndarray:
