@@ -88,3 +88,16 @@ def test_algorithm_1_draws_every_variant_at_the_start_of_four() -> None:
     draws = s.sample(img, msk, 2000, np.random.default_rng(0))[0]
     shares = np.bincount(classify_maps(world, draws)[0], minlength=4) / 2000
     assert shares.min() >= 0.15, shares
+
+
+def test_em_fit_recovers_means_and_unequal_weights() -> None:
+    rng = np.random.default_rng(3)
+    sizes = (240, 120, 40)
+    codes = np.concatenate([c + 0.15 * rng.standard_normal((n, 3)) for c, n in zip(CENTRES[:3], sizes, strict=True)])
+    rbm, _ = train_rbm(codes, RBMConfig(epochs=40), seed=0, n_states=3)
+    assert rbm.softmax and _nearest(rbm.state_means()).max() < 0.1
+    order = np.sqrt(((rbm.state_means()[:, None] - CENTRES[None, :3]) ** 2).sum(-1)).argmin(1)
+    prior = np.exp(rbm.state_log_prior())
+    assert np.allclose(prior[np.argsort(order)], np.array(sizes) / sum(sizes), atol=0.02), prior
+    cd, _ = train_rbm(codes, RBMConfig(epochs=40, fit="cd"), seed=0, n_states=3)  # the paper's CD, kept
+    assert cd.softmax and cd.log_likelihood(codes).mean() <= rbm.log_likelihood(codes).mean() + 1e-6

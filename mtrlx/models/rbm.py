@@ -40,6 +40,7 @@ import torch
 from torch import nn
 
 from mtrlx.errors import MtrlxError
+from mtrlx.models.mixture import em_fit
 
 
 def hidden_layout(n_states: int, kind: str = "auto") -> tuple[int, bool]:
@@ -101,6 +102,7 @@ class RBMConfig:
     k: int = 1
     restarts: int = 4
     fit_codes: str = "informative"
+    fit: str = "auto"  # "auto": CD for binary units (paper), exact EM for a softmax unit (mixture.py); "cd"
     calibrate: bool = True
     calibrate_at: str = "start"
 
@@ -127,6 +129,8 @@ class RBMConfig:
             raise MtrlxError("RBM epochs must be >= 0 and momentum in [0, 1)")
         if self.fit_codes not in FIT_CODES:
             raise MtrlxError(f"RBM fit_codes must be one of {', '.join(FIT_CODES)}, got {self.fit_codes!r}")
+        if self.fit not in ("auto", "cd"):
+            raise MtrlxError(f"RBM fit must be auto or cd, got {self.fit!r}")
         if self.calibrate_at not in CALIBRATE_AT:
             raise MtrlxError(f"RBM calibrate_at must be one of {', '.join(CALIBRATE_AT)}, got {self.calibrate_at!r}")
         if not isinstance(self.calibrate, bool):
@@ -352,7 +356,13 @@ def train_rbm(
 
         init = init_means if (r == 0 and softmax and init_means is not None
                               and np.shape(init_means) == (n_hidden, codes.shape[1])) else None
-        rbm, curve = _cd_fit(codes, n_hidden, softmax, cfg, rng, prog, snaps if snapshot_epochs else None, init)
+        if softmax and cfg.fit == "auto":
+            W, b, c, curve = em_fit(codes, n_hidden, cfg.sigma, cfg.epochs, rng, init)
+            rbm = GaussianBernoulliRBM(codes.shape[1], n_hidden, cfg.sigma, softmax=True)
+            rbm.set_params(W, b, c)
+            curve.append(float(rbm.log_likelihood(codes).mean()))  # of the final parameters
+        else:
+            rbm, curve = _cd_fit(codes, n_hidden, softmax, cfg, rng, prog, snaps if snapshot_epochs else None, init)
         ll = curve[-1] if curve else float(rbm.log_likelihood(codes).mean())
         hist.restart_log_likelihood.append(ll)
         if best is None or ll > best[0]:
