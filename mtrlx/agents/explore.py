@@ -20,6 +20,7 @@ so a step costs a BFS only where the plan went stale. Episode ``i`` does not dep
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -140,20 +141,19 @@ def append_datasets(first: Dataset, second: Dataset) -> Dataset:
     return Dataset(cat[0], cat[1], cat[2], cat[3], cat[4], meta)
 
 
-def explore_round(runs: object, world: World, seed: int, episodes: int, **kwargs: object) -> tuple[object, Dataset]:
+def explore_round(runs: Path, world: World, seed: int, episodes: int, **kwargs: object) -> tuple[Path, Dataset]:
     """``mtrlx collect --explore``: append ``episodes`` directed episodes to
     ``runs/<world>/dataset_seed<k>.npz``, aimed by the model trained on that very file (refused in
     one line when the model is missing or was trained on other data). Returns the path and the
     whole new dataset; the model is then stale (its ``dataset_sha256``), so ``train-vae`` retrains."""
     import json
-    from pathlib import Path
 
     from mtrlx.data.collect import dataset_path, load_dataset, save_dataset
     from mtrlx.identity import command
     from mtrlx.models.checkpoint import rbm_path, sha256
     from mtrlx.models.sampler import PosteriorSampler
 
-    runs = Path(str(runs))
+    runs = Path(runs)
     path = dataset_path(runs, world.name, seed)
     first = load_dataset(path, world)
     sampler = PosteriorSampler.load(runs, world, seed, posterior="likelihood")
