@@ -44,7 +44,7 @@ def verdict(r: pd.Series) -> str:
     V = int(r.n_variants)
     miss = [f"{k.split('_')[0]} {r[k]:.3f}" for k in ("map_acc_min", "goal_acc_min", "marker_acc_min",
                                                      "informed_right") if not r[k] >= 0.99]
-    if not abs(r.start_share_min - 1 / V) <= 0.05:
+    if not pd.isna(r.start_share_min) and not abs(r.start_share_min - 1 / V) <= 0.05:  # NaN: the start shows the marker
         miss.append(f"start {r.start_share_min:.3f}")
     if r.uninformed_n >= 20 and not abs(r.uninformed_share_min - 1 / V) <= 0.05:
         miss.append(f"uninformed {r.uninformed_share_min:.3f}")
@@ -59,10 +59,13 @@ def main() -> None:
     ap.add_argument("--variants", default="2,4,8,16")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--marker", default="behind")
-    ap.add_argument("--runs", type=Path, required=True)
+    ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--out", type=Path, default=Path("results/scaling/quality_v3.csv"))
     ap.add_argument("--refit-rbm", action="store_true")
+    ap.add_argument("--md", action="store_true", help="only write OUT with .md from the CSV at OUT")
     a = ap.parse_args()
+    if a.md:
+        return write_md(a.out)
     rows = pd.read_csv(a.out).to_dict("records") if a.out.exists() else []
     done = {(r["world"], int(r["seed"])) for r in rows}
     for seed in map(int, a.seeds.split(",")):
@@ -91,10 +94,15 @@ def main() -> None:
 
 
 def write_md(path: Path) -> None:
+    """``path`` with ``.md``: the table and the count of rows meeting every target. Also takes a
+    ``mtrlx model-quality`` CSV (``--md``): no size or coverage columns, the ``exact`` rows left out."""
     d = pd.read_csv(path)
+    d = d[d.posterior.isin(POSTERIORS)].copy()
+    if "size" not in d:
+        d["size"], d["cov_marker_and_good"] = 0, float("nan")
     lines = ["| world | V | seed | posterior | states found | map | goal | marker | informed right | start min (1/V) "
              "| uninformed min (n) | marker+good cov. | targets |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for _, r in d.sort_values(["size", "n_variants", "seed", "posterior"]).iterrows():
+    for _, r in d.sort_values(["size", "n_variants", "world", "seed", "posterior"]).iterrows():
         lines.append(f"| {r.world} | {r.n_variants} | {r.seed} | {r.posterior} | {r.states_found} | {r.map_acc_min:.3f} "
                      f"| {r.goal_acc_min:.3f} | {r.marker_acc_min:.3f} | {r.informed_right:.3f} "
                      f"| {r.start_share_min:.3f} ({1 / r.n_variants:.3f}) | {r.uninformed_share_min:.3f} ({r.uninformed_n}) "
