@@ -48,6 +48,8 @@ def verdict(r: pd.Series) -> str:
         miss.append(f"start {r.start_share_min:.3f}")
     if r.uninformed_n >= 20 and not abs(r.uninformed_share_min - 1 / V) <= 0.05:
         miss.append(f"uninformed {r.uninformed_share_min:.3f}")
+    if "variants_scored" in r and not pd.isna(r.variants_scored) and int(r.variants_scored) < V:
+        miss.append(f"scored {int(r.variants_scored)} of {V} variants")  # no held-out map showed the rest
     if int(r.states_found) != V:
         miss.append(f"states {int(r.states_found)}")
     return "yes" if not miss else "no: " + ", ".join(miss)

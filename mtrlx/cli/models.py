@@ -274,7 +274,7 @@ def model_quality_cmd(
     with torch_threads(n):
         rows = quality_rows(runs, w, list(seeds), train=train)
     write_quality_csv(rows, out)
-    cols = ["world", "seed", "posterior", "states_found", "n_variants", "map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right",
+    cols = ["world", "seed", "posterior", "states_found", "n_variants", "variants_scored", "map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right",
             "uninformed_pure", "uninformed_shares", "start_pure", "start_shares", "vae_seconds", "rbm_seconds"]
     t = Table(*cols)
     for r in rows:

@@ -65,6 +65,7 @@ class Quality:
     n_hidden: int
     states_found: int
     n_variants: int
+    variants_scored: int
     map_acc_min: float
     goal_acc_min: float
     marker_acc_min: float
@@ -125,10 +126,9 @@ def measure(
                 acc.append(ok[rows].mean())
                 gacc.append(ok[rows][..., goal_cells].mean() if goal_cells.any() else 1.0)
                 macc.append(ok[rows][..., marker_cells].mean() if marker_cells.any() else 1.0)
-            else:
-                acc.append(0.0)
-                gacc.append(0.0)
-                macc.append(0.0)
+            # A variant no held-out map showed decisively is not scored (it used to count as 0.0,
+            # which read as a wrong model on 56 x 56 with 16 variants where it was no data);
+            # ``variants_scored`` says how many were.
     # uninformed: held-out maps that saw no distinguishing cell, and the start window alone
     ub = np.flatnonzero(blind)
     if ub.size:
@@ -147,6 +147,7 @@ def measure(
     return Quality(
         world=world.name, seed=seed, posterior=name, n_hidden=int(getattr(sampler, "n_hidden", 0)),
         states_found=int(states_found), n_variants=V,
+        variants_scored=len(acc),
         map_acc_min=float(min(acc)) if acc else float("nan"),
         goal_acc_min=float(min(gacc)) if gacc else float("nan"),
         marker_acc_min=float(min(macc)) if macc else float("nan"),
