@@ -82,7 +82,9 @@ class BeliefPlanner(BeliefModel):
     # -------------------------------------------------------------- model
     def _enumerate(self) -> None:
         V = self.n
-        flat = self.agree_mask.reshape(V, -1)
+        # s & flat[u] over every (action, cell) takes the values s & d for d in u's distinct masks:
+        # the same successors at a fraction of the cost (a few distinct masks per hypothesis)
+        distinct = [np.unique(row) for row in self.agree_mask.reshape(V, -1)]
         seen: set[int] = set()
         todo = sorted(set(self.init_masks.values()))
         while todo:
@@ -96,7 +98,7 @@ class BeliefPlanner(BeliefModel):
                     "(the hypotheses are told apart piecemeal); raise max_subsets, use fewer hypotheses or plan the "
                     "reachable states (planner=exact or auto)")
             members = np.flatnonzero((s >> np.arange(V)) & 1)
-            for nxt in np.unique(s & flat[members]).tolist():  # one call per subset, all members at once
+            for nxt in np.unique(np.concatenate([s & distinct[u] for u in members])).tolist():
                 if nxt not in seen:
                     todo.append(int(nxt))
         self.subsets = np.array(sorted(seen), dtype=np.int64)

@@ -14,11 +14,12 @@ The search. The objective and noise model are those of the exact planners (expec
 success, ``red_cost`` for red, epsilon-noise in the backup). Values of states not yet backed up are
 the admissible bound ``sum_u w_u J_u(p)``: each member hypothesis's expected steps with full
 knowledge of the map (``BeliefModel.full_info``), posterior-weighted (knowing the map can only
-help). Each decision runs ``trials`` RTDP trials from the current (position, belief) of every
-episode at once (vectorised over episodes): sample the true hypothesis from the posterior, then
-repeatedly back up the state (``V = min_a Q``), act greedily on the backed-up Q with the epsilon
-noise, and move, until a goal or ``depth`` steps; then the trial's states are backed up again in
-reverse (so a value found at the end reaches the start in one trial). The decision is the greedy
+help). Each decision runs ``trials`` RTDP trials from each distinct current (position, belief) of
+the episodes at once (vectorised over them; episodes in one state share its trials): sample the
+true hypothesis from the posterior, then repeatedly back up the state (``V = min_a Q``), act
+greedily on the backed-up Q with the epsilon noise, and move, until a goal or ``depth``
+steps; then the trial's states are backed up again in reverse (so a value found at the end reaches
+the start in one trial). The decision is the greedy
 action on the Q of the current state after the trials. Because the bound is admissible, greedy
 on it is optimistic: unexplored beliefs look good, so trials are drawn to the information that
 resolves them, the property RTDP-Bel's convergence rests on.
@@ -52,10 +53,15 @@ from mtrlx.planning.belief_model import BeliefModel
 
 #: Memory of the value table, MiB: past it, subsets met later keep the bound (no new rows).
 MAX_TABLE_MB = 1024
-#: Default trials per decision and per episode (module docstring: measured within 1.03x of exact),
+#: Default trials per decision and distinct (position, belief) state (module docstring: measured within 1.03x of exact),
 #: and trial depth as a multiple of H + W.
 DEFAULT_TRIALS = 32
 DEPTH_PER_SIDE = 2
+#: Trials run side by side per state (one numpy pass per step of all of them); the waves run in turn,
+#: each starting from the values the one before left. 1: sequential RTDP trials. Measured: 8 side by
+#: side lost quality (tests/test_belief_scale.py's 16-variant world, 20 episodes: 50.6 mean steps
+#: against <= 45 sequentially), so the knob stays at 1 until a wave is shown to keep the 1.03x.
+WAVE = 1
 
 
 class SearchPlanner(BeliefModel):
@@ -160,17 +166,26 @@ class SearchPlanner(BeliefModel):
         return (subs & (subs - 1)) != 0
 
     def search(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """Run the trials from every (subset, flat position) at once; ``(N, 4)`` Q after them."""
+        """Run the trials from every distinct (subset, flat position) at once; ``(N, 4)`` Q after them.
+
+        Episodes standing in the same state share its trials (``trials`` per distinct state, not per
+        episode): in a batch that starts together, 100 episodes at one state ran 100x the budget there
+        (3,200 trials of 400 steps at 112 x 112 with 16 hypotheses, 37 s for the first decision)."""
         subs = np.asarray(subs, dtype=np.int64)
         pos = np.asarray(pos, dtype=np.int64)
-        N = len(subs)
-        todo = self.unresolved(subs)
-        for _ in range(self.trials if todo.any() else 0):
-            mem = self.members(subs) * self.prior
-            cum = np.cumsum(mem, axis=1)
-            truth = (cum < self.rng.random(N)[:, None] * cum[:, -1:]).sum(axis=1)  # u ~ posterior
-            s, p = subs.copy(), pos.copy()
-            alive = todo.copy()
+        _, first, inv = np.unique(np.stack([subs, pos], axis=1), axis=0, return_index=True, return_inverse=True)
+        if len(first) < len(subs):
+            return self.search(subs[first], pos[first])[np.asarray(inv).reshape(-1)]
+        todo = np.flatnonzero(self.unresolved(subs))
+        done = 0
+        while todo.size and done < self.trials:
+            # one wave: up to WAVE trials per state side by side (one backup call per step of them all)
+            k = min(WAVE, self.trials - done)
+            done += k
+            s, p = np.repeat(subs[todo], k), np.repeat(pos[todo], k)
+            cum = np.cumsum(self.members(s) * self.prior, axis=1)
+            truth = (cum < self.rng.random(len(s))[:, None] * cum[:, -1:]).sum(axis=1)  # u ~ posterior
+            alive = np.ones(len(s), dtype=bool)
             path: list[tuple[np.ndarray, np.ndarray]] = []
             for _ in range(self.depth):
                 alive &= self.unresolved(s)  # past here the bound is exact: nothing left to learn
