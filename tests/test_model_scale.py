@@ -15,7 +15,7 @@ import pytest
 
 from mtrlx.data.collect import collect, dataset_path, save_dataset, walk_steps
 from mtrlx.models.checkpoint import rbm_path
-from mtrlx.models.quality import measure
+from mtrlx.models.quality import classify_maps, measure
 from mtrlx.models.sampler import PosteriorSampler
 from mtrlx.models.state_count import count_states
 from mtrlx.models.state_maps import informative_mask
@@ -66,14 +66,23 @@ def test_generated_world_model_meets_the_quality_targets(
     train_models(tmp_path, w, seed, vae_config=VAEConfig(epochs=VAE_EPOCHS))
     meta = json.loads(rbm_path(tmp_path, w.name, seed).with_suffix(".json").read_text())
     assert meta["states_found"] == variants
-    q = measure(PosteriorSampler.load(tmp_path, w, seed, posterior="likelihood"), w, seed, episodes=500,
-                states_found=meta["states_found"])
+    sampler = PosteriorSampler.load(tmp_path, w, seed, posterior="likelihood")
+    q = measure(sampler, w, seed, episodes=500, states_found=meta["states_found"])
     detail = q.to_dict()
     for key in ("map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right"):
         assert detail[key] >= 0.99, (key, detail)
-    for key in ("uninformed_shares", "start_shares"):
+    # A window that shows nothing decisive gets the prior (Bayes' rule), and the prior is the data's
+    # own mixing weights, fair within 0.05. The shares are counts of 10 draws per held-out map, so
+    # they are held to the prior within their sampling error (3 standard errors), not to 1 / V.
+    state_variant, _ = classify_maps(w, sampler.state_maps())
+    prior = np.bincount(state_variant, weights=np.exp(sampler.rbm.log_prior.numpy()), minlength=variants)
+    assert np.abs(prior - 1 / variants).max() <= 0.05, (prior, detail)
+    for key, n in (("uninformed_shares", detail["uninformed_n"]), ("start_shares", 200)):
         shares = np.array([float(s) for s in detail[key].split()])
-        assert np.isnan(shares).all() or np.abs(shares - 1 / variants).max() <= 0.05, (key, detail)
+        if n == 0 or np.isnan(shares).all():
+            continue
+        tol = 0.01 + 3 * np.sqrt(prior * (1 - prior) / (10 * n))
+        assert (np.abs(shares - prior) <= tol).all(), (key, shares, prior, tol, detail)
 
 
 def test_alg1_start_shares_on_bw_h_are_fair(tmp_path: Path) -> None:
