@@ -19,13 +19,12 @@ so a step costs a BFS only where the plan went stale. Episode ``i`` does not dep
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from mtrlx.data.collect import Dataset, walk_steps
-from mtrlx.env import MOVES, BatchedGridEnv, resolve_world
+from mtrlx.data.collect import Dataset, persistent_choice, walk_world
+from mtrlx.env import MOVES, BatchedGridEnv
 from mtrlx.errors import DataError
 from mtrlx.io_utils import provenance
 from mtrlx.planning.horizon import UNREACHED, bfs_distance
@@ -45,14 +44,7 @@ def directed_collect(
 ) -> Dataset:
     """``episodes`` end-of-episode seen maps of the directed walker (module docstring) on ``world``,
     aiming at the cells where ``hypotheses (S, H, W)`` (palette codes) disagree."""
-    w = resolve_world(world)
-    steps = walk_steps(w) if max_steps is None else max_steps
-    if steps != w.max_steps:
-        from mtrlx.limits import check_max_steps
-
-        w = replace(w, max_steps=check_max_steps("--max-steps", steps, *w.shape))
-    if episodes < 1:
-        raise DataError(f"episodes must be >= 1, got {episodes}")
+    w = walk_world(world, max_steps, episodes)
     H, W = w.shape
     hyp = np.asarray(hypotheses)
     if hyp.ndim != 3 or hyp.shape[1:] != (H, W):
@@ -116,11 +108,7 @@ def _walk(env: BatchedGridEnv, obs: dict, disputed: np.ndarray, u: np.ndarray, p
         # No step closer (no target in reach, or standing where the plan ran out): the random walk.
         safe = valid & ~blocked[rows[:, None], r, c]
         pool = np.where(best.any(1)[:, None], best, np.where(safe.any(1)[:, None], safe, valid))
-        n_pool = pool.sum(1)
-        k = np.minimum((u[:, step, 1] * n_pool).astype(np.int64), np.maximum(n_pool - 1, 0))
-        a = np.argmax(np.cumsum(pool, axis=1) > k[:, None], axis=1)
-        keep = (prev >= 0) & (u[:, step, 0] < persistence) & pool[rows, np.maximum(prev, 0)]
-        a = np.where(keep, prev, a)
+        a = persistent_choice(pool, u[:, step], prev, persistence)
         before = env.pos.copy()
         obs, *_ = env.step(a)
         stale = (env.pos == before).all(1)  # a bump: a wall the plan did not know

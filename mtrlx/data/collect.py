@@ -96,13 +96,9 @@ class Dataset:
         return self.images.astype(np.float32) / 255.0
 
 
-def collect(
-    world: World | str, episodes: int, seed: int, *, batch_size: int = 1024,
-    persistence: float = CollectConfig.persistence, progress: Callable[[int], None] | None = None,
-    max_steps: int | None = None,
-) -> Dataset:
-    """Run ``episodes`` random episodes; episode ``i`` is independent of the batch size.
-    ``max_steps`` is the length of the walks; None: ``walk_steps(world)`` (see ``CollectConfig``)."""
+def walk_world(world: World | str, max_steps: int | None, episodes: int) -> World:
+    """The world with a collection walk's length as its ``max_steps`` (``walk_steps`` unless given),
+    after checking it and ``episodes``; shared by the random and the directed collectors."""
     w = resolve_world(world)
     steps = walk_steps(w) if max_steps is None else max_steps
     if steps != w.max_steps:
@@ -113,6 +109,27 @@ def collect(
         w = replace(w, max_steps=check_max_steps("--max-steps", steps, *w.shape))
     if episodes < 1:
         raise DataError(f"episodes must be >= 1, got {episodes}")
+    return w
+
+
+def persistent_choice(pool: np.ndarray, u: np.ndarray, prev: np.ndarray, persistence: float) -> np.ndarray:
+    """One step of the persistent random walk: the previous action where it is still in ``pool
+    (B, 4)`` and ``u[:, 0] < persistence``, else the ``u[:, 1]``-th allowed action."""
+    n = pool.sum(1)
+    k = np.minimum((u[:, 1] * n).astype(np.int64), np.maximum(n - 1, 0))
+    a = np.argmax(np.cumsum(pool, axis=1) > k[:, None], axis=1)  # index of the k-th allowed action
+    keep = (prev >= 0) & (u[:, 0] < persistence) & pool[np.arange(len(pool)), np.maximum(prev, 0)]
+    return np.where(keep, prev, a)
+
+
+def collect(
+    world: World | str, episodes: int, seed: int, *, batch_size: int = 1024,
+    persistence: float = CollectConfig.persistence, progress: Callable[[int], None] | None = None,
+    max_steps: int | None = None,
+) -> Dataset:
+    """Run ``episodes`` random episodes; episode ``i`` is independent of the batch size.
+    ``max_steps`` is the length of the walks; None: ``walk_steps(world)`` (see ``CollectConfig``)."""
+    w = walk_world(world, max_steps, episodes)
     if not 0.0 <= persistence < 1.0:
         raise DataError(f"persistence must be in [0, 1), got {persistence}")
     ss = np.random.SeedSequence(seed)
@@ -133,16 +150,9 @@ def collect(
         # not depend on batching.
         u = np.stack([np.random.default_rng(action_seqs[i]).random((env.max_steps, 2)) for i in range(lo, hi)])
         step = 0
-        rows = np.arange(B)
         prev = np.full(B, -1, dtype=np.int64)
         while not env.done.all():
-            valid = env.valid_actions()
-            n_valid = valid.sum(1)
-            k = np.minimum((u[:, step, 1] * n_valid).astype(np.int64), np.maximum(n_valid - 1, 0))
-            # index of the k-th valid action
-            a = np.argmax(np.cumsum(valid, axis=1) > k[:, None], axis=1)
-            keep = (prev >= 0) & (u[:, step, 0] < persistence) & valid[rows, np.maximum(prev, 0)]
-            a = np.where(keep, prev, a)
+            a = persistent_choice(env.valid_actions(), u[:, step], prev, persistence)
             prev = a
             obs, *_ = env.step(a)
             step += 1
