@@ -16,6 +16,7 @@ from mtrlx.planning.belief_exact import BeliefTooLarge, ReachablePlanner
 from mtrlx.planning.belief_search import SearchPlanner
 from mtrlx.planning.horizon import bfs_distance, goal_reach
 from mtrlx.registry import get_world
+from mtrlx.worlds.cells import EMPTY, GREEN
 from mtrlx.worlds.generate import FamilyParams, generate_world
 from mtrlx.worlds.world import World, load_world
 
@@ -171,3 +172,35 @@ def test_iters_auto_keeps_the_paper_sweeps_on_the_paper_worlds() -> None:
         assert OracleAgent(name).horizon_warning() is None
     with pytest.raises(MtrlxError, match="positive integer or auto"):
         OracleAgent("bw-e", iters="far")
+
+
+def test_subset_bound_is_admissible_and_tighter_than_full_information() -> None:
+    """The one-subset solve credits what looking costs (above the full-information bound) and stays
+    a lower bound (at most the exact value) at every cell of the reachable solver's start subset."""
+    w = get_world("bw-h")
+    cells, prior = hyps(w)
+    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    r = ReachablePlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    H, W = w.shape
+    full = int(s.universe)
+    v = s._subset_values(full)
+    q = s._bound(np.full(H * W, full, dtype=np.int64), np.arange(H * W))
+    keys = r.keys[r.index_.masks[r.keys // (H * W)] == full] % (H * W)
+    exact = r.values(np.full(len(keys), full), np.stack([keys // W, keys % W], axis=1))
+    assert (v >= q - 1e-6).all() and (v[keys] <= exact + 1e-4).all()
+    start = w.start[0] * W + w.start[1]
+    assert v[start] > q[start] + 1.0  # the marker behind the start is worth walking to: the bound knew nothing of it
+
+
+def test_hypotheses_that_differ_only_in_what_they_show_are_decided() -> None:
+    """Two maps with the same walls and goals but another marker colour: one dynamics class, so a
+    belief holding both needs no search (its full-information value is exact)."""
+    w = get_world("bw-h")
+    cells, _ = hyps(w)
+    a = cells[0].copy()
+    b = a.copy()
+    free = np.argwhere(a == EMPTY)[0]
+    b[tuple(free)] = GREEN  # a coloured, walkable cell
+    s = SearchPlanner(np.stack([a, b, cells[1]]), np.ones(3) / 3, w.offsets, w.start, epsilon=0.1)
+    assert s.dyn_class[0] == s.dyn_class[1] != s.dyn_class[2]
+    assert s.decided(np.array([0b011, 0b001, 0b101, 0b111])).tolist() == [True, True, False, False]

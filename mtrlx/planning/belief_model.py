@@ -159,6 +159,22 @@ class BeliefModel:
         self.init_masks = {
             u: int((start_agree[u] * self.bits).sum()) & self.universe for u in range(V) if self.prior[u] > 0
         }
+        # hypotheses with the same moves, goals and goal costs everywhere (they may differ in what
+        # they show, e.g. a marker's colours): a belief inside one such class is decided, its value
+        # the class's full-information value, whatever is still unknown
+        dyn = np.concatenate([self.next_pos.reshape(V, -1), np.where(self.is_term, 1 + (tgt == BLUE), 0).reshape(V, -1)],
+                             axis=1)
+        _, cls = np.unique(dyn, axis=0, return_inverse=True)
+        cls = np.asarray(cls).reshape(-1)
+        self.dyn_class = cls
+        self.class_masks = np.array([int(self.bits[cls == k].sum()) for k in range(int(cls.max()) + 1)], dtype=np.int64)
+
+    def decided(self, subsets: np.ndarray) -> np.ndarray:
+        """``(N,) bool``: every member of the subset has the same dynamics (``dyn_class``): what is
+        left unknown changes no move's outcome, so the full-information value is the belief's exact
+        value and there is nothing left to plan (a single hypothesis is the simplest case)."""
+        s = np.asarray(subsets, dtype=np.int64)
+        return ((s[..., None] & ~self.class_masks) == 0).any(axis=-1)
 
     def members(self, subsets: np.ndarray) -> np.ndarray:
         """``(..., S) bool``: which hypotheses each bitmask holds."""

@@ -24,20 +24,20 @@ action on the Q of the current state after the trials. Because the bound is admi
 on it is optimistic: unexplored beliefs look good, so trials are drawn to the information that
 resolves them, the property RTDP-Bel's convergence rests on.
 
-Where the search spends its budget. A belief down to one hypothesis is *resolved*: its bound is
-its exact value (the map is known and stays known), so a decision there runs no trial (one backup
-gives the exact Q) and a trial ends when it reaches one. Search therefore goes only where there is
-something to learn, and the budget ``trials`` buys depth of search in the unresolved beliefs, not
-walks to the goal along a known map. Measured (``bayes``, 300 episodes paired on the same episode
-seeds, ratio of mean steps approx / exact with a 95% paired bootstrap interval; CPU ms per decision
-per episode, batches of 100, one core of the 2-core machine under load): generated ``marker-goals``
-worlds, family seed 3, 56 x 56, 8 variants, marker behind: trials 8 without the cut 1.051
-[1.029, 1.074] at 3.1 ms; with it, trials 8 1.035 [1.026, 1.045] at 1.8 ms, trials 32 0.999
-[0.997, 1.001] at 3.3 ms; family seed 0, trials 32: 0.997 [0.994, 1.000] at 4.4 ms. 56 x 56 with 8
-variants on the way and a wall, 28 x 28 with 8 variants behind, 12 and 16 on the way: 0.998-1.000 at
-trials 16 and 32 (<= 1.6 ms). Hence ``DEFAULT_TRIALS = 32``: within 1.03x of exact on every world
-measured where exact fits, at a fraction of the 20 ms per decision budget; the cut is what scales
-the budget with the world (work only in unresolved beliefs; trial depth ``DEPTH_PER_SIDE (H + W)``).
+Where the search spends its budget. A *decided* belief (``BeliefModel.decided``: one hypothesis,
+or several with the same moves, goals and goal costs, that differ only in what they show) has its
+bound as its exact value, so a decision there runs no trial (one backup gives the exact Q) and a
+trial ends when it reaches one. Search therefore goes only where there is something to learn, and
+the budget ``trials`` buys depth of search in the undecided beliefs, not walks to the goal along a
+known map (trial depth ``DEPTH_PER_SIDE (H + W)``).
+
+The beliefs the episodes actually hold start tighter than the bound: ``_subset_values`` solves the
+subset's own states over the whole map (value iteration, every other belief valued by the table or
+the bound), which credits what looking costs; the full-information bound alone drew greedy trials
+to the goals' centroid, where the lower values kept them. The subsets that trials only imagine keep
+the bound (solving each cost 0.15 s at 112 x 112). Measured against exact (``bayes``, paired
+episodes, ``benchmarks/planning_scale.py``, ``results/planning/planning_scale.md``): within 1.03x
+of exact on every cell where exact fits, at ``DEFAULT_TRIALS = 32``.
 
 The table holds one float32 row of ``H * W`` values per subset met (``MAX_TABLE_MB``, then new
 subsets fall back to the bound); its memory is what bounds the search, never the world's size.
@@ -46,6 +46,7 @@ subsets fall back to the bound); its memory is what bounds the search, never the
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from mtrlx.errors import MtrlxError
 from mtrlx.planning.belief_exact import SubsetIndex
@@ -83,9 +84,11 @@ class SearchPlanner(BeliefModel):
         seed: int = 0,
         max_hypotheses: int | None = None,
         merge: bool = True,
+        subset_bound: bool = True,
     ) -> None:
         super().__init__(cells, prior, offsets, origin, epsilon=epsilon, red_cost=red_cost,
                          max_hypotheses=max_hypotheses, merge=merge)
+        self.subset_bound = bool(subset_bound)
         if trials < 0:
             raise MtrlxError(f"search planner: trials must be >= 0, got {trials}")
         H, W = self.shape
@@ -117,6 +120,57 @@ class SearchPlanner(BeliefModel):
                 self._table = np.concatenate([self._table, extra])
             rows = self._index.find(subs)
         return rows
+
+    def _root_rows(self, subs: np.ndarray) -> None:
+        """Rows for the beliefs the episodes hold, each started at its ``_subset_values`` (the
+        subsets a trial only imagines start at the bound: solving each of them cost 0.15 s at
+        112 x 112 and trials imagined ~150 per decision)."""
+        todo = np.unique(subs[self._index.find(subs) < 0])
+        todo = todo[~self.decided(todo)]
+        if not self.subset_bound or not todo.size:
+            return
+        self._rows(todo, create=True)
+        for b in todo.tolist():
+            row = self._index.find(np.array([b]))[0]
+            if row >= 0:
+                self._table[row] = self._subset_values(b)
+
+    def _subset_values(self, sub: int) -> np.ndarray:
+        """``(H * W,)`` admissible values of one undecided subset at every position: value iteration
+        over that subset's own states, with every other belief it can step into valued once, by the
+        table or the bound (lower bounds; the Bellman operator keeps them one), started from the bound.
+
+        Why: the full-information bound ignores what looking costs, so greedy trials on it head for
+        the goals' centroid and stay there (112 x 112, 16 goals, marker behind: every trial ran its
+        448 steps and met 2 subsets); this solve carries the value of the states that see the marker
+        (exact, decided) across the map, so trials walk to the information first. One sparse matrix
+        of the subset's own moves; sweeps stop at ``tol`` or ``depth`` (early values are still lower
+        bounds)."""
+        HW = self.shape[0] * self.shape[1]
+        us = np.flatnonzero((sub >> np.arange(self.n)) & 1)
+        w = self.prior[us] / self.prior[us].sum()
+        ns = sub & self._agree[us]  # (k, 4, HW)
+        npos, term = self._npos[us], self._term[us]
+        stay = ~term & (ns == sub)
+        other = ~term & ~stay
+        cval = np.where(term, self._tcost[us], 0.0)
+        if other.any():
+            pairs = np.stack([ns[other], npos[other]], axis=1)
+            uniq, inv = np.unique(pairs, axis=0, return_inverse=True)
+            cval[other] = self.value(uniq[:, 0], uniq[:, 1])[np.asarray(inv).reshape(-1)]
+        const = 1.0 + np.einsum("k,kap->ap", w, cval).reshape(-1)  # row a * HW + p
+        k_, a_, p_ = np.nonzero(stay)
+        T = sp.csr_matrix((w[k_], (a_ * HW + p_, npos[k_, a_, p_])), shape=(4 * HW, HW))
+        J = self._bound(np.full(HW, sub, dtype=np.int64), np.arange(HW))
+        eps, cap = self.epsilon, self.red_cost
+        for _ in range(self.depth):
+            Q = (const + T @ J).reshape(4, HW)
+            Jn = np.minimum(((1.0 - eps) * Q + eps * Q.mean(axis=0)).min(axis=0), cap)
+            delta = float(np.abs(Jn - J).max())
+            J = np.maximum(Jn, J)  # monotone from a lower bound: never below where it started
+            if delta < 1e-4:
+                break
+        return J.astype(np.float32)
 
     def _bound(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         m = self.members(subs) * self.prior  # (N, S)
@@ -160,10 +214,12 @@ class SearchPlanner(BeliefModel):
 
     # -------------------------------------------------------------- search
     def unresolved(self, subs: np.ndarray) -> np.ndarray:
-        """``(N,) bool``: the subset still holds two or more hypotheses. A resolved (single-hypothesis)
-        belief's bound is its exact value (the map is known and stays known), so no trial is spent
-        there and a trial ends on reaching one."""
-        return (subs & (subs - 1)) != 0
+        """``(N,) bool``: the subset's members still differ in some move's outcome. A decided belief
+        (``BeliefModel.decided``: one hypothesis, or several that differ only in what they show) has
+        its bound as its exact value, so no trial is spent there and a trial ends on reaching one.
+        Counting members instead kept trials walking to a goal at 16 hypotheses, where seeing the
+        good goal leaves 8 marker codes that no longer matter (every trial ran its full depth)."""
+        return ~self.decided(subs)
 
     def search(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Run the trials from every distinct (subset, flat position) at once; ``(N, 4)`` Q after them.
@@ -176,6 +232,7 @@ class SearchPlanner(BeliefModel):
         _, first, inv = np.unique(np.stack([subs, pos], axis=1), axis=0, return_index=True, return_inverse=True)
         if len(first) < len(subs):
             return self.search(subs[first], pos[first])[np.asarray(inv).reshape(-1)]
+        self._root_rows(subs)
         todo = np.flatnonzero(self.unresolved(subs))
         done = 0
         while todo.size and done < self.trials:
