@@ -54,15 +54,10 @@ from mtrlx.planning.belief_model import BeliefModel
 
 #: Memory of the value table, MiB: past it, subsets met later keep the bound (no new rows).
 MAX_TABLE_MB = 1024
-#: Default trials per decision and distinct (position, belief) state (module docstring: measured within 1.03x of exact),
+#: Default trials per decision and episode (module docstring: measured within 1.03x of exact),
 #: and trial depth as a multiple of H + W.
 DEFAULT_TRIALS = 32
 DEPTH_PER_SIDE = 2
-#: Trials run side by side per state (one numpy pass per step of all of them); the waves run in turn,
-#: each starting from the values the one before left. 1: sequential RTDP trials. Measured: 8 side by
-#: side lost quality (tests/test_belief_scale.py's 16-variant world, 20 episodes: 50.6 mean steps
-#: against <= 45 sequentially), so the knob stays at 1 until a wave is shown to keep the 1.03x.
-WAVE = 1
 
 
 class SearchPlanner(BeliefModel):
@@ -224,22 +219,21 @@ class SearchPlanner(BeliefModel):
     def search(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Run the trials from every distinct (subset, flat position) at once; ``(N, 4)`` Q after them.
 
-        Episodes standing in the same state share its trials (``trials`` per distinct state, not per
-        episode): in a batch that starts together, 100 episodes at one state ran 100x the budget there
-        (3,200 trials of 400 steps at 112 x 112 with 16 hypotheses, 37 s for the first decision)."""
+        ``trials`` waves; in each, a state held by m episodes runs m trials side by side (the
+        budget is per decision and episode, as the agents' is), vectorised over all states. Sharing
+        one state's ``trials`` among its m episodes instead cut the search at the start of a batch
+        100-fold and lost quality (56 x 56, 8 variants behind: 85 mean steps against exact's 74,
+        and 128 shared trials did not bring it back)."""
         subs = np.asarray(subs, dtype=np.int64)
         pos = np.asarray(pos, dtype=np.int64)
-        _, first, inv = np.unique(np.stack([subs, pos], axis=1), axis=0, return_index=True, return_inverse=True)
-        if len(first) < len(subs):
-            return self.search(subs[first], pos[first])[np.asarray(inv).reshape(-1)]
+        _, first, inv, count = np.unique(np.stack([subs, pos], axis=1), axis=0, return_index=True,
+                                         return_inverse=True, return_counts=True)
+        inv = np.asarray(inv).reshape(-1)
         self._root_rows(subs)
-        todo = np.flatnonzero(self.unresolved(subs))
-        done = 0
-        while todo.size and done < self.trials:
-            # one wave: up to WAVE trials per state side by side (one backup call per step of them all)
-            k = min(WAVE, self.trials - done)
-            done += k
-            s, p = np.repeat(subs[todo], k), np.repeat(pos[todo], k)
+        todo = first[self.unresolved(subs[first])]
+        per = count[inv[todo]]  # episodes standing in each distinct state
+        for _ in range(self.trials if todo.size else 0):
+            s, p = np.repeat(subs[todo], per), np.repeat(pos[todo], per)
             cum = np.cumsum(self.members(s) * self.prior, axis=1)
             truth = (cum < self.rng.random(len(s))[:, None] * cum[:, -1:]).sum(axis=1)  # u ~ posterior
             alive = np.ones(len(s), dtype=bool)
@@ -261,7 +255,7 @@ class SearchPlanner(BeliefModel):
                 alive[idx[ended]] = False
             for ps, pp in reversed(path):
                 self.backup(ps, pp)
-        return self.backup(subs, pos)
+        return self.backup(subs[first], pos[first])[inv]
 
     # -------------------------------------------------------------- the planners' shared queries
     def q_table(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
