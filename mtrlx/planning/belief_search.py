@@ -14,8 +14,8 @@ The search. The objective and noise model are those of the exact planners (expec
 success, ``red_cost`` for red, epsilon-noise in the backup). Values of states not yet backed up are
 the admissible bound ``sum_u w_u J_u(p)``: each member hypothesis's expected steps with full
 knowledge of the map (``BeliefModel.full_info``), posterior-weighted (knowing the map can only
-help). Each decision runs ``trials`` RTDP trials from each distinct current (position, belief) of
-the episodes at once (vectorised over them; episodes in one state share its trials): sample the
+help). Each decision runs ``trials`` RTDP trials per episode from the episodes' current (position,
+belief) states at once (vectorised over them; a state held by m episodes runs m side by side): sample the
 true hypothesis from the posterior, then repeatedly back up the state (``V = min_a Q``), act
 greedily on the backed-up Q with the epsilon noise, and move, until a goal or ``depth``
 steps; then the trial's states are backed up again in reverse (so a value found at the end reaches
