@@ -30,7 +30,7 @@ class BeliefAgent(PlanningAgent):
     """Acts on a :class:`BeliefPlanner` over :meth:`hypotheses`; tracks each episode's belief."""
 
     # planner: exact | approx | auto (exact where the reachable belief states fit, else the RTDP-Bel
-    # search); trials: the search's budget per decision and distinct state (unused by the exact planners)
+    # search); trials: the search's budget per decision and episode (unused by the exact planners)
     defaults: ClassVar[dict[str, Any]] = {
         **PlanningAgent.defaults, "persist": 1, "red_cost": 1000.0, "planner": "auto", "trials": DEFAULT_TRIALS,
     }

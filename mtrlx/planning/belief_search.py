@@ -79,11 +79,9 @@ class SearchPlanner(BeliefModel):
         seed: int = 0,
         max_hypotheses: int | None = None,
         merge: bool = True,
-        subset_bound: bool = True,
     ) -> None:
         super().__init__(cells, prior, offsets, origin, epsilon=epsilon, red_cost=red_cost,
                          max_hypotheses=max_hypotheses, merge=merge)
-        self.subset_bound = bool(subset_bound)
         if trials < 0:
             raise MtrlxError(f"search planner: trials must be >= 0, got {trials}")
         H, W = self.shape
@@ -122,12 +120,8 @@ class SearchPlanner(BeliefModel):
         112 x 112 and trials imagined ~150 per decision)."""
         todo = np.unique(subs[self._index.find(subs) < 0])
         todo = todo[~self.decided(todo)]
-        if not self.subset_bound or not todo.size:
-            return
-        self._rows(todo, create=True)
-        for b in todo.tolist():
-            row = self._index.find(np.array([b]))[0]
-            if row >= 0:
+        for b, row in zip(todo.tolist(), self._rows(todo, create=True).tolist(), strict=True):
+            if row >= 0:  # no row past MAX_TABLE_MB: that subset keeps the bound
                 self._table[row] = self._subset_values(b)
 
     def _subset_values(self, sub: int) -> np.ndarray:
@@ -139,10 +133,10 @@ class SearchPlanner(BeliefModel):
         the goals' centroid and stay there (112 x 112, 16 goals, marker behind: every trial ran its
         448 steps and met 2 subsets); this solve carries the value of the states that see the marker
         (exact, decided) across the map, so trials walk to the information first. One sparse matrix
-        of the subset's own moves; sweeps stop at ``tol`` or ``depth`` (early values are still lower
-        bounds)."""
+        of the subset's own moves; sweeps stop at a change below 1e-4 or after ``depth`` (early
+        values are still lower bounds)."""
         HW = self.shape[0] * self.shape[1]
-        us = np.flatnonzero((sub >> np.arange(self.n)) & 1)
+        us = np.flatnonzero(self.members(np.array([sub]))[0])
         w = self.prior[us] / self.prior[us].sum()
         ns = sub & self._agree[us]  # (k, 4, HW)
         npos, term = self._npos[us], self._term[us]
@@ -217,7 +211,7 @@ class SearchPlanner(BeliefModel):
         return ~self.decided(subs)
 
     def search(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """Run the trials from every distinct (subset, flat position) at once; ``(N, 4)`` Q after them.
+        """Run the trials from every episode's (subset, flat position) at once; ``(N, 4)`` Q after them.
 
         ``trials`` waves; in each, a state held by m episodes runs m trials side by side (the
         budget is per decision and episode, as the agents' is), vectorised over all states. Sharing
@@ -226,14 +220,11 @@ class SearchPlanner(BeliefModel):
         and 128 shared trials did not bring it back)."""
         subs = np.asarray(subs, dtype=np.int64)
         pos = np.asarray(pos, dtype=np.int64)
-        _, first, inv, count = np.unique(np.stack([subs, pos], axis=1), axis=0, return_index=True,
-                                         return_inverse=True, return_counts=True)
-        inv = np.asarray(inv).reshape(-1)
         self._root_rows(subs)
-        todo = first[self.unresolved(subs[first])]
-        per = count[inv[todo]]  # episodes standing in each distinct state
+        todo = np.flatnonzero(self.unresolved(subs))
+        todo = todo[np.lexsort((pos[todo], subs[todo]))]  # trials of one state side by side
         for _ in range(self.trials if todo.size else 0):
-            s, p = np.repeat(subs[todo], per), np.repeat(pos[todo], per)
+            s, p = subs[todo], pos[todo]
             cum = np.cumsum(self.members(s) * self.prior, axis=1)
             truth = (cum < self.rng.random(len(s))[:, None] * cum[:, -1:]).sum(axis=1)  # u ~ posterior
             alive = np.ones(len(s), dtype=bool)
@@ -255,7 +246,7 @@ class SearchPlanner(BeliefModel):
                 alive[idx[ended]] = False
             for ps, pp in reversed(path):
                 self.backup(ps, pp)
-        return self.backup(subs[first], pos[first])[inv]
+        return self.backup(subs, pos)
 
     # -------------------------------------------------------------- the planners' shared queries
     def q_table(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
