@@ -92,8 +92,28 @@ def test_a_resolved_belief_costs_no_trial() -> None:
     exact = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
     np.testing.assert_allclose(q[0], exact.q_table(np.array([1]), np.array([w.start]))[0][:, w.start[0], w.start[1]],
                                rtol=1e-5)
-    s.search(np.array([3]), flat)  # both hypotheses: the trials run
-    assert s.backups > 1 + 5
+
+def test_a_certified_belief_costs_no_trial_and_acts_as_exact(monkeypatch: pytest.MonkeyPatch) -> None:
+    """BW-H's start, both hypotheses: the look-first policy (walk to see the marker, then go) is
+    within CERTIFY of the admissible bound, so no trial runs and the decision is the exact planner's;
+    with the certificate switched off the trials run."""
+    from mtrlx.planning import belief_search
+
+    w = get_world("bw-h")
+    cells, prior = hyps(w)
+    flat = np.array([w.start[0] * w.shape[1] + w.start[1]])
+    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    q = s.search(np.array([3]), flat)
+    assert s.backups == 1
+    lo, hi = s.value(np.array([3]), flat)[0], s.uvalue(np.array([3]), flat)[0]
+    assert lo <= hi <= (1 + belief_search.CERTIFY) * lo
+    exact = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    qe = exact.q_table(np.array([3]), np.array([w.start]))[0][:, w.start[0], w.start[1]]
+    assert q[0].argmin() == qe.argmin()
+    monkeypatch.setattr(belief_search, "CERTIFY", -1.0)
+    s2 = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    s2.search(np.array([3]), flat)
+    assert s2.backups > 1 + 5
 
 
 def test_memory_limit_refuses_in_one_line_or_hands_over(sixteen: World, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -204,3 +224,30 @@ def test_hypotheses_that_differ_only_in_what_they_show_are_decided() -> None:
     s = SearchPlanner(np.stack([a, b, cells[1]]), np.ones(3) / 3, w.offsets, w.start, epsilon=0.1)
     assert s.dyn_class[0] == s.dyn_class[1] != s.dyn_class[2]
     assert s.decided(np.array([0b011, 0b001, 0b101, 0b111])).tolist() == [True, True, False, False]
+
+
+def test_look_first_bound_lies_above_the_exact_value_and_close_to_it() -> None:
+    """The look-first policy's value (walk to a view that decides, then act) is an upper bound:
+    on BW-H, at every open cell where both hypotheses are still possible, exact <= U <= 1.1 exact,
+    and at a cell whose view decides, U is the full-information value there."""
+    w = get_world("bw-h")
+    cells, prior = hyps(w)
+    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    e = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    W = s.shape[1]
+    sub = s.universe
+    undecided = ((sub & s.view_agree) == sub).all(axis=0)
+    cells_open = np.flatnonzero(undecided & (cells != 1).all(axis=0).reshape(-1))
+    assert cells_open.size > 100
+    s._rows(np.array([sub]), create=True)
+    U = s.uvalue(np.full(cells_open.size, sub), cells_open)
+    V = e.values(np.full(cells_open.size, sub), np.stack(np.divmod(cells_open, W), axis=1))
+    assert (U >= V - 1e-6).all() and (U <= 1.1 * V).all()
+    from mtrlx.planning.belief_upper import look_first_values
+
+    bound = s._bound(np.full(s.shape[0] * W, sub), np.arange(s.shape[0] * W))
+    from mtrlx.worlds.world import BLUE, RED, WALL
+
+    walk = ((cells != WALL) & (cells != RED) & (cells != BLUE)).all(axis=0).reshape(-1)
+    dec = np.flatnonzero(s.deciding(sub) & walk)
+    assert dec.size and np.allclose(look_first_values(s, sub, bound)[dec], bound[dec], rtol=1e-5)

@@ -152,6 +152,8 @@ class BeliefModel:
         win_at_next = win_diff[np.arange(V)[:, None, None, None, None], np.arange(V)[None, :, None, None, None],
                                npos_r[:, None], npos_c[:, None]]  # (V, V, 4, H, W), u's next position
         agree = same_target & (term[:, None] | ~win_at_next)
+        # view_agree[u, p]: the hypotheses showing what u shows in the window centred at p
+        self.view_agree = ((~win_diff) * self.bits[None, :, None, None]).sum(axis=1).reshape(V, H * W)
         self.agree_mask = (agree * self.bits[None, :, None, None, None]).sum(axis=1)  # (V, 4, H, W) over u2
         self.universe = int(self.bits[self.prior > 0].sum())
         sr, sc = self.origin
@@ -175,6 +177,13 @@ class BeliefModel:
         value and there is nothing left to plan (a single hypothesis is the simplest case)."""
         s = np.asarray(subsets, dtype=np.int64)
         return ((s[..., None] & ~self.class_masks) == 0).any(axis=-1)
+
+    def deciding(self, sub: int) -> np.ndarray:
+        """``(H * W,) bool``: the cells whose view alone decides the subset, whichever member is
+        true (what the window there shows leaves only members of the true one's ``dyn_class``)."""
+        us = np.flatnonzero(self.members(np.array([sub]))[0])
+        other = ~self.class_masks[self.dyn_class[us]]  # (k,) the members each must rule out
+        return ((sub & self.view_agree[us] & other[:, None]) == 0).all(axis=0)
 
     def members(self, subsets: np.ndarray) -> np.ndarray:
         """``(..., S) bool``: which hypotheses each bitmask holds."""

@@ -35,9 +35,23 @@ The beliefs the episodes actually hold start tighter than the bound: ``_subset_v
 subset's own states over the whole map (value iteration, every other belief valued by the table or
 the bound), which credits what looking costs; the full-information bound alone drew greedy trials
 to the goals' centroid, where the lower values kept them. The subsets that trials only imagine keep
-the bound (solving each cost 0.15 s at 112 x 112). Measured against exact (``bayes``, paired
-episodes, ``benchmarks/planning_scale.py``, ``results/planning/planning_scale.md``): within 1.03x
-of exact on every cell where exact fits, at ``DEFAULT_TRIALS = 32``.
+the bound (solving each cost 0.15 s at 112 x 112).
+
+Two bounds, as BRTDP and AEMS keep them. Beside the admissible values the table keeps an upper
+bound, the value of a concrete policy: walk to a view that decides the belief, then act with full
+information (``belief_upper.look_first_values``, one Dijkstra per subset), backed up along the
+trials like the lower one. It does three things. (1) Certificate: where it is within ``CERTIFY``
+(1%) of the admissible value, that policy is within 1% of the optimum and no trial runs. (2)
+Branch and bound: a trial ends once its path's steps plus the admissible value ahead reach the
+upper bound at its start (the path cannot beat the known policy). (3) The decision: greedy on the
+admissible Q where most trials bore it out (reached a decided belief or a goal: RTDP-Bel's rule),
+greedy on the upper Q where most were cut or none ran (AEMS's rule). Either rule alone lost: with
+16 goals and the marker behind (112 x 112) the optimistic bound made checking goals one by one
+look cheaper than turning to look (130 against ~142 steps), so trials of 750 steps wandered and 2
+episodes had not seen the marker after 52 decisions (5 s each); the look-first rule alone missed
+goals seen on the way (28 x 28, 4 variants: 1.024x exact). With both: 112 x 112 x 16, 20
+episodes, 148.5 mean steps, success 1.00, 14 CPU ms per decision and episode; on the planning-scale
+worlds where exact fits, within 0.1% of exact (``results/planning/planning_scale.md``).
 
 The table holds one float32 row of ``H * W`` values per subset met (``MAX_TABLE_MB``, then new
 subsets fall back to the bound); its memory is what bounds the search, never the world's size.
@@ -51,6 +65,7 @@ import scipy.sparse as sp
 from mtrlx.errors import MtrlxError
 from mtrlx.planning.belief_exact import SubsetIndex
 from mtrlx.planning.belief_model import BeliefModel
+from mtrlx.planning.belief_upper import look_first_values
 
 #: Memory of the value table, MiB: past it, subsets met later keep the bound (no new rows).
 MAX_TABLE_MB = 1024
@@ -58,12 +73,19 @@ MAX_TABLE_MB = 1024
 #: and trial depth as a multiple of H + W.
 DEFAULT_TRIALS = 32
 DEPTH_PER_SIDE = 2
+#: Search stops where the look-first policy is proven within this share of the optimum (its value
+#: at most ``1 + CERTIFY`` times the admissible bound), and a trial ends once its path plus the
+#: bound ahead cannot come within that share of the policy known at its start.
+CERTIFY = 0.01
 
 
 class SearchPlanner(BeliefModel):
     """RTDP-Bel over (position, subset) with the full-information bound (module docstring)."""
 
     kind = "approx"
+    #: which Q the decision is greedy on: ``upper`` (the backed-up look-first bound, where it is
+    #: finite) or ``lower`` (the admissible values, RTDP-Bel's rule)
+    act_on = "upper"
 
     def __init__(
         self,
@@ -91,7 +113,8 @@ class SearchPlanner(BeliefModel):
         self.bound = self.full_info()  # (S, HW)
         self._index = SubsetIndex()
         self._table = np.zeros((0, H * W), dtype=np.float32)
-        self._max_rows = max(1, MAX_TABLE_MB * 2**20 // (4 * H * W))
+        self._utable = np.zeros((0, H * W), dtype=np.float32)
+        self._max_rows = max(1, MAX_TABLE_MB * 2**20 // (8 * H * W))
         self.backups = 0
         self._agree = self.agree_mask.reshape(self.n, 4, H * W)
         self._npos = self.next_pos.reshape(self.n, 4, H * W)
@@ -111,6 +134,10 @@ class SearchPlanner(BeliefModel):
             if grow > 0:
                 extra = np.full((max(grow, len(self._table)), self._table.shape[1]), np.nan, dtype=np.float32)
                 self._table = np.concatenate([self._table, extra])
+                self._utable = np.concatenate([self._utable, extra])
+            HW = self._table.shape[1]
+            for b, row in zip(new.tolist(), self._index.find(new).tolist(), strict=True):
+                self._utable[row] = look_first_values(self, b, self._bound(np.full(HW, b, dtype=np.int64), np.arange(HW)))
             rows = self._index.find(subs)
         return rows
 
@@ -178,8 +205,21 @@ class SearchPlanner(BeliefModel):
             v[miss] = self._bound(subs[miss], pos[miss])
         return v
 
-    def backup(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """``(N, 4)`` Q of each intended action (noise included) at the states; stores ``min Q``."""
+    def uvalue(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """The look-first upper bound at (subset, flat position), backed up where searched: exact
+        (the bound) for a decided belief, ``red_cost`` for one that has no row."""
+        rows = self._rows(subs, create=False)
+        v = np.full(len(subs), self.red_cost)
+        ok = rows >= 0
+        v[ok] = self._utable[rows[ok], pos[ok]]
+        dec = self.decided(subs)
+        if dec.any():
+            v[dec] = self._bound(subs[dec], pos[dec])
+        return v
+
+    def backup(self, subs: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(N, 4)`` Q of each intended action (noise included) at the states, from the admissible
+        values and from the look-first upper bound; stores ``min Q`` of each."""
         N = len(subs)
         f, u = np.nonzero(self.members(subs))
         w = self.prior[u]
@@ -190,16 +230,26 @@ class SearchPlanner(BeliefModel):
         np_ = self._npos[u, :, p]
         term = self._term[u, :, p]
         cont = np.where(term, self._tcost[u, :, p], 0.0)
+        ucont = cont.copy()
         live = ~term
+        fresh = live & ~self.decided(ns)
+        if fresh.any():
+            self._rows(ns[fresh], create=True)  # a successor's look-first row, before it is read
         cont[live] = self.value(ns[live], np_[live])
-        Q = 1.0 + np.zeros((N, 4))
-        np.add.at(Q, f, w[:, None] * cont)
-        Qx = (1.0 - self.epsilon) * Q + self.epsilon * Q.mean(axis=1, keepdims=True)
+        ucont[live] = self.uvalue(ns[live], np_[live])
+        eps = self.epsilon
+        out = []
+        for c in (cont, ucont):
+            Q = 1.0 + np.zeros((N, 4))
+            np.add.at(Q, f, w[:, None] * c)
+            out.append((1.0 - eps) * Q + eps * Q.mean(axis=1, keepdims=True))
+        Qx, Ux = out
         rows = self._rows(subs, create=True)
         ok = rows >= 0
         self._table[rows[ok], pos[ok]] = np.minimum(Qx.min(axis=1), self.red_cost)[ok]
+        self._utable[rows[ok], pos[ok]] = np.minimum(Ux.min(axis=1), self._utable[rows[ok], pos[ok]])[ok]
         self.backups += N
-        return Qx
+        return Qx, Ux
 
     # -------------------------------------------------------------- search
     def unresolved(self, subs: np.ndarray) -> np.ndarray:
@@ -221,32 +271,55 @@ class SearchPlanner(BeliefModel):
         subs = np.asarray(subs, dtype=np.int64)
         pos = np.asarray(pos, dtype=np.int64)
         self._root_rows(subs)
-        todo = np.flatnonzero(self.unresolved(subs))
+        QL, QU = self.backup(subs, pos)
+        lo, hi = QL.min(axis=1), QU.min(axis=1)
+        # certified: the look-first policy is within CERTIFY of the admissible bound, so of the optimum
+        todo = np.flatnonzero(self.unresolved(subs) & (hi > (1.0 + CERTIFY) * lo))
         todo = todo[np.lexsort((pos[todo], subs[todo]))]  # trials of one state side by side
+        pruned = np.zeros(len(subs))  # trials from each episode's state that the ceiling cut
         for _ in range(self.trials if todo.size else 0):
             s, p = subs[todo], pos[todo]
+            ceiling = self.uvalue(s, p)  # what a known policy achieves from each trial's start
             cum = np.cumsum(self.members(s) * self.prior, axis=1)
             truth = (cum < self.rng.random(len(s))[:, None] * cum[:, -1:]).sum(axis=1)  # u ~ posterior
             alive = np.ones(len(s), dtype=bool)
             path: list[tuple[np.ndarray, np.ndarray]] = []
-            for _ in range(self.depth):
+            for g in range(self.depth):
                 alive &= self.unresolved(s)  # past here the bound is exact: nothing left to learn
                 idx = np.flatnonzero(alive)
                 if not idx.size:
                     break
-                Qx = self.backup(s[idx], p[idx])
+                Qx, Ux = self.backup(s[idx], p[idx])
                 path.append((s[idx].copy(), p[idx].copy()))
+                lv = Qx.min(axis=1)
+                # branch and bound: this path can no longer beat the known policy, or the bounds met
+                cut = g + lv >= ceiling[idx]
+                stop = cut | (Ux.min(axis=1) - lv <= 1e-6)
+                pruned[todo[idx[cut]]] += 1
                 a = (Qx + 1e-9 * self.rng.random(Qx.shape)).argmin(axis=1)  # greedy, random ties
                 noise = self.rng.random(len(idx)) < self.epsilon
                 a = np.where(noise, self.rng.integers(0, 4, len(idx)), a)
                 u = truth[idx]
-                ended = self._term[u, a, p[idx]]
+                ended = self._term[u, a, p[idx]] | stop
                 s[idx] = s[idx] & self._agree[u, a, p[idx]]
                 p[idx] = self._npos[u, a, p[idx]]
                 alive[idx[ended]] = False
             for ps, pp in reversed(path):
                 self.backup(ps, pp)
-        return self.backup(subs, pos)
+        if todo.size:
+            QL, QU = self.backup(subs, pos)
+        if self.act_on == "lower":
+            return QL
+        # Act on the optimistic Q where the trials bore it out, i.e. most of them reached a decided
+        # belief or a goal (RTDP-Bel's rule); where most were cut because their path could not beat
+        # the look-first policy, or where that policy is certified, act on what it is known to
+        # achieve (AEMS's rule). Either rule alone lost: the optimistic Q wandered among 16 goals at
+        # 112 x 112, the look-first one missed goals on the way (28 x 28, 4 variants: 1.024x exact).
+        searched = np.zeros(len(subs), dtype=bool)
+        searched[todo] = True
+        trust_upper = ~searched | (pruned > 0.5 * self.trials)
+        known = QU.min(axis=1) < self.red_cost * (1.0 - 1e-9)
+        return np.where((known & trust_upper)[:, None], QU, QL)
 
     # -------------------------------------------------------------- the planners' shared queries
     def q_table(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
