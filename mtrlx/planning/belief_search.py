@@ -41,7 +41,10 @@ Two bounds, as BRTDP and AEMS keep them. Beside the admissible values the table 
 bound, the value of a concrete policy: walk to a view that decides the belief, then act with full
 information (``belief_upper.look_first_values``, one Dijkstra per subset), backed up along the
 trials like the lower one. It does three things. (1) Certificate: where it is within ``CERTIFY``
-(1%) of the admissible value, that policy is within 1% of the optimum and no trial runs. (2)
+(1%) of the admissible value, that policy is within 1% of the optimum and no trial runs; and a
+state whose value two waves of trials in a row left unchanged gets no more this decision (at
+112 x 112 with 4 variants, where the optimum checks goals and the certificate does not hold, the
+full budget cost 67 CPU ms per decision and episode, this 15 ms, for the same length). (2)
 Branch and bound: a trial ends once its path's steps plus the admissible value ahead reach the
 upper bound at its start (the path cannot beat the known policy). (3) The decision: greedy on the
 admissible Q where most trials bore it out (reached a decided belief or a goal: RTDP-Bel's rule),
@@ -127,7 +130,9 @@ class SearchPlanner(BeliefModel):
             return self._index.find(subs)
         rows = self._index.find(subs)
         room = self._max_rows - len(self._index)
-        new = np.unique(subs[rows < 0])[: max(room, 0)]
+        if room <= 0 or (rows >= 0).all():
+            return rows
+        new = np.unique(subs[rows < 0])[:room]
         if new.size:
             self._index.add(new)
             grow = len(self._index) - len(self._table)
@@ -277,7 +282,15 @@ class SearchPlanner(BeliefModel):
         todo = np.flatnonzero(self.unresolved(subs) & (hi > (1.0 + CERTIFY) * lo))
         todo = todo[np.lexsort((pos[todo], subs[todo]))]  # trials of one state side by side
         pruned = np.zeros(len(subs))  # trials from each episode's state that the ceiling cut
+        searched = np.zeros(len(subs), dtype=bool)
+        searched[todo] = True
+        ran = np.zeros(len(subs))
+        still = np.zeros(len(subs), dtype=int)  # waves in a row that left the state's value unchanged
+        last = self.value(subs, pos)
         for _ in range(self.trials if todo.size else 0):
+            if not todo.size:
+                break
+            ran[todo] += 1
             s, p = subs[todo], pos[todo]
             ceiling = self.uvalue(s, p)  # what a known policy achieves from each trial's start
             cum = np.cumsum(self.members(s) * self.prior, axis=1)
@@ -306,7 +319,13 @@ class SearchPlanner(BeliefModel):
                 alive[idx[ended]] = False
             for ps, pp in reversed(path):
                 self.backup(ps, pp)
-        if todo.size:
+            # anytime: a state whose value two waves in a row left unchanged has what the budget buys
+            now = self.value(subs[todo], pos[todo])
+            same = np.abs(now - last[todo]) <= 1e-3
+            still[todo] = np.where(same, still[todo] + 1, 0)
+            last[todo] = now
+            todo = todo[still[todo] < 2]
+        if searched.any():
             QL, QU = self.backup(subs, pos)
         if self.act_on == "lower":
             return QL
@@ -315,9 +334,7 @@ class SearchPlanner(BeliefModel):
         # the look-first policy, or where that policy is certified, act on what it is known to
         # achieve (AEMS's rule). Either rule alone lost: the optimistic Q wandered among 16 goals at
         # 112 x 112, the look-first one missed goals on the way (28 x 28, 4 variants: 1.024x exact).
-        searched = np.zeros(len(subs), dtype=bool)
-        searched[todo] = True
-        trust_upper = ~searched | (pruned > 0.5 * self.trials)
+        trust_upper = ~searched | (pruned > 0.5 * np.maximum(ran, 1))
         known = QU.min(axis=1) < self.red_cost * (1.0 - 1e-9)
         return np.where((known & trust_upper)[:, None], QU, QL)
 
