@@ -22,7 +22,7 @@ import torch
 
 from mtrlx.errors import MtrlxError
 from mtrlx.learned.ckpt import write_zip
-from mtrlx.learned.train import TrainConfig, _policy_kwargs, make_recipe
+from mtrlx.learned.train import TrainConfig, _policy_kwargs, make_recipe, quiet
 from mtrlx.learned.vecenv import GridVecEnv
 from mtrlx.worlds.world import World
 
@@ -49,6 +49,7 @@ class PPOTrainer:
                               n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
                               ent_coef=cfg.ent_coef, seed=cfg.seed, device="cpu", verbose=0,
                               policy_kwargs=_policy_kwargs(cfg))
+        quiet(self.model)
         self.steps_per_update = cfg.num_envs * cfg.n_steps
         self._stats = np.zeros(4)
         stats = self._stats

@@ -69,6 +69,14 @@ def policy_path(runs: Path, world: str, algo: str, seed: int) -> Path:
     return Path(runs) / world / f"policy_{algo}_seed{seed}.zip"
 
 
+def quiet(model: Any) -> None:
+    """An SB3 model with a logger that writes nothing: left to itself, ``learn`` with ``verbose=0``
+    configures one that makes an empty ``SB3-<date>`` folder in the temp directory per run."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+
+
 def _policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     kw: dict[str, Any] = {"net_arch": {"pi": [cfg.hidden, cfg.hidden], "vf": [cfg.hidden, cfg.hidden]}}
     if cfg.algo == "recurrent-ppo":
@@ -121,6 +129,7 @@ def train_policy(
         from sb3_contrib import RecurrentPPO
 
         model = RecurrentPPO("MlpLstmPolicy", env, **common)
+    quiet(model)
     from stable_baselines3.common.callbacks import BaseCallback
 
     pending = sorted(set(checkpoints or []))
