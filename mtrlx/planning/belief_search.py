@@ -54,7 +54,7 @@ look cheaper than turning to look (130 against ~142 steps), so trials of 750 ste
 episodes had not seen the marker after 52 decisions (5 s each); the look-first rule alone missed
 goals seen on the way (28 x 28, 4 variants: 1.024x exact). With both: 112 x 112 x 16, 20
 episodes, 148.5 mean steps, success 1.00, 14 CPU ms per decision and episode; on the planning-scale
-worlds where exact fits, 1.000-1.008x exact in mean steps (``results/planning/planning_scale.md``).
+worlds where exact fits, 0.993-1.014x exact in mean steps (``results/planning/planning_scale.md``).
 
 The table holds one float32 row of ``H * W`` values per subset met (``MAX_TABLE_MB``, then new
 subsets fall back to the bound); its memory is what bounds the search, never the world's size.
