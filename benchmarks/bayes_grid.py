@@ -23,12 +23,11 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from planning_scale import grid_worlds, ints  # noqa: E402  (the grid as the planning benchmark builds it)
 
 OUT = ROOT / "results" / "planning"
-
-
-def ints(text: str) -> list[int]:
-    return [int(x) for x in text.split(",") if x]
 
 
 def run(world: Any, episodes: int) -> dict[str, Any]:
@@ -71,19 +70,13 @@ def main(argv: list[str] | None = None) -> int:
     import pandas as pd
 
     from mtrlx.io_utils import atomic_path
-    from mtrlx.worlds.generate import FamilyParams, generate_world
-    from mtrlx.worlds.world import load_world
 
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        for size in a.sizes:
-            for v in a.variants:
-                for marker in a.markers.split(","):
-                    folder = Path(tmp) / f"s{size}v{v}{marker}"
-                    generate_world(FamilyParams(height=size, width=size, variants=v, marker=marker, seed=a.seed), folder)
-                    r = {"size": size, "variants": v, "marker": marker, **run(load_world(folder), a.episodes)}
-                    rows.append(r)
-                    print(r, flush=True)
+        for size, v, marker, w in grid_worlds(Path(tmp), a.sizes, a.variants, a.markers.split(","), a.seed):
+            r = {"size": size, "variants": v, "marker": marker, **run(w, a.episodes)}
+            rows.append(r)
+            print(r, flush=True)
     a.out.mkdir(parents=True, exist_ok=True)
     with atomic_path(a.out / "bayes_grid.csv") as p:
         pd.DataFrame(rows).to_csv(p, index=False, lineterminator="\n")

@@ -22,6 +22,7 @@ import argparse
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,20 @@ OUT = ROOT / "results" / "planning"
 
 def ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x]
+
+
+def grid_worlds(tmp: Path, sizes: list[int], variants: list[int], markers: list[str], seed: int) -> Iterator[tuple[int, int, str, Any]]:
+    """``(size, variants, marker, world)`` for every cell of the grid: a ``marker-goals`` world
+    generated (family seed ``seed``) into ``tmp`` and loaded."""
+    from mtrlx.worlds.generate import FamilyParams, generate_world
+    from mtrlx.worlds.world import load_world
+
+    for size in sizes:
+        for v in variants:
+            for marker in markers:
+                folder = Path(tmp) / f"s{size}v{v}{marker}"
+                generate_world(FamilyParams(height=size, width=size, variants=v, marker=marker, seed=seed), folder)
+                yield size, v, marker, load_world(folder)
 
 
 def run_one(world: Any, planner: str, episodes: int, trials: int) -> tuple[dict[str, Any], Any]:
@@ -139,8 +154,6 @@ def main(argv: list[str] | None = None) -> int:
 
     from mtrlx.io_utils import atomic_path
     from mtrlx.planning.belief_search import DEFAULT_TRIALS
-    from mtrlx.worlds.generate import FamilyParams, generate_world
-    from mtrlx.worlds.world import load_world
 
     a.trials = DEFAULT_TRIALS if a.trials is None else a.trials
     rows: list[dict[str, Any]] = []
@@ -149,20 +162,15 @@ def main(argv: list[str] | None = None) -> int:
                 for r in pd.read_csv(a.out / "planning_scale.csv", keep_default_na=False, na_values=[""]).to_dict("records")]
         a.sizes, a.variants = [], []  # nothing to run
     with tempfile.TemporaryDirectory() as tmp:
-        for size in a.sizes:
-            for v in a.variants:
-                for marker in a.markers.split(","):
-                    folder = Path(tmp) / f"s{size}v{v}{marker}"
-                    generate_world(FamilyParams(height=size, width=size, variants=v, marker=marker, seed=a.seed), folder)
-                    w = load_world(folder)
-                    steps: dict[str, Any] = {}
-                    for planner in ("exact", "approx"):
-                        row, steps[planner] = run_one(w, planner, a.episodes, a.trials)
-                        r = {"size": size, "variants": v, "marker": marker, **row}
-                        if planner == "approx" and steps["exact"] is not None and steps["approx"] is not None:
-                            r["ratio_lo"], r["ratio_hi"] = (round(x, 4) for x in paired_ratio(steps["exact"], steps["approx"]))
-                        rows.append(r)
-                        print({k: r[k] for k in r if k != "solver"}, flush=True)
+        for size, v, marker, w in grid_worlds(Path(tmp), a.sizes, a.variants, a.markers.split(","), a.seed):
+            steps: dict[str, Any] = {}
+            for planner in ("exact", "approx"):
+                row, steps[planner] = run_one(w, planner, a.episodes, a.trials)
+                r = {"size": size, "variants": v, "marker": marker, **row}
+                if planner == "approx" and steps["exact"] is not None and steps["approx"] is not None:
+                    r["ratio_lo"], r["ratio_hi"] = (round(x, 4) for x in paired_ratio(steps["exact"], steps["approx"]))
+                rows.append(r)
+                print({k: r[k] for k in r if k != "solver"}, flush=True)
     a.out.mkdir(parents=True, exist_ok=True)
     if not a.replot:
         with atomic_path(a.out / "planning_scale.csv") as p:

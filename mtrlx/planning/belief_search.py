@@ -86,9 +86,6 @@ class SearchPlanner(BeliefModel):
     """RTDP-Bel over (position, subset) with the full-information bound (module docstring)."""
 
     kind = "approx"
-    #: which Q the decision is greedy on: ``upper`` (the backed-up look-first bound, where it is
-    #: finite) or ``lower`` (the admissible values, RTDP-Bel's rule)
-    act_on = "upper"
 
     def __init__(
         self,
@@ -140,9 +137,8 @@ class SearchPlanner(BeliefModel):
                 extra = np.full((max(grow, len(self._table)), self._table.shape[1]), np.nan, dtype=np.float32)
                 self._table = np.concatenate([self._table, extra])
                 self._utable = np.concatenate([self._utable, extra])
-            HW = self._table.shape[1]
             for b, row in zip(new.tolist(), self._index.find(new).tolist(), strict=True):
-                self._utable[row] = look_first_values(self, b, self._bound(np.full(HW, b, dtype=np.int64), np.arange(HW)))
+                self._utable[row] = look_first_values(self, b, self._bound_row(b))
             rows = self._index.find(subs)
         return rows
 
@@ -182,7 +178,7 @@ class SearchPlanner(BeliefModel):
         const = 1.0 + np.einsum("k,kap->ap", w, cval).reshape(-1)  # row a * HW + p
         k_, a_, p_ = np.nonzero(stay)
         T = sp.csr_matrix((w[k_], (a_ * HW + p_, npos[k_, a_, p_])), shape=(4 * HW, HW))
-        J = self._bound(np.full(HW, sub, dtype=np.int64), np.arange(HW))
+        J = self._bound_row(sub)
         eps, cap = self.epsilon, self.red_cost
         for _ in range(self.depth):
             Q = (const + T @ J).reshape(4, HW)
@@ -199,28 +195,37 @@ class SearchPlanner(BeliefModel):
         b = (m * self.bound[:, pos].T).sum(axis=1)
         return np.where(tot > 0, b / np.where(tot > 0, tot, 1.0), self.red_cost)
 
+    def _bound_row(self, sub: int) -> np.ndarray:
+        """``(H * W,)`` the bound of one subset at every position."""
+        HW = self.shape[0] * self.shape[1]
+        return self._bound(np.full(HW, sub, dtype=np.int64), np.arange(HW))
+
+    def _both(self, subs: np.ndarray, pos: np.ndarray, dec: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(admissible, upper) at (subset, flat position): the admissible one backed up where
+        searched, else the bound; the upper one exact (the bound) for a decided belief, from its row
+        else, ``red_cost`` for a subset with none. ``dec``: ``decided(subs)`` if known."""
+        rows = self._rows(subs, create=False)
+        ok = rows >= 0
+        lo = np.full(len(subs), np.nan)
+        hi = np.full(len(subs), self.red_cost)
+        lo[ok] = self._table[rows[ok], pos[ok]]
+        hi[ok] = self._utable[rows[ok], pos[ok]]
+        dec = self.decided(subs) if dec is None else dec
+        exact = np.isnan(lo) | dec
+        if exact.any():
+            b = self._bound(subs[exact], pos[exact])
+            lo[exact] = np.where(np.isnan(lo[exact]), b, lo[exact])
+            hi[dec] = b[dec[exact]]
+        return lo, hi
+
     def value(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Current estimate at (subset, flat position): the backed-up value, else the bound."""
-        rows = self._rows(subs, create=False)
-        v = np.full(len(subs), np.nan)
-        ok = rows >= 0
-        v[ok] = self._table[rows[ok], pos[ok]]
-        miss = np.isnan(v)
-        if miss.any():
-            v[miss] = self._bound(subs[miss], pos[miss])
-        return v
+        return self._both(subs, pos)[0]
 
     def uvalue(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """The look-first upper bound at (subset, flat position), backed up where searched: exact
         (the bound) for a decided belief, ``red_cost`` for one that has no row."""
-        rows = self._rows(subs, create=False)
-        v = np.full(len(subs), self.red_cost)
-        ok = rows >= 0
-        v[ok] = self._utable[rows[ok], pos[ok]]
-        dec = self.decided(subs)
-        if dec.any():
-            v[dec] = self._bound(subs[dec], pos[dec])
-        return v
+        return self._both(subs, pos)[1]
 
     def backup(self, subs: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(N, 4)`` Q of each intended action (noise included) at the states, from the admissible
@@ -237,11 +242,11 @@ class SearchPlanner(BeliefModel):
         cont = np.where(term, self._tcost[u, :, p], 0.0)
         ucont = cont.copy()
         live = ~term
-        fresh = live & ~self.decided(ns)
-        if fresh.any():
-            self._rows(ns[fresh], create=True)  # a successor's look-first row, before it is read
-        cont[live] = self.value(ns[live], np_[live])
-        ucont[live] = self.uvalue(ns[live], np_[live])
+        nl = ns[live]
+        dec = self.decided(nl)
+        if not dec.all():
+            self._rows(nl[~dec], create=True)  # a successor's look-first row, before it is read
+        cont[live], ucont[live] = self._both(nl, np_[live], dec)
         eps = self.epsilon
         out = []
         for c in (cont, ucont):
@@ -287,7 +292,7 @@ class SearchPlanner(BeliefModel):
         ran = np.zeros(len(subs))
         still = np.zeros(len(subs), dtype=int)  # waves in a row that left the state's value unchanged
         last = self.value(subs, pos)
-        for _ in range(self.trials if todo.size else 0):
+        for _ in range(self.trials):
             if not todo.size:
                 break
             ran[todo] += 1
@@ -327,8 +332,6 @@ class SearchPlanner(BeliefModel):
             todo = todo[still[todo] < 2]
         if searched.any():
             QL, QU = self.backup(subs, pos)
-        if self.act_on == "lower":
-            return QL
         # Act on the optimistic Q where the trials bore it out, i.e. most of them reached a decided
         # belief or a goal (RTDP-Bel's rule); where most were cut because their path could not beat
         # the look-first policy, or where that policy is certified, act on what it is known to

@@ -22,39 +22,46 @@ has no such policy: ``red_cost``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from mtrlx.worlds.world import BLUE, RED, WALL
 
+if TYPE_CHECKING:
+    from mtrlx.planning.belief_model import BeliefModel
 
-def look_first_values(model: object, sub: int, bound: np.ndarray) -> np.ndarray:
+
+def _beside(mask: np.ndarray, *, border: bool) -> np.ndarray:
+    """``(H, W) int``: how many of each cell's 4 neighbours are in ``mask`` (the border counted as
+    ``border``)."""
+    pad = np.pad(mask, 1, constant_values=border).astype(int)
+    return pad[:-2, 1:-1] + pad[2:, 1:-1] + pad[1:-1, :-2] + pad[1:-1, 2:]
+
+
+def look_first_values(model: BeliefModel, sub: int, bound: np.ndarray) -> np.ndarray:
     """``(H * W,)`` float32: the look-first policy's expected steps from every cell for belief ``sub``.
 
     ``model`` is a :class:`~mtrlx.planning.belief_model.BeliefModel`; ``bound (H * W,)`` the belief's
     full-information values (``sum_u w_u J_u``), exact once it is decided."""
-    cells = model.cells  # type: ignore[attr-defined]
-    H, W = model.shape  # type: ignore[attr-defined]
-    cap = float(model.red_cost)  # type: ignore[attr-defined]
-    us = np.flatnonzero(model.members(np.array([sub]))[0])  # type: ignore[attr-defined]
-    c = cells[us]
+    H, W = model.shape
+    cap = model.red_cost
+    c = model.cells[model.members(np.array([sub]))[0]]
     open_ = ((c != WALL) & (c != RED) & (c != BLUE)).all(axis=0).reshape(-1)  # open in every member
-    src = np.flatnonzero(model.deciding(sub) & open_ & (bound < cap))  # type: ignore[attr-defined]
+    src = np.flatnonzero(model.deciding(sub) & open_ & (bound < cap))
     out = np.full(H * W, cap, dtype=np.float32)
     if not src.size:
         return out
-    eps = float(model.epsilon)  # type: ignore[attr-defined]
+    eps = model.epsilon
     kappa = (1.0 + eps / 2.0) / max(1.0 - eps, 1e-6)
     idx = np.arange(H * W).reshape(H, W)
     ok = open_.reshape(H, W)
-    # a step onto a cell beside a goal (of any member) risks the noise's eps / 4 push into it
-    goal = ((c == RED) | (c == BLUE)).any(axis=0)
-    pad = np.pad(goal, 1)
-    beside = pad[:-2, 1:-1].astype(int) + pad[2:, 1:-1] + pad[1:-1, :-2] + pad[1:-1, 2:]
-    # and beside a wall (of any member) or the border, a bump that wastes a step
-    blocked = np.pad((c == WALL).any(axis=0), 1, constant_values=True)
-    bumps = blocked[:-2, 1:-1].astype(int) + blocked[2:, 1:-1] + blocked[1:-1, :-2] + blocked[1:-1, 2:]
+    # a step onto a cell beside a goal (of any member) risks the noise's eps / 4 push into it, and
+    # beside a wall (of any member) or the border, a bump that wastes a step
+    beside = _beside(((c == RED) | (c == BLUE)).any(axis=0), border=False)
+    bumps = _beside((c == WALL).any(axis=0), border=True)
     risk = (eps / 4.0 * (cap * beside + kappa * bumps)).reshape(-1)
     a = np.concatenate([idx[:, :-1][ok[:, :-1] & ok[:, 1:]], idx[:-1, :][ok[:-1, :] & ok[1:, :]]])
     b = np.concatenate([idx[:, 1:][ok[:, :-1] & ok[:, 1:]], idx[1:, :][ok[:-1, :] & ok[1:, :]]])
