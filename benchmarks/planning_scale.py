@@ -38,7 +38,7 @@ def ints(text: str) -> list[int]:
 
 def grid_worlds(tmp: Path, sizes: list[int], variants: list[int], markers: list[str], seed: int) -> Iterator[tuple[int, int, str, Any]]:
     """``(size, variants, marker, world)`` for every cell of the grid: a ``marker-goals`` world
-    generated (family seed ``seed``) into ``tmp`` and loaded."""
+    generated (family seed ``seed``) into ``tmp`` and loaded (the same files again where ``tmp`` holds them)."""
     from mtrlx.worlds.generate import FamilyParams, generate_world
     from mtrlx.worlds.world import load_world
 
@@ -46,7 +46,7 @@ def grid_worlds(tmp: Path, sizes: list[int], variants: list[int], markers: list[
         for v in variants:
             for marker in markers:
                 folder = Path(tmp) / f"s{size}v{v}{marker}"
-                generate_world(FamilyParams(height=size, width=size, variants=v, marker=marker, seed=seed), folder)
+                generate_world(FamilyParams(height=size, width=size, variants=v, marker=marker, seed=seed), folder, force=True)
                 yield size, v, marker, load_world(folder)
 
 

@@ -1,0 +1,130 @@
+"""``mtrl-bayes`` on every world of the scale grid, each with its own model trained by the defaults.
+
+    nice -n 10 python benchmarks/mtrl_bayes_grid.py --runs /tmp/mbgrid      # 28 / 56 / 112 x 2-16 x 3 markers
+    nice -n 10 python benchmarks/mtrl_bayes_grid.py --runs /tmp/mbgrid --sizes 112 &   # a second process
+    nice -n 10 python benchmarks/mtrl_bayes_grid.py --md                    # the table from the CSV only
+
+The worlds are those of ``bayes_grid.py`` (``marker-goals`` family, seed ``--seed``, generated into
+``RUNS/worlds``). For each, the model is collected and trained with the default commands where
+``RUNS`` lacks it (``mtrlx.models.quality.ensure_models``: 2000 random walks, ``train-vae``,
+``train-rbm``; the model is told nothing of the variant count) and ``mtrl-bayes`` runs ``--episodes``
+episodes with its defaults (``planner=auto``) on the episode seeds ``bayes_grid.py`` used, so its
+mean steps can be read against ``bayes``'s row of ``results/planning/bayes_grid.csv``. Per world:
+the hypotheses the model decoded, the planner each episode used, the share of episodes that fell
+back (all hypotheses contradicted: the model was wrong there), mean steps against ``bayes``,
+success, training CPU seconds and the evaluation's CPU seconds. Resumable: rows already in the CSV
+are kept, and processes that share it take turns writing (a file lock), so the grid can be split
+between processes by ``--sizes``. Writes ``results/planning/mtrl_bayes_grid.csv`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from planning_scale import grid_worlds, ints  # noqa: E402  (the grid as the planning benchmarks build it)
+
+OUT = ROOT / "results" / "planning"
+KEY = ["size", "variants", "marker"]
+
+
+def run(world: Any, runs: Path, model_seed: int, episodes: int) -> dict[str, Any]:
+    from mtrlx.agents.mtrl_bayes import MTRLBayesAgent
+    from mtrlx.evaluate.runner import evaluate
+    from mtrlx.models.quality import ensure_models
+
+    c0 = time.process_time()
+    ensure_models(runs, world, model_seed)
+    train_cpu = time.process_time() - c0
+    c1 = time.process_time()
+    agent = MTRLBayesAgent(world, runs=runs, seed=model_seed)
+    df = evaluate(world, "mtrl-bayes", episodes=episodes, seed=0, batch_size=min(100, episodes),
+                  runs=runs, agent=agent)
+    cpu = time.process_time() - c1
+    return {
+        "hypotheses": int(len(agent.hypotheses()[0])),
+        "planner_used": "+".join(sorted(set(df["planner_used"].astype(str)))),
+        "fallback_share": round(float(df["fallback"].mean()), 3),
+        "steps": round(float(df["steps"].mean()), 3),
+        "success": round(float((df["outcome"] == "success").mean()), 3),
+        "train_cpu_s": round(train_cpu, 1), "eval_cpu_s": round(cpu, 1),
+    }
+
+
+def table(df: Any, bayes: Any) -> str:
+    import pandas as pd
+
+    m = df.merge(bayes[KEY + ["steps"]].rename(columns={"steps": "bayes_steps"}), on=KEY, how="left")
+    lines = ["| size | variants | marker | hypotheses | planner used | fallback share | mean steps | bayes | x bayes | success | "
+             "train CPU s | eval CPU s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in m.sort_values(KEY).itertuples():
+        ratio = "" if pd.isna(r.bayes_steps) else f"{r.steps / r.bayes_steps:.3f}"
+        bs = "" if pd.isna(r.bayes_steps) else f"{r.bayes_steps:.2f}"
+        lines.append(f"| {r.size} | {r.variants} | {r.marker} | {r.hypotheses} | {r.planner_used} | {r.fallback_share:.2f} | "
+                     f"{r.steps:.2f} | {bs} | {ratio} | {r.success:.2f} | {r.train_cpu_s:.0f} | {r.eval_cpu_s:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write(out: Path, episodes: int, seed: int) -> str:
+    import pandas as pd
+
+    from mtrlx.io_utils import atomic_path
+
+    df = pd.read_csv(out / "mtrl_bayes_grid.csv")
+    bayes = pd.read_csv(out / "bayes_grid.csv")
+    md = table(df, bayes)
+    worst = df["fallback_share"].max()
+    with atomic_path(out / "mtrl_bayes_grid.md") as p:
+        Path(p).write_text(
+            f"# `mtrl-bayes` on the scale grid ({episodes} episodes per world, family seed {seed}, one model per world)\n\n"
+            + md + f"\n{len(df)} worlds; fallback share at most {worst:.2f}. x bayes: mean steps over `bayes`'s on the "
+            "same episode seeds (`bayes_grid.csv`); fallback share: episodes whose model hypotheses were all "
+            "contradicted; train CPU s: collect + train-vae + train-rbm where the model was made in this run (0: reused).\n",
+            encoding="utf-8")
+    return md
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=ints, default=[28, 56, 112])
+    ap.add_argument("--variants", type=ints, default=[2, 4, 8, 16])
+    ap.add_argument("--markers", default="on-the-way,behind,side")
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=3, help="the world family's seed (bayes_grid.py's)")
+    ap.add_argument("--model-seed", type=int, default=0)
+    ap.add_argument("--runs", type=Path, default=Path("runs/mtrl_bayes_grid"))
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--md", action="store_true", help="only write the .md from the CSV")
+    a = ap.parse_args(argv)
+
+    import pandas as pd
+
+    from mtrlx.io_utils import atomic_path, file_lock
+
+    csv = a.out / "mtrl_bayes_grid.csv"
+    if not a.md:
+        a.out.mkdir(parents=True, exist_ok=True)
+        for size, v, marker, w in grid_worlds(a.runs / "worlds", a.sizes, a.variants, a.markers.split(","), a.seed):
+            with file_lock(str(csv) + ".lock"):
+                done = pd.read_csv(csv) if csv.exists() else pd.DataFrame(columns=KEY)
+            if ((done["size"] == size) & (done["variants"] == v) & (done["marker"] == marker)).any():
+                continue
+            r = {"size": size, "variants": v, "marker": marker, "world": w.name, **run(w, a.runs, a.model_seed, a.episodes)}
+            print(r, flush=True)
+            with file_lock(str(csv) + ".lock"):
+                done = pd.read_csv(csv) if csv.exists() else pd.DataFrame()
+                with atomic_path(csv) as p:
+                    pd.concat([done, pd.DataFrame([r])]).sort_values(KEY).to_csv(p, index=False, lineterminator="\n")
+    print(write(a.out, a.episodes, a.seed))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
