@@ -38,16 +38,22 @@ class ResetGRU(torch.autograd.Function):
         out = x.new_empty(T, P, H)
         whh_t = w_hh.t()
         tmp = x.new_empty(P, H)
+        gh = x.new_empty(P, 3 * H)
+        gh_rz, gh_n = gh[:, :2 * H], gh[:, 2 * H:]
         h = h0
-        for gi_t, hp, rz, n, ghn, o, k in zip(gi.unbind(0), hp_all.unbind(0), rz_all.unbind(0), n_all.unbind(0),
-                                              ghn_all.unbind(0), out.unbind(0), keep.unbind(0), strict=True):
+        # Every per-step view made up front (one unbind per slice): creating views inside the loop
+        # cost as much as the arithmetic at these sizes.
+        for gi_rz, gi_n, hp, rz, r, z, n, ghn, o, k in zip(
+                gi[:, :, :2 * H].unbind(0), gi[:, :, 2 * H:].unbind(0), hp_all.unbind(0), rz_all.unbind(0),
+                rz_all[:, :, :H].unbind(0), rz_all[:, :, H:].unbind(0), n_all.unbind(0), ghn_all.unbind(0),
+                out.unbind(0), keep.unbind(0), strict=True):
             torch.mul(h, k, out=hp)
-            gh = torch.addmm(b_hh, hp, whh_t)
-            torch.add(gi_t[:, :2 * H], gh[:, :2 * H], out=rz).sigmoid_()
-            ghn.copy_(gh[:, 2 * H:])
-            torch.addcmul(gi_t[:, 2 * H:], rz[:, :H], ghn, out=n).tanh_()
+            torch.addmm(b_hh, hp, whh_t, out=gh)
+            torch.add(gi_rz, gh_rz, out=rz).sigmoid_()
+            ghn.copy_(gh_n)
+            torch.addcmul(gi_n, r, ghn, out=n).tanh_()
             torch.sub(hp, n, out=tmp)
-            torch.addcmul(n, rz[:, H:], tmp, out=o)
+            torch.addcmul(n, z, tmp, out=o)
             h = o
         ctx.save_for_backward(x, keep, w_ih, w_hh, hp_all, rz_all, n_all, ghn_all)
         return out
@@ -66,16 +72,20 @@ class ResetGRU(torch.autograd.Function):
         dgh = x.new_empty(T, P, 3 * H)  # d loss / d (W_h h + b_h), per step
         drz = x.new_empty(P, 2 * H)
         dh = torch.zeros(P, H, dtype=x.dtype)
-        for t in reversed(range(T)):
-            dh = dh + dout[t]
-            dgi_t, dgh_t = dgi[t], dgh[t]
-            dan = torch.mul(dh * one_minus_z[t], dtanh[t], out=dgi_t[:, 2 * H:])
-            torch.mul(dan, rz_all[t, :, :H], out=dgh_t[:, 2 * H:])
-            torch.mul(dan, ghn_all[t], out=drz[:, :H])
-            torch.mul(dh, hp_minus_n[t], out=drz[:, H:])
-            torch.mul(drz, dsig[t], out=dgi_t[:, :2 * H])
-            dgh_t[:, :2 * H].copy_(dgi_t[:, :2 * H])
-            dh = torch.addmm(dh * z_all[t], dgh_t, w_hh).mul_(keep[t])
+        drz_r, drz_z = drz[:, :H], drz[:, H:]
+        steps = zip(dout.unbind(0), dgi[:, :, :2 * H].unbind(0), dgi[:, :, 2 * H:].unbind(0), dgh.unbind(0),
+                    dgh[:, :, :2 * H].unbind(0), dgh[:, :, 2 * H:].unbind(0), one_minus_z.unbind(0), dtanh.unbind(0),
+                    rz_all[:, :, :H].unbind(0), ghn_all.unbind(0), hp_minus_n.unbind(0), dsig.unbind(0),
+                    z_all.unbind(0), keep.unbind(0), strict=True)
+        for do, dgi_rz, dgi_n, dgh_t, dgh_rz, dgh_n, omz, dt, r, ghn, hmn, ds, z, k in reversed(list(steps)):
+            dh = dh + do
+            dan = torch.mul(dh * omz, dt, out=dgi_n)
+            torch.mul(dan, r, out=dgh_n)
+            torch.mul(dan, ghn, out=drz_r)
+            torch.mul(dh, hmn, out=drz_z)
+            torch.mul(drz, ds, out=dgi_rz)
+            dgh_rz.copy_(dgi_rz)
+            dh = torch.addmm(dh * z, dgh_t, w_hh).mul_(k)
         dgi2, dgh2 = dgi.view(T * P, 3 * H), dgh.view(T * P, 3 * H)
         need = ctx.needs_input_grad
         dx = (dgi2 @ w_ih).view_as(x) if need[0] else None
