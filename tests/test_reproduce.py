@@ -496,7 +496,7 @@ def test_a_dead_local_worker_loses_only_its_tasks(tmp_path: Path) -> None:
     assert retried and any(e["agent"] == "mtrl0" and e["seed"] == 1 for e in retried)
     assert statuses(recs) == {"done": n_tasks(c)}
     csvs = sorted((c.results / "episodes").glob("*.csv"))
-    assert len(csvs) == 2 * 2 * 2 and not list(c.results.rglob("*.tmp"))
+    assert len(csvs) == 2 * 2 * 2 and not list(c.results.rglob("*.tmp")), list(c.results.rglob("*.tmp"))
     assert (c.results / "episodes" / "bw-e__mtrl0__seed1.csv.died").exists()
 
 

@@ -68,8 +68,13 @@ def _resample(per_world: Sequence[np.ndarray], rng: np.random.Generator) -> list
 def iqm_interval(per_world: Sequence[np.ndarray], *, reps: int = REPS, seed: int = 0,
                  level: float = LEVEL) -> tuple[float, float, float]:
     """``(IQM, low, high)``: percentile interval of the stratified bootstrap."""
+    from scipy.stats import trim_mean
+
     rng = np.random.default_rng(seed)
-    boots = np.array([iqm(_resample(per_world, rng)) for _ in range(reps)])
+    # The resamples drawn one by one (the stream rliable's loop draws), their IQMs in one call:
+    # trim_mean row by row is the same arithmetic as on each row alone, without 2000 calls' overhead.
+    draws = np.stack([np.concatenate([np.ravel(x) for x in _resample(per_world, rng)]) for _ in range(reps)])
+    boots = np.asarray(trim_mean(draws, proportiontocut=0.25, axis=1), dtype=np.float64)
     a = (1 - level) / 2
     return iqm(per_world), float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a))
 
