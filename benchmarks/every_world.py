@@ -11,7 +11,8 @@ options for ``--episodes`` episodes with evaluation seed k. Writes ``<out>/every
 per world, agent and seed) and ``<out>/every_world.md`` (means over seeds, the worst seed's success,
 each agent's mean length as a ratio to ``bayes``'s on the same episodes' seeds, and ``mtrl-bayes``'s
 fallback share, from the episodes' ``fallback`` record), with the command
-and provenance. Nothing here is tuned per world.
+and provenance, and ``<out>/every_world_summary.md`` (the README's compact table and the counts its
+prose cites; ``--md`` rewrites it from the CSV). Nothing here is tuned per world.
 """
 
 from __future__ import annotations
@@ -90,6 +91,29 @@ def table(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def summary(df: pd.DataFrame) -> str:
+    """The README's compact table: per world and agent "success, x length ratio" (means over seeds),
+    ``bayes``'s mean length, then the counts the prose cites, all computed here from the rows."""
+    ref = df[df["agent"] == "bayes"].set_index(["world", "seed"])["length"]
+    df = df.assign(ratio=[r.length / ref[(r.world, r.seed)] for r in df.itertuples()])
+    agents = [a for a in AGENTS if a != "bayes" and a in set(df["agent"])]
+    g = df.groupby(["world", "agent"]).agg(success=("success", "mean"), ratio=("ratio", "mean"))
+    lines = ["| world | " + " | ".join(agents) + " | bayes length |", "|---|" + "---|" * len(agents) + "---:|"]
+    for w in sorted(set(df["world"])):
+        cells = [f"{g.loc[(w, a), 'success']:.2f}, x{g.loc[(w, a), 'ratio']:.2f}" for a in agents]
+        lines.append(f"| {w} | " + " | ".join(cells) + f" | {ref[w].mean():.1f} |")
+    mb = df[df["agent"] == "mtrl-bayes"]
+    if len(mb):
+        worst = mb.loc[mb["ratio"].idxmax()]
+        fb = mb["fallback"].mean() if "fallback" in mb else float("nan")
+        lines += ["", f"`mtrl-bayes` over {mb['world'].nunique()} worlds x {mb['seed'].nunique()} model seeds: success "
+                  f"{mb['success'].min():.3f} at worst, mean length x{mb.groupby('world')['ratio'].mean().min():.3f}-"
+                  f"x{mb.groupby('world')['ratio'].mean().max():.3f} of `bayes` per world (worst seed x{worst['ratio']:.3f}, "
+                  f"{worst['world']} seed {int(worst['seed'])})"
+                  + ("." if pd.isna(fb) else f", fallback share {fb:.3f} of episodes.")]
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--worlds", nargs="*", default=None, help="default: every registered world")
@@ -99,7 +123,11 @@ def main() -> None:
     ap.add_argument("--vae-epochs", type=int, default=None)
     ap.add_argument("--runs", type=Path, default=Path("runs/every_world"))
     ap.add_argument("--out", type=Path, default=Path("results/worlds"))
+    ap.add_argument("--md", action="store_true", help="only write every_world_summary.md from the CSV in --out")
     args = ap.parse_args()
+    if args.md:
+        atomic_write_text(args.out / "every_world_summary.md", summary(pd.read_csv(args.out / "every_world.csv")))
+        return
     names = args.worlds or worlds.names()
     t = time.perf_counter()
     df = run(names, args.seeds, args.episodes, args.runs, args.collect, args.vae_epochs)
@@ -120,6 +148,7 @@ def main() -> None:
         "",
     ]
     atomic_write_text(args.out / "every_world.md", "\n".join(md))
+    atomic_write_text(args.out / "every_world_summary.md", summary(df))
     print(f"wrote {args.out / 'every_world.csv'} and {args.out / 'every_world.md'}")
 
 
