@@ -45,12 +45,15 @@ def test_walk_rule_keeps_the_paper_worlds_and_grows_with_the_grid(tmp_path: Path
     assert ds.meta["walk_steps"] == 4 * big.max_steps and ds.lengths.max() <= 4 * big.max_steps
 
 
-@pytest.mark.parametrize(("size", "variants", "marker", "seed"), [
-    (28, 8, "side", 3), (28, 16, "behind", 0), (56, 4, "on-the-way", 6), (56, 8, "behind", 7)])
-def test_states_are_counted_from_the_data(tmp_path: Path, size: int, variants: int, marker: str, seed: int) -> None:
+@pytest.mark.parametrize(("size", "variants", "marker", "seed", "data_seed"), [
+    (28, 8, "side", 3, 3), (28, 16, "behind", 0, 0), (56, 4, "on-the-way", 6, 6), (56, 8, "behind", 7, 7),
+    # the EM from a grown template set landed worse than the set itself and the count stopped at 15
+    (28, 16, "side", 3, 0)])
+def test_states_are_counted_from_the_data(tmp_path: Path, size: int, variants: int, marker: str, seed: int,
+                                          data_seed: int) -> None:
     """The count reads only the collected maps; it must equal the number of variant files."""
     w = _generated(tmp_path, size, variants, marker, seed)
-    ds = collect(w, 2000, seed)
+    ds = collect(w, 2000, data_seed)
     found = count_states(ds, informative_mask(ds.images, ds.masks))
     assert found.n_states == variants, found.summary()
 

@@ -73,6 +73,13 @@ def _fit(o: np.ndarray, s: np.ndarray, v: np.ndarray, maps: np.ndarray) -> tuple
     return maps, ((o[:, None] != maps[None]) & s[:, None]).sum((2, 3))
 
 
+def _unfitted(o: np.ndarray, s: np.ndarray, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``maps`` as they are (an unknown cell EMPTY), scored as ``_fit`` scores: the split's start
+    before the EM moves it, so that a template added never leaves more samples contradicted."""
+    maps = np.where(maps < 0, EMPTY, maps)
+    return maps, ((o[:, None] != maps[None]) & s[:, None]).sum((2, 3))
+
+
 def _seed_from(o: np.ndarray, s: np.ndarray, v: np.ndarray, bad: np.ndarray) -> np.ndarray:
     """One template laid down by the contradicted samples ``bad``, most informative first."""
     return _greedy_templates(o[bad], s[bad], v, 1)
@@ -96,9 +103,14 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
         nbad = int((best[1].min(1) > 0).sum())
         start = "greedy"
         if prev is not None and (prev[1].min(1) > 0).any():
-            cand = _fit(o, s, v, np.concatenate([prev[0], _seed_from(o, s, v, prev[1].min(1) > 0)]))
-            if int((cand[1].min(1) > 0).sum()) < nbad:
-                best, nbad, start = cand, int((cand[1].min(1) > 0).sum()), "split"
+            grown = np.concatenate([prev[0], _seed_from(o, s, v, prev[1].min(1) > 0)])
+            # The EM from the grown set can land worse than the grown set itself (measured: 56 x 56,
+            # 16 variants, marker on the way: 1,361 contradicted at 4 templates, 1,386 at 5, and the
+            # count stopped at 4 where the 16 variant maps explain every sample); keeping the better
+            # of the two makes the contradicted count fall with every template added.
+            for cand in (_fit(o, s, v, grown), _unfitted(o, s, grown)):
+                if int((cand[1].min(1) > 0).sum()) < nbad:
+                    best, nbad, start = cand, int((cand[1].min(1) > 0).sum()), "split"
         for _ in range(RESEEDS if S > 1 else 0):
             if nbad == 0:
                 break
