@@ -9,7 +9,8 @@ the number of maps in the family is the fewest templates that do (``count_states
 For ``S = 1, 2, ...`` the templates are fitted by the classification EM of ``state_maps`` from
 three starts, the best kept (fewest contradicted samples): laid down greedily by the most
 informative samples (``_greedy_templates``); *split*, the ``S - 1`` fit plus one template laid
-down by the samples it contradicts; and *re-seeded*, the ``S`` fit with its least used template
+down by the samples it contradicts (kept as it is where the EM from it lands worse, so that the
+contradicted count never rises with ``S``); and *re-seeded*, the ``S`` fit with its least used template
 replaced by one laid down by the contradicted samples (the EM's local optima: measured on 28 x 28
 with 16 variants, the greedy start alone left 48 samples contradicted at 16 templates and 2 at 17).
 The count stops at the first ``S`` that explains every sample, when two more templates explained
