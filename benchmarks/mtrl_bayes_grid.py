@@ -72,7 +72,7 @@ def table(df: Any, bayes: Any) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(out: Path, episodes: int, seed: int) -> str:
+def write(out: Path, episodes: int, seed: int, grid: list[tuple[int, int, str]]) -> str:
     import pandas as pd
 
     from mtrlx.io_utils import atomic_path
@@ -80,7 +80,18 @@ def write(out: Path, episodes: int, seed: int) -> str:
     df = pd.read_csv(out / "mtrl_bayes_grid.csv")
     bayes = pd.read_csv(out / "bayes_grid.csv")
     md = table(df, bayes)
+    have = set(zip(df["size"], df["variants"], df["marker"], strict=True))
+    missing = [f"{z} x {v} {m}" for z, v, m in grid if (z, v, m) not in have]
+    if missing:
+        md += f"\nNot run ({len(missing)} of {len(grid)} worlds): {', '.join(missing)}.\n"
     worst = df["fallback_share"].max()
+    m = df.merge(bayes[KEY + ["steps"]].rename(columns={"steps": "bayes_steps"}), on=KEY)
+    clean = m[m["fallback_share"] == 0]
+    r = clean["steps"] / clean["bayes_steps"]
+    md += (f"\nSuccess at least {df['success'].min():.2f}; no fallback on {len(clean)} of {len(df)} worlds, where "
+           f"mean steps are x{r.min():.3f}-x{r.max():.3f} of `bayes`'s; the rest: "
+           + ", ".join(f"{x.size} x {x.variants} {x.marker} {x.fallback_share:.2f}" for x in m[m["fallback_share"] > 0].itertuples())
+           + ".\n")
     with atomic_path(out / "mtrl_bayes_grid.md") as p:
         Path(p).write_text(
             f"# `mtrl-bayes` on the scale grid ({episodes} episodes per world, family seed {seed}, one model per world)\n\n"
@@ -122,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                 done = pd.read_csv(csv) if csv.exists() else pd.DataFrame()
                 with atomic_path(csv) as p:
                     pd.concat([done, pd.DataFrame([r])]).sort_values(KEY).to_csv(p, index=False, lineterminator="\n")
-    print(write(a.out, a.episodes, a.seed))
+    grid = [(z, v, m) for z in a.sizes for v in a.variants for m in a.markers.split(",")]
+    print(write(a.out, a.episodes, a.seed, grid))
     return 0
 
 
