@@ -94,7 +94,7 @@ def write(out: Path, episodes: int, seed: int, grid: list[tuple[int, int, str]])
            + ".\n")
     with atomic_path(out / "mtrl_bayes_grid.md") as p:
         Path(p).write_text(
-            f"# `mtrl-bayes` on the scale grid ({episodes} episodes per world, family seed {seed}, one model per world)\n\n"
+            f"**`mtrl-bayes` on the scale grid** ({episodes} episodes per world, family seed {seed}, one model per world)\n\n"
             + md + f"\n{len(df)} worlds; fallback share at most {worst:.2f}. x bayes: mean steps over `bayes`'s on the "
             "same episode seeds (`bayes_grid.csv`); fallback share: episodes whose model hypotheses were all "
             "contradicted; train CPU s: collect + train-vae + train-rbm where the model was made in this run (0: reused).\n",
