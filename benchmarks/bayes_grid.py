@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from planning_scale import grid_worlds, ints  # noqa: E402  (the grid as the planning benchmark builds it)
+from planning_scale import grid_args, grid_worlds  # noqa: E402  (the grid as the planning benchmark builds it)
 
 OUT = ROOT / "results" / "planning"
 
@@ -59,17 +59,13 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=ints, default=[28, 56, 112])
-    ap.add_argument("--variants", type=ints, default=[2, 4, 8, 16])
-    ap.add_argument("--markers", default="on-the-way,behind,side")
-    ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument("--seed", type=int, default=3, help="the world family's seed")
+    grid_args(ap)
     ap.add_argument("--out", type=Path, default=OUT)
     a = ap.parse_args(argv)
 
     import pandas as pd
 
-    from mtrlx.io_utils import atomic_path
+    from mtrlx.io_utils import atomic_path, atomic_write_text
 
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -81,12 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     with atomic_path(a.out / "bayes_grid.csv") as p:
         pd.DataFrame(rows).to_csv(p, index=False, lineterminator="\n")
     md = table(rows)
-    with atomic_path(a.out / "bayes_grid.md") as p:
-        Path(p).write_text(
-            f"# `bayes` with `planner=auto` on the scale grid ({a.episodes} episodes per world, family seed {a.seed})\n\n"
-            + md + "\nplanner used: the per-episode CSV column `planner_used` (exact where the reachable states fit "
-            "in memory, approx elsewhere); CPU ms per decision and episode, batches of up to 100 decided together.\n",
-            encoding="utf-8")
+    atomic_write_text(
+        a.out / "bayes_grid.md",
+        f"# `bayes` with `planner=auto` on the scale grid ({a.episodes} episodes per world, family seed {a.seed})\n\n"
+        + md + "\nplanner used: the per-episode CSV column `planner_used` (exact where the reachable states fit "
+        "in memory, approx elsewhere); CPU ms per decision and episode, batches of up to 100 decided together.\n")
     print(md)
     return 0
 

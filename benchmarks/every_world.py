@@ -72,11 +72,17 @@ def run(worlds_: list[str], seeds: int, episodes: int, runs: Path, collect_n: in
     return pd.DataFrame(rows)
 
 
+def with_ratio(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.Series]:
+    """``df`` with ``ratio`` (length over ``bayes``'s on the same world and seed), and ``bayes``'s
+    length by (world, seed)."""
+    ref = df[df["agent"] == "bayes"].set_index(["world", "seed"])["length"]
+    return df.assign(ratio=[r.length / ref[(r.world, r.seed)] for r in df.itertuples()]), ref
+
+
 def table(df: pd.DataFrame) -> str:
     if "fallback" not in df:  # rows from before the record existed
         df = df.assign(fallback=float("nan"))
-    ref = df[df["agent"] == "bayes"].set_index(["world", "seed"])["length"]
-    df = df.assign(ratio=[r.length / ref[(r.world, r.seed)] for r in df.itertuples()])
+    df, _ = with_ratio(df)
     g = df.groupby(["world", "agent"], sort=False).agg(
         seeds=("seed", "nunique"), success=("success", "mean"), worst=("success", "min"),
         length=("length", "mean"), ratio=("ratio", "mean"), worst_ratio=("ratio", "max"),
@@ -94,8 +100,7 @@ def table(df: pd.DataFrame) -> str:
 def summary(df: pd.DataFrame) -> str:
     """The README's compact table: per world and agent "success, x length ratio" (means over seeds),
     ``bayes``'s mean length, then the counts the prose cites, all computed here from the rows."""
-    ref = df[df["agent"] == "bayes"].set_index(["world", "seed"])["length"]
-    df = df.assign(ratio=[r.length / ref[(r.world, r.seed)] for r in df.itertuples()])
+    df, ref = with_ratio(df)
     agents = [a for a in AGENTS if a != "bayes" and a in set(df["agent"])]
     g = df.groupby(["world", "agent"]).agg(success=("success", "mean"), ratio=("ratio", "mean"))
     lines = ["| world | " + " | ".join(agents) + " | bayes length |", "|---|" + "---|" * len(agents) + "---:|"]

@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from planning_scale import grid_worlds, ints  # noqa: E402  (the grid as the planning benchmarks build it)
+from planning_scale import grid_args, grid_worlds  # noqa: E402  (the grid as the planning benchmarks build it)
 
 OUT = ROOT / "results" / "planning"
 KEY = ["size", "variants", "marker"]
@@ -58,10 +58,10 @@ def run(world: Any, runs: Path, model_seed: int, episodes: int) -> dict[str, Any
     }
 
 
-def table(df: Any, bayes: Any) -> str:
+def table(m: Any) -> str:
+    """The rows of ``m`` (the CSV with ``bayes_steps`` merged in, NaN where bayes_grid lacks the world)."""
     import pandas as pd
 
-    m = df.merge(bayes[KEY + ["steps"]].rename(columns={"steps": "bayes_steps"}), on=KEY, how="left")
     lines = ["| size | variants | marker | hypotheses | planner used | fallback share | mean steps | bayes | x bayes | success | "
              "train CPU s | eval CPU s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in m.sort_values(KEY).itertuples():
@@ -75,40 +75,35 @@ def table(df: Any, bayes: Any) -> str:
 def write(out: Path, episodes: int, seed: int, grid: list[tuple[int, int, str]]) -> str:
     import pandas as pd
 
-    from mtrlx.io_utils import atomic_path
+    from mtrlx.io_utils import atomic_write_text
 
     df = pd.read_csv(out / "mtrl_bayes_grid.csv")
     bayes = pd.read_csv(out / "bayes_grid.csv")
-    md = table(df, bayes)
+    m = df.merge(bayes[KEY + ["steps"]].rename(columns={"steps": "bayes_steps"}), on=KEY, how="left")
+    md = table(m)
     have = set(zip(df["size"], df["variants"], df["marker"], strict=True))
     missing = [f"{z} x {v} {m}" for z, v, m in grid if (z, v, m) not in have]
     if missing:
         md += f"\nNot run ({len(missing)} of {len(grid)} worlds): {', '.join(missing)}.\n"
     worst = df["fallback_share"].max()
-    m = df.merge(bayes[KEY + ["steps"]].rename(columns={"steps": "bayes_steps"}), on=KEY)
-    clean = m[m["fallback_share"] == 0]
+    clean = m[(m["fallback_share"] == 0) & m["bayes_steps"].notna()]
     r = clean["steps"] / clean["bayes_steps"]
     md += (f"\nSuccess at least {df['success'].min():.2f}; no fallback on {len(clean)} of {len(df)} worlds, where "
            f"mean steps are x{r.min():.3f}-x{r.max():.3f} of `bayes`'s; the rest: "
            + ", ".join(f"{x.size} x {x.variants} {x.marker} {x.fallback_share:.2f}" for x in m[m["fallback_share"] > 0].itertuples())
            + ".\n")
-    with atomic_path(out / "mtrl_bayes_grid.md") as p:
-        Path(p).write_text(
-            f"**`mtrl-bayes` on the scale grid** ({episodes} episodes per world, family seed {seed}, one model per world)\n\n"
-            + md + f"\n{len(df)} worlds; fallback share at most {worst:.2f}. x bayes: mean steps over `bayes`'s on the "
-            "same episode seeds (`bayes_grid.csv`); fallback share: episodes whose model hypotheses were all "
-            "contradicted; train CPU s: collect + train-vae + train-rbm where the model was made in this run (0: reused).\n",
-            encoding="utf-8")
+    atomic_write_text(
+        out / "mtrl_bayes_grid.md",
+        f"**`mtrl-bayes` on the scale grid** ({episodes} episodes per world, family seed {seed}, one model per world)\n\n"
+        + md + f"\n{len(df)} worlds; fallback share at most {worst:.2f}. x bayes: mean steps over `bayes`'s on the "
+        "same episode seeds (`bayes_grid.csv`); fallback share: episodes whose model hypotheses were all "
+        "contradicted; train CPU s: collect + train-vae + train-rbm where the model was made in this run (0: reused).\n")
     return md
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=ints, default=[28, 56, 112])
-    ap.add_argument("--variants", type=ints, default=[2, 4, 8, 16])
-    ap.add_argument("--markers", default="on-the-way,behind,side")
-    ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument("--seed", type=int, default=3, help="the world family's seed (bayes_grid.py's)")
+    grid_args(ap)  # bayes_grid.py's grid, so the rows pair with its
     ap.add_argument("--model-seed", type=int, default=0)
     ap.add_argument("--runs", type=Path, default=Path("runs/mtrl_bayes_grid"))
     ap.add_argument("--out", type=Path, default=OUT)

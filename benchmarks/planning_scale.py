@@ -36,6 +36,16 @@ def ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x]
 
 
+def grid_args(ap: Any, *, sizes: str = "28,56,112", markers: str = "on-the-way,behind,side", episodes: int = 50) -> None:
+    """The scale grid's options (``--sizes --variants --markers --episodes --seed``), as the grid
+    benchmarks take them."""
+    ap.add_argument("--sizes", type=ints, default=ints(sizes))
+    ap.add_argument("--variants", type=ints, default=[2, 4, 8, 16])
+    ap.add_argument("--markers", default=markers)
+    ap.add_argument("--episodes", type=int, default=episodes)
+    ap.add_argument("--seed", type=int, default=3, help="the world family's seed")
+
+
 def grid_worlds(tmp: Path, sizes: list[int], variants: list[int], markers: list[str], seed: int) -> Iterator[tuple[int, int, str, Any]]:
     """``(size, variants, marker, world)`` for every cell of the grid: a ``marker-goals`` world
     generated (family seed ``seed``) into ``tmp`` and loaded (the same files again where ``tmp`` holds them)."""
@@ -140,12 +150,8 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=ints, default=[28, 56])
-    ap.add_argument("--variants", type=ints, default=[2, 4, 8, 16])
-    ap.add_argument("--markers", default="behind")
-    ap.add_argument("--episodes", type=int, default=200)
+    grid_args(ap, sizes="28,56", markers="behind", episodes=200)
     ap.add_argument("--trials", type=int, default=None, help="default: the planner's DEFAULT_TRIALS")
-    ap.add_argument("--seed", type=int, default=3, help="the world family's seed")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--replot", action="store_true", help="only redraw table and figure from the CSV in --out")
     a = ap.parse_args(argv)

@@ -67,18 +67,24 @@ class StateCount:
                 "informative": self.informative, "noise_share": NOISE_SHARE}
 
 
-def _fit(o: np.ndarray, s: np.ndarray, v: np.ndarray, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Classification EM from ``maps``; returns the maps and each sample's mismatch count per map."""
-    maps = np.where(maps < 0, EMPTY, maps)  # an unknown template cell: any colour, the EM fills it
-    maps, _, _, _ = _classification_em(o, s, maps, v, PALETTE_F.shape[0], 100)
-    return maps, ((o[:, None] != maps[None]) & s[:, None]).sum((2, 3))
-
-
 def _unfitted(o: np.ndarray, s: np.ndarray, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``maps`` as they are (an unknown cell EMPTY), scored as ``_fit`` scores: the split's start
-    before the EM moves it, so that a template added never leaves more samples contradicted."""
+    """``maps`` as they are (an unknown cell EMPTY) and each sample's mismatch count per map; as the
+    split's candidate, the start before the EM moves it, so that a template added never leaves
+    more samples contradicted."""
     maps = np.where(maps < 0, EMPTY, maps)
     return maps, ((o[:, None] != maps[None]) & s[:, None]).sum((2, 3))
+
+
+def _fit(o: np.ndarray, s: np.ndarray, v: np.ndarray, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Classification EM from ``maps`` (an unknown template cell: any colour, the EM fills it),
+    scored as ``_unfitted`` scores."""
+    maps, _, _, _ = _classification_em(o, s, np.where(maps < 0, EMPTY, maps), v, PALETTE_F.shape[0], 100)
+    return _unfitted(o, s, maps)
+
+
+def _n_bad(fit: tuple[np.ndarray, np.ndarray]) -> int:
+    """Samples that no map of ``fit`` explains."""
+    return int((fit[1].min(1) > 0).sum())
 
 
 def _seed_from(o: np.ndarray, s: np.ndarray, v: np.ndarray, bad: np.ndarray) -> np.ndarray:
@@ -101,7 +107,7 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
     prev: tuple[np.ndarray, np.ndarray] | None = None
     for S in range(1, most + 1):
         best = _fit(o, s, v, _greedy_templates(o, s, v, S))
-        nbad = int((best[1].min(1) > 0).sum())
+        nbad = _n_bad(best)
         start = "greedy"
         if prev is not None and (prev[1].min(1) > 0).any():
             grown = np.concatenate([prev[0], _seed_from(o, s, v, prev[1].min(1) > 0)])
@@ -110,8 +116,8 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
             # count stopped at 4 where the 16 variant maps explain every sample); keeping the better
             # of the two makes the contradicted count fall with every template added.
             for cand in (_fit(o, s, v, grown), _unfitted(o, s, grown)):
-                if int((cand[1].min(1) > 0).sum()) < nbad:
-                    best, nbad, start = cand, int((cand[1].min(1) > 0).sum()), "split"
+                if _n_bad(cand) < nbad:
+                    best, nbad, start = cand, _n_bad(cand), "split"
         for _ in range(RESEEDS if S > 1 else 0):
             if nbad == 0:
                 break
@@ -119,7 +125,7 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
             use = np.bincount(best[1].argmin(1), minlength=S)
             keep = np.delete(best[0], int(use.argmin()), axis=0)
             cand = _fit(o, s, v, np.concatenate([keep, _seed_from(o, s, v, best[1].min(1) > 0)]))
-            cbad = int((cand[1].min(1) > 0).sum())
+            cbad = _n_bad(cand)
             if cbad >= nbad:
                 break
             best, nbad, start = cand, cbad, "reseed"

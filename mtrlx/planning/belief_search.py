@@ -291,7 +291,8 @@ class SearchPlanner(BeliefModel):
         searched[todo] = True
         ran = np.zeros(len(subs))
         still = np.zeros(len(subs), dtype=int)  # waves in a row that left the state's value unchanged
-        last = self.value(subs, pos)
+        last = np.full(len(subs), np.nan)
+        last[todo] = self.value(subs[todo], pos[todo])
         for _ in range(self.trials):
             if not todo.size:
                 break
