@@ -14,7 +14,7 @@ from mtrlx.evaluate.runner import evaluate
 from mtrlx.planning.belief import BeliefPlanner, TooManySubsets
 from mtrlx.planning.belief_exact import BeliefTooLarge, ReachablePlanner
 from mtrlx.planning.belief_search import SearchPlanner
-from mtrlx.planning.horizon import bfs_distance, goal_reach
+from mtrlx.planning.horizon import UNREACHED, bfs_distance, bfs_distance_near, goal_reach
 from mtrlx.registry import get_world
 from mtrlx.worlds.cells import EMPTY, GREEN
 from mtrlx.worlds.generate import FamilyParams, generate_world
@@ -167,6 +167,26 @@ def test_bfs_distance_and_reach() -> None:
     src[0, 0, 0] = True
     assert bfs_distance(open_, src)[0].tolist() == [[0, 1, 2, 3], [1, 2, 3, 4], [2, 3, 4, 5]]
     assert goal_reach(np.stack([get_world("bw-e").cells(v) for v in range(2)]), get_world("bw-e").start) <= 40
+
+
+def test_bfs_near_is_the_full_field_as_far_as_it_reaches() -> None:
+    rng = np.random.default_rng(0)
+    passable = rng.random((6, 30, 30)) > 0.25
+    sources = rng.random((6, 30, 30)) > 0.995
+    sources[5] = False  # no target at all: the field runs out, complete (all UNREACHED)
+    near = rng.integers(0, 30, (6, 2))
+    full = bfs_distance(passable, sources)
+    part, radius = bfs_distance_near(passable, sources, near)
+    for b in range(6):
+        r = radius[b]
+        ok = full[b] <= r
+        assert (part[b][ok & (full[b] != UNREACHED)] == full[b][ok & (full[b] != UNREACHED)]).all()
+        assert (part[b][full[b] > r] == UNREACHED).all()  # beyond the radius: not yet reached
+        here = full[b][near[b, 0], near[b, 1]]
+        if r < np.iinfo(np.int64).max:
+            assert here != UNREACHED and here < r  # the cell and its neighbours are settled
+    assert radius[5] == np.iinfo(np.int64).max and (part[5] == UNREACHED).all()
+    assert (radius[:5] < full.max()).any()  # it did stop early somewhere
 
 
 def test_corridor_needs_auto_sweeps(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -27,9 +27,9 @@ from mtrlx.data.collect import Dataset, persistent_choice, walk_world
 from mtrlx.env import MOVES, BatchedGridEnv
 from mtrlx.errors import DataError
 from mtrlx.io_utils import provenance
-from mtrlx.planning.horizon import UNREACHED, bfs_distance
+from mtrlx.planning.horizon import UNREACHED, bfs_distance_near
 from mtrlx.worlds.cells import BLUE, RED, WALL
-from mtrlx.worlds.world import World, rgb_to_cells
+from mtrlx.worlds.world import World
 
 
 def disputed_cells(cells: np.ndarray) -> np.ndarray:
@@ -79,7 +79,9 @@ def _walk(env: BatchedGridEnv, obs: dict, disputed: np.ndarray, u: np.ndarray, p
     B, H, W = env.seen.shape
     rows = np.arange(B)
     dist = np.full((B, H, W), UNREACHED, dtype=np.int64)
+    radius = np.zeros(B, dtype=np.int64)  # dist is exact up to here (bfs_distance_near)
     blocked = np.zeros((B, H, W), dtype=bool)  # seen walls and goals, as of the last plan
+    hard = np.isin(env.world.variants, (WALL, RED, BLUE))  # (V, H, W), read only where seen
     n_targets = np.full(B, -1, dtype=np.int64)
     stale = np.ones(B, dtype=bool)
     prev = np.full(B, -1, dtype=np.int64)
@@ -90,11 +92,13 @@ def _walk(env: BatchedGridEnv, obs: dict, disputed: np.ndarray, u: np.ndarray, p
         none = ~targets.any((1, 2))
         targets[none] = ~seen[none]  # nothing disputed left unseen: the unseen rest
         count = targets.sum((1, 2))
-        redo = (stale | (count != n_targets)) & ~env.done
+        here = dist[rows, env.pos[:, 0], env.pos[:, 1]]
+        beyond = ((here == UNREACHED) & (radius < np.iinfo(np.int64).max)) | (here >= radius)
+        redo = (stale | (count != n_targets) | beyond) & ~env.done
         if redo.any():
-            codes = rgb_to_cells(obs["image"][redo])
-            blocked[redo] = seen[redo] & np.isin(codes, (WALL, RED, BLUE))
-            dist[redo] = bfs_distance(~blocked[redo], targets[redo])
+            # A seen cell shows its true colour, so its code is the variant map's (no colour decoding).
+            blocked[redo] = seen[redo] & hard[env.variant[redo]]
+            dist[redo], radius[redo] = bfs_distance_near(~blocked[redo], targets[redo], env.pos[redo])
             n_targets[redo] = count[redo]
         valid = env.valid_actions()
         nb = env.pos[:, None, :] + MOVES[None]  # (B, 4, 2)
