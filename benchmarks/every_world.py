@@ -26,10 +26,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from mtrlx.data.collect import CollectConfig, collect, dataset_path, save_dataset
+from mtrlx.data.collect import CollectConfig
 from mtrlx.io_utils import atomic_write_text, provenance
-from mtrlx.models.checkpoint import rbm_path
-from mtrlx.models.train import train_models
+from mtrlx.models.ensure import ensure_models
 from mtrlx.models.vae import VAEConfig
 from mtrlx.registry import get_world, worlds
 
@@ -37,15 +36,11 @@ AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info", "mtrl-bayes", "bayes")
 
 
 def ensure_model(runs: Path, world: str, seed: int, episodes: int, vae_epochs: int | None) -> float:
-    """Collect and train (world, seed) unless its RBM exists; returns the seconds it took."""
-    if rbm_path(runs, world, seed).exists():
-        return 0.0
+    """Collect and train what (world, seed) lacks (``models.ensure``); returns the seconds it took."""
     t = time.perf_counter()
-    w = get_world(world)
-    save_dataset(collect(w, episodes, seed), dataset_path(runs, world, seed))
-    cfg = VAEConfig() if vae_epochs is None else VAEConfig(epochs=vae_epochs)
-    train_models(runs, w, seed, vae_config=cfg)
-    return time.perf_counter() - t
+    cfg = None if vae_epochs is None else VAEConfig(epochs=vae_epochs)
+    made = ensure_models(runs, get_world(world), seed, episodes=episodes, vae_config=cfg)
+    return time.perf_counter() - t if made else 0.0
 
 
 def run(worlds_: list[str], seeds: int, episodes: int, runs: Path, collect_n: int, vae_epochs: int | None) -> pd.DataFrame:

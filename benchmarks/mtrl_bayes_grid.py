@@ -6,7 +6,7 @@
 
 The worlds are those of ``bayes_grid.py`` (``marker-goals`` family, seed ``--seed``, generated into
 ``RUNS/worlds``). For each, the model is collected and trained with the default commands where
-``RUNS`` lacks it (``mtrlx.models.quality.ensure_models``: 2000 random walks, ``train-vae``,
+``RUNS`` lacks it (``mtrlx.models.ensure.ensure_models``: 2000 random walks, ``train-vae``,
 ``train-rbm``; the model is told nothing of the variant count) and ``mtrl-bayes`` runs ``--episodes``
 episodes with its defaults (``planner=auto``) on the episode seeds ``bayes_grid.py`` used, so its
 mean steps can be read against ``bayes``'s row of ``results/planning/bayes_grid.csv``. Per world:
@@ -38,7 +38,7 @@ KEY = ["size", "variants", "marker"]
 def run(world: Any, runs: Path, model_seed: int, episodes: int) -> dict[str, Any]:
     from mtrlx.agents.mtrl_bayes import MTRLBayesAgent
     from mtrlx.evaluate.runner import evaluate
-    from mtrlx.models.quality import ensure_models
+    from mtrlx.models.ensure import ensure_models
 
     c0 = time.process_time()
     ensure_models(runs, world, model_seed)

@@ -213,38 +213,10 @@ def train_rbm_cmd(
 
 
 def ensure_models(runs: Path, world: Any, seed: int) -> list[Path]:
-    """Collect and train (default settings) what the sampler of ``(world, seed)`` lacks; returns the
-    files written. A new VAE always gets a new RBM (an RBM belongs to the VAE it was fitted to)."""
-    from mtrlx.io_utils import file_lock
+    """``mtrlx.models.ensure.ensure_models`` with the command line's progress bars."""
+    from mtrlx.models.ensure import ensure_models as ensure
 
-    # One trainer per (world, seed): a second process needing the same models waits here, then
-    # finds them made (every check below is redone under the lock) and trains nothing.
-    with file_lock(Path(runs) / world.name / f".train_seed{seed}.lock"):
-        return _ensure_models_locked(runs, world, seed)
-
-
-def _ensure_models_locked(runs: Path, world: Any, seed: int) -> list[Path]:
-    from mtrlx.data.collect import collect, dataset_path, save_dataset
-    from mtrlx.models.checkpoint import rbm_path, tuned_vae_path, vae_path
-    from mtrlx.models.train import train_rbm_for, train_vae_for
-
-    made: list[Path] = []
-    dp = dataset_path(runs, world.name, seed)
-    if not dp.exists():
-        with LazyProgress(f"collect {world.name}", CollectConfig.episodes) as bar:
-            save_dataset(collect(world, CollectConfig.episodes, seed, progress=bar.advance), dp)
-        made.append(dp)
-    vp, rp, tp = vae_path(runs, world.name, seed), rbm_path(runs, world.name, seed), tuned_vae_path(runs, world.name, seed)
-    new_vae = not vp.exists()
-    if new_vae:
-        with LazyProgress(f"train-vae {world.name} seed {seed}", None) as bar:
-            train_vae_for(runs, world, seed, progress=epoch_progress(bar, "loss"))
-        made.append(vp)
-    if new_vae or not rp.exists() or not tp.exists():
-        with LazyProgress(f"train-rbm {world.name} seed {seed}", None) as bar:
-            train_rbm_for(runs, world, seed, progress=epoch_progress(bar, "loglik"))
-        made += [tp, rp]
-    return made
+    return ensure(runs, world, seed, bar=LazyProgress)
 
 
 # ============================================================================ model quality and figures

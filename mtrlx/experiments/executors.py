@@ -74,10 +74,17 @@ class ProcessExecutor:
         ``submit`` then starts a fresh pool."""
         from concurrent.futures.process import BrokenProcessPool  # loky's TerminatedWorkerError is one
 
+        from joblib.externals.loky.process_executor import ShutdownExecutorError
+
         if isinstance(error, BrokenProcessPool):
-            self.pool = None
+            if self.pool is not None:
+                # The broken pool fails its futures before it has killed the other workers; one of
+                # them still writing would leave its temp file after the retry's remove_partial.
+                self.pool.shutdown(wait=True, kill_workers=True)
+                self.pool = None
             return True
-        return False
+        # The tasks that pool had not finished: lost with it, not failed.
+        return isinstance(error, ShutdownExecutorError)
 
     def submit(self, task: Task, ctx: RunContext) -> cf.Future[dict[str, Any]]:
         if self.pool is None:

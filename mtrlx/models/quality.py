@@ -28,6 +28,7 @@ import numpy as np
 
 from mtrlx.data.collect import collect
 from mtrlx.env import BatchedGridEnv
+from mtrlx.models.ensure import ensure_models
 from mtrlx.models.sampler import PosteriorSampler
 from mtrlx.worlds.world import EMPTY, MARKERS, START, World, rgb_to_cells
 
@@ -160,20 +161,11 @@ def measure(
     )
 
 
-def ensure_models(runs: Path, world: World, seed: int, *, episodes: int | None = None) -> dict[str, float]:
-    """Collect (default episodes) and train (default configs) whatever is missing; returns seconds."""
-    from mtrlx.data.collect import CollectConfig, dataset_path, save_dataset
+def training_times(runs: Path, world: World, seed: int) -> dict[str, float]:
+    """The seconds (wall and CPU) the ``(world, seed)`` VAE and RBM took to train, from their JSON."""
     from mtrlx.models.checkpoint import rbm_path, vae_path
-    from mtrlx.models.train import train_rbm_for, train_vae_for
 
     times: dict[str, float] = {}
-    dp = dataset_path(runs, world.name, seed)
-    if not dp.exists():
-        save_dataset(collect(world, episodes or CollectConfig().episodes, seed), dp)
-    if not vae_path(runs, world.name, seed).exists():
-        train_vae_for(runs, world, seed)
-    if not rbm_path(runs, world.name, seed).exists():
-        train_rbm_for(runs, world, seed)
     for kind, p in (("vae", vae_path(runs, world.name, seed)), ("rbm", rbm_path(runs, world.name, seed))):
         meta = json.loads(p.with_suffix(".json").read_text())
         times[f"{kind}_seconds"] = float(meta["history"]["seconds"])
@@ -196,7 +188,8 @@ def quality_rows(
     V = world.n_variants
     for seed in seeds:
         if train:
-            times = ensure_models(runs, world, seed)
+            ensure_models(runs, world, seed)
+            times = training_times(runs, world, seed)
         else:
             times = {}
             if not (vae_path(runs, world.name, seed).exists() and rbm_path(runs, world.name, seed).exists()):
