@@ -35,13 +35,15 @@ OUT = ROOT / "results" / "planning"
 KEY = ["size", "variants", "marker"]
 
 
-def run(world: Any, runs: Path, model_seed: int, episodes: int) -> dict[str, Any]:
+def run(world: Any, runs: Path, model_seed: int, episodes: int, explore: int = 0) -> dict[str, Any]:
     from mtrlx.agents.mtrl_bayes import MTRLBayesAgent
     from mtrlx.evaluate.runner import evaluate
     from mtrlx.models.ensure import ensure_models
 
     c0 = time.process_time()
     ensure_models(runs, world, model_seed)
+    if explore:
+        directed_round(runs, world, model_seed, explore)
     train_cpu = time.process_time() - c0
     c1 = time.process_time()
     agent = MTRLBayesAgent(world, runs=runs, seed=model_seed)
@@ -54,21 +56,41 @@ def run(world: Any, runs: Path, model_seed: int, episodes: int) -> dict[str, Any
         "fallback_share": round(float(df["fallback"].mean()), 3),
         "steps": round(float(df["steps"].mean()), 3),
         "success": round(float((df["outcome"] == "success").mean()), 3),
-        "train_cpu_s": round(train_cpu, 1), "eval_cpu_s": round(cpu, 1),
+        "train_cpu_s": round(train_cpu, 1), "eval_cpu_s": round(cpu, 1), "directed_episodes": explore,
     }
+
+
+def directed_round(runs: Path, world: Any, seed: int, episodes: int) -> None:
+    """``mtrlx collect --explore EPISODES`` then ``train-vae``, once per model: skipped when the
+    dataset already holds a directed round whose model was retrained on it (so a killed run resumes)."""
+    import json
+
+    from mtrlx.agents.explore import explore_round
+    from mtrlx.data.collect import dataset_path, load_dataset
+    from mtrlx.models.checkpoint import rbm_path, sha256
+    from mtrlx.models.train import train_models
+
+    dp = dataset_path(runs, world.name, seed)
+    if len(load_dataset(dp, world).meta.get("rounds") or []) < 2:
+        explore_round(runs, world, seed, episodes)
+    if json.loads(rbm_path(runs, world.name, seed).with_suffix(".json").read_text()).get("dataset_sha256") != sha256(dp):
+        train_models(runs, world, seed)
 
 
 def table(m: Any) -> str:
     """The rows of ``m`` (the CSV with ``bayes_steps`` merged in, NaN where bayes_grid lacks the world)."""
     import pandas as pd
 
-    lines = ["| size | variants | marker | hypotheses | planner used | fallback share | mean steps | bayes | x bayes | success | "
-             "train CPU s | eval CPU s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| size | variants | marker | directed round | hypotheses | planner used | fallback share | mean steps | bayes "
+             "| x bayes | success | train CPU s | eval CPU s |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    m = m.assign(directed_episodes=m.get("directed_episodes", pd.Series(0, index=m.index)).fillna(0).astype(int))
     for r in m.sort_values(KEY).itertuples():
         ratio = "" if pd.isna(r.bayes_steps) else f"{r.steps / r.bayes_steps:.3f}"
         bs = "" if pd.isna(r.bayes_steps) else f"{r.bayes_steps:.2f}"
-        lines.append(f"| {r.size} | {r.variants} | {r.marker} | {r.hypotheses} | {r.planner_used} | {r.fallback_share:.2f} | "
-                     f"{r.steps:.2f} | {bs} | {ratio} | {r.success:.2f} | {r.train_cpu_s:.0f} | {r.eval_cpu_s:.1f} |")
+        directed = str(r.directed_episodes) if r.directed_episodes else "no"
+        lines.append(f"| {r.size} | {r.variants} | {r.marker} | {directed} | {r.hypotheses} | {r.planner_used} | "
+                     f"{r.fallback_share:.2f} | {r.steps:.2f} | {bs} | {ratio} | {r.success:.2f} | {r.train_cpu_s:.0f} | "
+                     f"{r.eval_cpu_s:.1f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -97,7 +119,8 @@ def write(out: Path, episodes: int, seed: int, grid: list[tuple[int, int, str]])
         f"**`mtrl-bayes` on the scale grid** ({episodes} episodes per world, family seed {seed}, one model per world)\n\n"
         + md + f"\n{len(df)} worlds; fallback share at most {worst:.2f}. x bayes: mean steps over `bayes`'s on the "
         "same episode seeds (`bayes_grid.csv`); fallback share: episodes whose model hypotheses were all "
-        "contradicted; train CPU s: collect + train-vae + train-rbm where the model was made in this run (0: reused).\n")
+        "contradicted; train CPU s: collect + train-vae + train-rbm (and the directed round with its retraining, where the row has "
+        "one) where the model was made in this run (0: reused).\n")
     return md
 
 
@@ -107,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model-seed", type=int, default=0)
     ap.add_argument("--runs", type=Path, default=Path("runs/mtrl_bayes_grid"))
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--explore", type=int, default=0, metavar="N",
+                    help="give each model trained here a directed round of N episodes (collect --explore N, then "
+                         "train-vae) before it is evaluated; the row records N")
     ap.add_argument("--md", action="store_true", help="only write the .md from the CSV")
     a = ap.parse_args(argv)
 
@@ -122,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
                 done = pd.read_csv(csv) if csv.exists() else pd.DataFrame(columns=KEY)
             if ((done["size"] == size) & (done["variants"] == v) & (done["marker"] == marker)).any():
                 continue
-            r = {"size": size, "variants": v, "marker": marker, "world": w.name, **run(w, a.runs, a.model_seed, a.episodes)}
+            r = {"size": size, "variants": v, "marker": marker, "world": w.name, **run(w, a.runs, a.model_seed, a.episodes, a.explore)}
             print(r, flush=True)
             with file_lock(str(csv) + ".lock"):
                 done = pd.read_csv(csv) if csv.exists() else pd.DataFrame()
