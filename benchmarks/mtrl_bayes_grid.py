@@ -83,7 +83,7 @@ def table(m: Any) -> str:
 
     lines = ["| size | variants | marker | directed round | hypotheses | planner used | fallback share | mean steps | bayes "
              "| x bayes | success | train CPU s | eval CPU s |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    m = m.assign(directed_episodes=m.get("directed_episodes", pd.Series(0, index=m.index)).fillna(0).astype(int))
+    m = m.assign(directed_episodes=m["directed_episodes"].fillna(0).astype(int))  # rows from before the option: none
     for r in m.sort_values(KEY).itertuples():
         ratio = "" if pd.isna(r.bayes_steps) else f"{r.steps / r.bayes_steps:.3f}"
         bs = "" if pd.isna(r.bayes_steps) else f"{r.bayes_steps:.2f}"

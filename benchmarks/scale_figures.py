@@ -37,10 +37,9 @@ def draw(out: Path) -> Path:
     q = q[q.posterior == "likelihood"].assign(block=lambda d: d[["goal_acc_min", "marker_acc_min"]].min(axis=1))
     d = pd.read_csv(ROOT / "results/scaling/directed.csv")
     d = d[d.posterior == "likelihood"].assign(
-        size=lambda x: x["size"] if "size" in x else x.world.str.extract(r"gen(\d+)-")[0].astype(int),
         block=lambda x: x[["after_goal_acc_min", "after_marker_acc_min"]].min(axis=1))
     g = pd.read_csv(ROOT / "results/planning/mtrl_bayes_grid.csv")
-    g["directed_episodes"] = g.get("directed_episodes", pd.Series(0, index=g.index)).fillna(0)
+    g["directed_episodes"] = g["directed_episodes"].fillna(0)  # rows from before the option: none
 
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
     for z in SIZES:

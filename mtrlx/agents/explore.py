@@ -58,9 +58,9 @@ def directed_collect(
     for lo in range(0, episodes, batch_size):
         hi = min(episodes, lo + batch_size)
         env = BatchedGridEnv(w, hi - lo, copy_obs=False)
-        obs, _ = env.reset(seed=env_seeds[lo:hi].tolist())
+        env.reset(seed=env_seeds[lo:hi].tolist())
         u = np.stack([np.random.default_rng(action_seqs[i]).random((env.max_steps, 2)) for i in range(lo, hi)])
-        _walk(env, obs, disputed, u, persistence)
+        _walk(env, disputed, u, persistence)
         obs = env.observation()
         out[0][lo:hi] = np.round(obs["image"] * 255).astype(np.uint8)
         out[1][lo:hi] = obs["mask"]
@@ -75,7 +75,7 @@ def directed_collect(
     return Dataset(out[0], out[1], out[2], out[3], out[4], meta)
 
 
-def _walk(env: BatchedGridEnv, obs: dict, disputed: np.ndarray, u: np.ndarray, persistence: float) -> None:
+def _walk(env: BatchedGridEnv, disputed: np.ndarray, u: np.ndarray, persistence: float) -> None:
     B, H, W = env.seen.shape
     rows = np.arange(B)
     dist = np.full((B, H, W), UNREACHED, dtype=np.int64)
@@ -114,7 +114,7 @@ def _walk(env: BatchedGridEnv, obs: dict, disputed: np.ndarray, u: np.ndarray, p
         pool = np.where(best.any(1)[:, None], best, np.where(safe.any(1)[:, None], safe, valid))
         a = persistent_choice(pool, u[:, step], prev, persistence)
         before = env.pos.copy()
-        obs, *_ = env.step(a)
+        env.step(a)
         stale = (env.pos == before).all(1)  # a bump: a wall the plan did not know
         prev = a
         step += 1
