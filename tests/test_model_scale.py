@@ -17,7 +17,7 @@ from mtrlx.data.collect import collect, dataset_path, save_dataset, walk_steps
 from mtrlx.models.checkpoint import rbm_path
 from mtrlx.models.quality import classify_maps, measure
 from mtrlx.models.sampler import PosteriorSampler
-from mtrlx.models.state_count import count_states
+from mtrlx.models.state_count import count_states, unconfirmed_cells
 from mtrlx.models.state_maps import informative_mask
 from mtrlx.models.train import train_models
 from mtrlx.models.vae import VAEConfig
@@ -56,6 +56,29 @@ def test_states_are_counted_from_the_data(tmp_path: Path, size: int, variants: i
     ds = collect(w, 2000, data_seed)
     found = count_states(ds, informative_mask(ds.images, ds.masks))
     assert found.n_states == variants, found.summary()
+
+
+def test_unconfirmed_cells_are_those_no_sample_of_that_template_alone_saw() -> None:
+    """Two templates that differ on cells 0 and 2 (cell 1 is shared). A sample that saw only the
+    shared cell fits both and confirms nothing; one that saw cell 0 (or 2) fits one template alone
+    and confirms that cell for it."""
+    A, B, X, P, Q = 1, 2, 3, 4, 5
+    templates = np.array([[[A, X, P]], [[B, X, Q]]])
+    o = np.array([[[A, 0, 0]], [[0, 0, Q]], [[0, X, 0]]])
+    s = np.array([[[1, 0, 0]], [[0, 0, 1]], [[0, 1, 0]]], dtype=bool)
+    assert unconfirmed_cells(o, s, templates) == [1, 1]  # template 0 lacks cell 2, template 1 cell 0
+    o2, s2 = np.concatenate([o, [[[A, 0, P]]]]), np.concatenate([s, [[[1, 0, 1]]]])
+    assert unconfirmed_cells(o2, s2, templates) == [0, 1]
+    assert unconfirmed_cells(o2[:, :, :1], s2[:, :, :1], templates[:1, :, :1]) == [0]  # one template: nothing decisive
+
+
+def test_the_paper_world_data_confirm_every_state(tmp_path: Path) -> None:
+    """BW-H's random data show each variant's marker with its goal often: no state rests on a guess,
+    so ``train-rbm`` does not suggest a directed round there."""
+    ds = collect(get_world("bw-h"), 1000, 0)
+    found = count_states(ds, informative_mask(ds.images, ds.masks))
+    assert found.n_states == 2 and found.unconfirmed == [0, 0]
+    assert found.summary()["unconfirmed_cells"] == [0, 0]
 
 
 @pytest.mark.parametrize(("size", "variants", "marker", "seed"), [(56, 4, "behind", 0), (28, 8, "behind", 0)])

@@ -120,6 +120,15 @@ def _fit_rbm(runs: Path, w: Any, seed: int, cfg: Any) -> tuple[dict[str, Any], P
         f"{cal['informative']} informative / {cal['uninformative']} uninformative codes, "
         f"state frequencies {[round(f, 3) for f in cal['state_frequencies']]}, {hist['seconds']:.1f}s",
         highlight=False, soft_wrap=True)
+    thin = [n for n in hist["state_count"].get("unconfirmed_cells", []) if n]
+    if thin:
+        from mtrlx.identity import command
+
+        console.print(
+            f"rbm: {len(thin)} of {hist['states_found']} states rest on guesses at {sum(thin)} cells where they differ "
+            "from another state (no sample that fits that state alone saw them: the data are thin there); a "
+            f"directed round gathers them: `{command('collect', w, seed, runs, '--explore 1000')}`, then train-vae",
+            highlight=False, soft_wrap=True)
     return hist, path
 
 

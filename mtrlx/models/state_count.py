@@ -61,10 +61,36 @@ class StateCount:
     start: str = "greedy"
     contradicted: list[int] = field(default_factory=list)
     informative: int = 0
+    unconfirmed: list[int] = field(default_factory=list)  # per template: see ``unconfirmed_cells``
 
     def summary(self) -> dict[str, object]:
         return {"states_found": self.n_states, "start": self.start, "contradicted_by_count": self.contradicted,
-                "informative": self.informative, "noise_share": NOISE_SHARE}
+                "informative": self.informative, "noise_share": NOISE_SHARE,
+                "unconfirmed_cells": self.unconfirmed}
+
+
+def unconfirmed_cells(o: np.ndarray, s: np.ndarray, templates: np.ndarray) -> list[int]:
+    """Per template, its *decisive* cells (where it differs from another template) that no sample
+    confirms: none of the samples that fit this template and no other saw the cell. There the
+    template, and the model state made from it, is a guess: a sample that saw the marker but not
+    the good goal (or the reverse) fits several templates and tells the pair apart for none.
+
+    ``o``, ``s``: ``(n, 1, K)`` the informative samples' codes and seen flags on the ``K`` variable
+    cells; ``templates``: ``(S, 1, K)``. Measured on the scale grid (28 / 56 / 112 x 2-16 variants,
+    marker behind): zero on every model up to 8 variants at 28 x 28 and up to 4 at 56 x 56 and on
+    every registered world; above zero on all 16-variant models, wrong or right, and on the right
+    56 x 8, 112 x 4 and 112 x 8 models: where the random data are thin, not where the model is wrong.
+    """
+    fits = (((o[:, None] != templates[None]) & s[:, None]).sum((2, 3))) == 0  # (n, S)
+    alone = fits.sum(1) == 1
+    seen = s[:, 0]
+    T = templates[:, 0]
+    out = []
+    for k in range(T.shape[0]):
+        decisive = (np.delete(T, k, axis=0) != T[k]).any(0)
+        confirmed = seen[alone & fits[:, k]].any(0)
+        out.append(int((decisive & ~confirmed).sum()))
+    return out
 
 
 def _unfitted(o: np.ndarray, s: np.ndarray, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,7 +168,8 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
     maps[:, var] = fits[pick][0][:, 0]
     mism = ((o[:, None] != fits[pick][0][None]) & s[:, None]).sum((2, 3))
     return StateCount(n_states=pick + 1, maps=maps, assign=mism.argmin(1), weights=_mixing_weights(mism),
-                      start=fits[pick][2], contradicted=counts, informative=int(rows.size))
+                      start=fits[pick][2], contradicted=counts, informative=int(rows.size),
+                      unconfirmed=unconfirmed_cells(o, s, fits[pick][0]))
 
 
 def prior_of_states(found: StateCount, state: np.ndarray, n_states: int) -> np.ndarray:
@@ -164,4 +191,4 @@ def prior_of_states(found: StateCount, state: np.ndarray, n_states: int) -> np.n
     return pi / pi.sum()
 
 
-__all__ = ["NOISE_SHARE", "StateCount", "count_states", "prior_of_states"]
+__all__ = ["NOISE_SHARE", "StateCount", "count_states", "prior_of_states", "unconfirmed_cells"]

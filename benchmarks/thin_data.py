@@ -1,0 +1,108 @@
+"""Does the data's own signal of thin coverage find the wrong models? (issue 20, the directed round's default)
+
+    nice -n 10 python benchmarks/thin_data.py --runs /tmp/scale20/runs --runs /tmp/scale112/runs --runs /tmp/regq \\
+        --quality results/scaling/quality_v3.csv --quality results/models/quality.csv --out results/scaling/thin_data.csv
+
+For every random-data dataset ``RUNS/<world>/dataset_seed<k>.npz`` (one with a directed round is
+skipped): the states the data need (``state_count.count_states``) and, per
+state, the cells where it differs from another state that no sample fitting it alone saw
+(``state_count.unconfirmed_cells``: what ``mtrlx train-rbm`` reports, and where it suggests a
+directed round). Beside it, the verdict of the ``likelihood`` model trained on that dataset with
+the default commands (from the quality CSVs: map, goal and marker blocks and informed samples
+>= 0.99, ``states_found`` = V), so the table says whether the signal flags the models that are
+wrong, and how many right ones it flags too. The world's variant files are read only for that
+verdict, never for the signal. ``--md`` writes the table from the CSV only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mtrlx.data.collect import load_dataset  # noqa: E402
+from mtrlx.io_utils import atomic_path, atomic_write_text, git_commit  # noqa: E402
+from mtrlx.models.state_count import count_states  # noqa: E402
+from mtrlx.models.state_maps import informative_mask  # noqa: E402
+
+TARGETS = ("map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right")
+
+
+def measure(path: Path) -> dict[str, object]:
+    t = time.process_time()
+    ds = load_dataset(path)
+    found = count_states(ds, informative_mask(ds.images, ds.masks))
+    un = found.unconfirmed
+    return {"world": path.parent.name, "seed": int(path.stem.rsplit("seed", 1)[1]), "samples": len(ds),
+            "states_found": found.n_states, "states_unconfirmed": sum(1 for n in un if n),
+            "unconfirmed_cells": int(sum(un)), "flagged": bool(sum(un)), "cpu_s": round(time.process_time() - t, 1)}
+
+
+def verdicts(paths: list[Path]) -> pd.DataFrame:
+    q = pd.concat([pd.read_csv(p) for p in paths])
+    q = q[q["posterior"] == "likelihood"]
+    ok = (q[list(TARGETS)] >= 0.99).all(axis=1) & (q["states_found"] == q["n_variants"])
+    return q.assign(model_right=ok)[["world", "seed", "n_variants", "model_right"]].drop_duplicates(["world", "seed"])
+
+
+def table(df: pd.DataFrame) -> str:
+    known = df.dropna(subset=["model_right"])
+    right = known["model_right"].astype(bool)
+    wrong_flagged = int((~right & known["flagged"]).sum())
+    right_flagged = int((right & known["flagged"]).sum())
+    lines = [f"**Thin data against wrong models** ({len(df)} random datasets; the `likelihood` model's verdict from "
+             "the quality CSVs)", "",
+             f"- wrong models flagged: {wrong_flagged} of {int((~right).sum())}",
+             f"- right models flagged too: {right_flagged} of {int(right.sum())}",
+             f"- datasets flagged: {int(df['flagged'].sum())} of {len(df)}", "",
+             "| world | seed | V | states found | states with unconfirmed cells | unconfirmed cells | model right |",
+             "|---|---:|---:|---:|---:|---:|---|"]
+    for r in df.sort_values(["world", "seed"]).itertuples():
+        mr = "" if pd.isna(r.model_right) else ("yes" if r.model_right else "**no**")
+        lines.append(f"| {r.world} | {r.seed} | {'' if pd.isna(r.n_variants) else int(r.n_variants)} | {r.states_found} "
+                     f"| {r.states_unconfirmed} | {r.unconfirmed_cells} | {mr} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=Path, action="append", default=[])
+    ap.add_argument("--quality", type=Path, action="append", default=[])
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "scaling" / "thin_data.csv")
+    ap.add_argument("--md", action="store_true", help="only write OUT with .md from the CSV")
+    a = ap.parse_args(argv)
+    if not a.md:
+        done = pd.read_csv(a.out) if a.out.exists() else pd.DataFrame(columns=["world", "seed"])
+        have = set(zip(done["world"], done["seed"].astype(int), strict=True))
+        rows = done.to_dict("records")
+        for runs in a.runs:
+            for p in sorted(runs.glob("*/dataset_seed*.npz")):
+                key = (p.parent.name, int(p.stem.rsplit("seed", 1)[1]))
+                if key in have or p.parent.name == "worlds":
+                    continue
+                if len(load_dataset(p).meta.get("rounds") or []) > 1:
+                    print(f"skip {p}: it holds a directed round (the signal is read off the random data)")
+                    continue
+                rows.append({**measure(p), "commit": git_commit()})
+                print(rows[-1], flush=True)
+                df = pd.DataFrame(rows)
+                if a.quality:
+                    df = df.drop(columns=[c for c in ("n_variants", "model_right") if c in df]).merge(
+                        verdicts(a.quality), on=["world", "seed"], how="left")
+                a.out.parent.mkdir(parents=True, exist_ok=True)
+                with atomic_path(a.out) as tmp:
+                    df.to_csv(tmp, index=False, lineterminator="\n")
+    md = table(pd.read_csv(a.out))
+    atomic_write_text(a.out.with_suffix(".md"), md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
