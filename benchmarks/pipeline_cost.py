@@ -1,8 +1,9 @@
 """The per-world pipeline's cost against grid size, from a scale-study stages CSV (issue 20, item 6).
 
     nice -n 5 python benchmarks/scaling.py run --sizes 28,56,112 --variants 2 --seeds 0 \\
-        --agents mtrl0,mtrl-info,mtrl-bayes --runs /tmp/cost/runs --out results/scaling --csv stages_cost.csv
-    python benchmarks/pipeline_cost.py --stages results/scaling/stages_cost.csv     # writes cost.md beside it
+        --agents mtrl0,mtrl-info,mtrl-bayes --runs /tmp/cost/runs --out /tmp/cost/out --csv stages_cost.csv
+    cp /tmp/cost/out/stages_cost.csv results/scaling/pipeline_cost_stages.csv   # not stages*.csv: the figures glob those
+    python benchmarks/pipeline_cost.py --stages results/scaling/pipeline_cost_stages.csv   # writes pipeline_cost.md
 
 The pipeline is what a user runs for one new world: collect, train-vae, train-rbm, then 100
 evaluation episodes each of ``mtrl0``, ``mtrl-info`` and ``mtrl-bayes``; each stage ran in a fresh
@@ -61,12 +62,12 @@ def cost_table(st: pd.DataFrame) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stages", type=Path, required=True, help="a scaling.py stages CSV")
-    ap.add_argument("--out", type=Path, default=None, help="default: cost.md beside the CSV")
+    ap.add_argument("--out", type=Path, default=None, help="default: pipeline_cost.md beside the CSV")
     a = ap.parse_args(argv)
     from mtrlx.io_utils import atomic_write_text
 
     md = cost_table(pd.read_csv(a.stages))
-    atomic_write_text(a.out or a.stages.with_name("cost.md"), md)
+    atomic_write_text(a.out or a.stages.with_name("pipeline_cost.md"), md)
     print(md)
     return 0
 
