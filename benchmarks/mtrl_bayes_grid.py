@@ -110,9 +110,11 @@ def write(out: Path, episodes: int, seed: int, grid: list[tuple[int, int, str]])
     worst = df["fallback_share"].max()
     clean = m[(m["fallback_share"] == 0) & m["bayes_steps"].notna()]
     r = clean["steps"] / clean["bayes_steps"]
+    rest = m[m["fallback_share"] > 0]
     md += (f"\nSuccess at least {df['success'].min():.2f}; no fallback on {len(clean)} of {len(df)} worlds, where "
-           f"mean steps are x{r.min():.3f}-x{r.max():.3f} of `bayes`'s; the rest: "
-           + ", ".join(f"{x.size} x {x.variants} {x.marker} {x.fallback_share:.2f}" for x in m[m["fallback_share"] > 0].itertuples())
+           f"mean steps are x{r.min():.3f}-x{r.max():.3f} of `bayes`'s"
+           + ("; the rest: " + ", ".join(f"{x.size} x {x.variants} {x.marker} {x.fallback_share:.2f}"
+                                       for x in rest.itertuples()) if len(rest) else "")
            + ".\n")
     atomic_write_text(
         out / "mtrl_bayes_grid.md",
