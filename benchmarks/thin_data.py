@@ -11,7 +11,8 @@ directed round). Beside it, the verdict of the ``likelihood`` model trained on t
 the default commands (from the quality CSVs: map, goal and marker blocks and informed samples
 >= 0.99, ``states_found`` = V), so the table says whether the signal flags the models that are
 wrong, and how many right ones it flags too. The world's variant files are read only for that
-verdict, never for the signal. ``--md`` writes the table from the CSV only.
+verdict, never for the signal. Writes the CSV, ``.md`` (the table) and ``_summary.md`` (the counts the README
+includes); ``--md`` writes both from the CSV only.
 """
 
 from __future__ import annotations
@@ -51,16 +52,21 @@ def verdicts(paths: list[Path]) -> pd.DataFrame:
     return q.assign(model_right=ok)[["world", "seed", "n_variants", "model_right"]].drop_duplicates(["world", "seed"])
 
 
-def table(df: pd.DataFrame) -> str:
+def summary(df: pd.DataFrame) -> str:
+    """The counts the README quotes, computed here (included there between markers)."""
     known = df.dropna(subset=["model_right"])
     right = known["model_right"].astype(bool)
-    wrong_flagged = int((~right & known["flagged"]).sum())
-    right_flagged = int((right & known["flagged"]).sum())
-    lines = [f"**Thin data against wrong models** ({len(df)} random datasets; the `likelihood` model's verdict from "
-             "the quality CSVs)", "",
-             f"- wrong models flagged: {wrong_flagged} of {int((~right).sum())}",
-             f"- right models flagged too: {right_flagged} of {int(right.sum())}",
-             f"- datasets flagged: {int(df['flagged'].sum())} of {len(df)}", "",
+    flagged = known["flagged"].astype(bool)
+    reg = df[~df["world"].astype(str).str.startswith("gen")]
+    return (f"Over {len(df)} random datasets ({len(reg)} of registered worlds), with the `likelihood` model trained on "
+            f"each scored by the quality CSVs: the signal flags **{int((~right & flagged).sum())} of the "
+            f"{int((~right).sum())} wrong models** and {int((right & flagged).sum())} of the {int(right.sum())} right "
+            f"ones; on the registered worlds it flags {int(reg['flagged'].sum())} of {len(reg)} datasets "
+            f"(`results/scaling/thin_data.md` has every row).\n")
+
+
+def table(df: pd.DataFrame) -> str:
+    lines = ["**Thin data against wrong models** (`python benchmarks/thin_data.py`)", "", summary(df),
              "| world | seed | V | states found | states with unconfirmed cells | unconfirmed cells | model right |",
              "|---|---:|---:|---:|---:|---:|---|"]
     for r in df.sort_values(["world", "seed"]).itertuples():
@@ -98,8 +104,10 @@ def main(argv: list[str] | None = None) -> int:
                 a.out.parent.mkdir(parents=True, exist_ok=True)
                 with atomic_path(a.out) as tmp:
                     df.to_csv(tmp, index=False, lineterminator="\n")
-    md = table(pd.read_csv(a.out))
+    df = pd.read_csv(a.out)
+    md = table(df)
     atomic_write_text(a.out.with_suffix(".md"), md)
+    atomic_write_text(a.out.with_name(a.out.stem + "_summary.md"), summary(df))
     print(md)
     return 0
 
