@@ -125,3 +125,15 @@ def test_alg1_start_shares_on_bw_h_are_fair(tmp_path: Path) -> None:
         q = measure(PosteriorSampler.load(tmp_path, w, seed, posterior="alg1"), w, seed, episodes=200)
         mins.append(q.start_share_min)
     assert min(mins) >= 0.4, mins
+
+
+def test_train_rbm_names_the_thin_states_and_the_round_that_fills_them(capsys: pytest.CaptureFixture[str]) -> None:
+    from mtrlx.cli.models import thin_data_hint
+
+    w = get_world("quad")
+    thin_data_hint(Path("runs"), w, 3, {"states_found": 4, "unconfirmed_cells": [0, 0, 0, 0]})
+    assert capsys.readouterr().out == ""  # nothing unconfirmed: nothing said
+    thin_data_hint(Path("/tmp/r"), w, 3, {"states_found": 4, "unconfirmed_cells": [0, 5, 0, 2]})
+    out = " ".join(capsys.readouterr().out.split())
+    assert "2 of 4 states rest on guesses at 7 cells" in out
+    assert "mtrlx collect --world quad --seed 3 --runs /tmp/r --explore 1000" in out

@@ -120,16 +120,23 @@ def _fit_rbm(runs: Path, w: Any, seed: int, cfg: Any) -> tuple[dict[str, Any], P
         f"{cal['informative']} informative / {cal['uninformative']} uninformative codes, "
         f"state frequencies {[round(f, 3) for f in cal['state_frequencies']]}, {hist['seconds']:.1f}s",
         highlight=False, soft_wrap=True)
-    thin = [n for n in hist["state_count"].get("unconfirmed_cells", []) if n]
-    if thin:
-        from mtrlx.identity import command
-
-        console.print(
-            f"rbm: {len(thin)} of {hist['states_found']} states rest on guesses at {sum(thin)} cells where they differ "
-            "from another state (no sample that fits that state alone saw them: the data are thin there); a "
-            f"directed round gathers them: `{command('collect', w, seed, runs, '--explore 1000')}`, then train-vae",
-            highlight=False, soft_wrap=True)
+    thin_data_hint(runs, w, seed, hist["state_count"])
     return hist, path
+
+
+def thin_data_hint(runs: Path, w: Any, seed: int, state_count: dict[str, Any]) -> None:
+    """Where the data leave some state's cells unconfirmed (``state_count.unconfirmed_cells``), say
+    so and name the directed round that gathers them."""
+    thin = [n for n in state_count.get("unconfirmed_cells", []) if n]
+    if not thin:
+        return
+    from mtrlx.identity import command
+
+    console.print(
+        f"rbm: {len(thin)} of {state_count['states_found']} states rest on guesses at {sum(thin)} cells where they "
+        "differ from another state (no sample that fits that state alone saw them: the data are thin there); a "
+        f"directed round gathers them: `{command('collect', w, seed, runs, '--explore 1000')}`, then train-vae",
+        highlight=False, soft_wrap=True)
 
 
 def _model_files(runs: Path, world: str, seed: int, rbm: bool) -> list[Path]:
@@ -223,9 +230,16 @@ def train_rbm_cmd(
 
 def ensure_models(runs: Path, world: Any, seed: int) -> list[Path]:
     """``mtrlx.models.ensure.ensure_models`` with the command line's progress bars."""
+    import json
+
+    from mtrlx.models.checkpoint import rbm_path
     from mtrlx.models.ensure import ensure_models as ensure
 
-    return ensure(runs, world, seed, bar=LazyProgress)
+    made = ensure(runs, world, seed, bar=LazyProgress)
+    rp = rbm_path(runs, world.name, seed)
+    if rp in made:
+        thin_data_hint(runs, world, seed, json.loads(rp.with_suffix(".json").read_text())["history"]["state_count"])
+    return made
 
 
 # ============================================================================ model quality and figures
