@@ -77,9 +77,10 @@ def unconfirmed_cells(o: np.ndarray, s: np.ndarray, templates: np.ndarray) -> li
 
     ``o``, ``s``: ``(n, 1, K)`` the informative samples' codes and seen flags on the ``K`` variable
     cells; ``templates``: ``(S, 1, K)``. Measured on the scale grid (28 / 56 / 112 x 2-16 variants,
-    marker behind): zero on every model up to 8 variants at 28 x 28 and up to 4 at 56 x 56 and on
-    every registered world; above zero on all 16-variant models, wrong or right, and on the right
-    56 x 8, 112 x 4 and 112 x 8 models: where the random data are thin, not where the model is wrong.
+    marker behind; ``benchmarks/thin_data.py``): zero on every model up to 8 variants at 28 x 28, up
+    to 4 at 56 x 56 and at 2 at 112 x 112, and on every registered world; above zero on every
+    16-variant model, wrong or right, and on every 56 x 8, 112 x 4 and 112 x 8 one: where the random
+    data are thin, which takes in every wrong model there but not only those.
     """
     fits = (((o[:, None] != templates[None]) & s[:, None]).sum((2, 3))) == 0  # (n, S)
     alone = fits.sum(1) == 1
