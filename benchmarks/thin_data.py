@@ -3,8 +3,8 @@
     nice -n 10 python benchmarks/thin_data.py --runs /tmp/scale20/runs --runs /tmp/scale112/runs --runs /tmp/regq \\
         --quality results/scaling/quality_v3.csv --quality results/models/quality.csv --out results/scaling/thin_data.csv
 
-For every random-data dataset ``RUNS/<world>/dataset_seed<k>.npz`` (one with a directed round is
-skipped): the states the data need (``state_count.count_states``) and, per
+For every dataset ``RUNS/<world>/dataset_seed<k>.npz``, its random collection only (a directed round
+appended later is cut off): the states the data need (``state_count.count_states``) and, per
 state, the cells where it differs from another state that no sample fitting it alone saw
 (``state_count.unconfirmed_cells``: what ``mtrlx train-rbm`` reports, and where it suggests a
 directed round). Beside it, the verdict of the ``likelihood`` model trained on that dataset with
@@ -27,7 +27,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mtrlx.data.collect import load_dataset  # noqa: E402
+from mtrlx.data.collect import Dataset, load_dataset  # noqa: E402
 from mtrlx.io_utils import atomic_path, atomic_write_text, git_commit  # noqa: E402
 from mtrlx.models.state_count import count_states  # noqa: E402
 from mtrlx.models.state_maps import informative_mask  # noqa: E402
@@ -35,9 +35,22 @@ from mtrlx.models.state_maps import informative_mask  # noqa: E402
 TARGETS = ("map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right")
 
 
+def random_round(ds: Dataset) -> Dataset:
+    """The first (random) collection of ``ds``: a directed round appended later is cut off, so the
+    signal is the one ``train-rbm`` gave before that round (one sample per episode, rounds in order)."""
+    rounds = ds.meta.get("rounds") or []
+    if len(rounds) < 2:
+        return ds
+    sizes = [int(r["config"]["episodes"]) for r in rounds]
+    if sum(sizes) != len(ds):
+        raise SystemExit(f"{ds.meta.get('world')}: rounds of {sizes} episodes but {len(ds)} samples")
+    n = sizes[0]
+    return Dataset(ds.images[:n], ds.masks[:n], ds.variants[:n], ds.lengths[:n], ds.outcomes[:n], ds.meta)
+
+
 def measure(path: Path) -> dict[str, object]:
     t = time.process_time()
-    ds = load_dataset(path)
+    ds = random_round(load_dataset(path))
     found = count_states(ds, informative_mask(ds.images, ds.masks))
     un = found.unconfirmed
     return {"world": path.parent.name, "seed": int(path.stem.rsplit("seed", 1)[1]), "samples": len(ds),
@@ -91,9 +104,6 @@ def main(argv: list[str] | None = None) -> int:
             for p in sorted(runs.glob("*/dataset_seed*.npz")):
                 key = (p.parent.name, int(p.stem.rsplit("seed", 1)[1]))
                 if key in have or p.parent.name == "worlds":
-                    continue
-                if len(load_dataset(p).meta.get("rounds") or []) > 1:
-                    print(f"skip {p}: it holds a directed round (the signal is read off the random data)")
                     continue
                 rows.append({**measure(p), "commit": git_commit()})
                 print(rows[-1], flush=True)
