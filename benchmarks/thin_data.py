@@ -65,7 +65,7 @@ def verdicts(paths: list[Path]) -> pd.DataFrame:
     return q.assign(model_right=ok)[["world", "seed", "n_variants", "model_right"]].drop_duplicates(["world", "seed"])
 
 
-def summary(df: pd.DataFrame) -> str:
+def summary(df: pd.DataFrame, md: str = "results/scaling/thin_data.md") -> str:
     """The counts the README quotes, computed here (included there between markers)."""
     known = df.dropna(subset=["model_right"])
     right = known["model_right"].astype(bool)
@@ -75,11 +75,11 @@ def summary(df: pd.DataFrame) -> str:
             f"each scored by the quality CSVs: the signal flags **{int((~right & flagged).sum())} of the "
             f"{int((~right).sum())} wrong models** and {int((right & flagged).sum())} of the {int(right.sum())} right "
             f"ones; on the registered worlds it flags {int(reg['flagged'].sum())} of {len(reg)} datasets "
-            f"(`results/scaling/thin_data.md` has every row).\n")
+            f"(`{md}` has every row).\n")
 
 
-def table(df: pd.DataFrame) -> str:
-    lines = ["**Thin data against wrong models** (`python benchmarks/thin_data.py`)", "", summary(df),
+def table(df: pd.DataFrame, md: str = "results/scaling/thin_data.md") -> str:
+    lines = ["**Thin data against wrong models** (`python benchmarks/thin_data.py`)", "", summary(df, md),
              "| world | seed | V | states found | states with unconfirmed cells | unconfirmed cells | model right |",
              "|---|---:|---:|---:|---:|---:|---|"]
     for r in df.sort_values(["world", "seed"]).itertuples():
@@ -87,6 +87,12 @@ def table(df: pd.DataFrame) -> str:
         lines.append(f"| {r.world} | {r.seed} | {'' if pd.isna(r.n_variants) else int(r.n_variants)} | {r.states_found} "
                      f"| {r.states_unconfirmed} | {r.unconfirmed_cells} | {mr} |")
     return "\n".join(lines) + "\n"
+
+
+def _write(df: pd.DataFrame, out: Path) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out) as tmp:
+        df.to_csv(tmp, index=False, lineterminator="\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -107,17 +113,20 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 rows.append({**measure(p), "commit": git_commit()})
                 print(rows[-1], flush=True)
-                df = pd.DataFrame(rows)
-                if a.quality:
-                    df = df.drop(columns=[c for c in ("n_variants", "model_right") if c in df]).merge(
-                        verdicts(a.quality), on=["world", "seed"], how="left")
-                a.out.parent.mkdir(parents=True, exist_ok=True)
-                with atomic_path(a.out) as tmp:
-                    df.to_csv(tmp, index=False, lineterminator="\n")
+                _write(pd.DataFrame(rows), a.out)  # after every dataset: an interrupted run resumes
+        df = pd.DataFrame(rows)
+        if a.quality:  # the verdicts merged afresh, so a quality CSV given later fills them in
+            df = df.drop(columns=[c for c in ("n_variants", "model_right") if c in df]).merge(
+                verdicts(a.quality), on=["world", "seed"], how="left")
+        _write(df, a.out)
     df = pd.read_csv(a.out)
-    md = table(df)
-    atomic_write_text(a.out.with_suffix(".md"), md)
-    atomic_write_text(a.out.with_name(a.out.stem + "_summary.md"), summary(df))
+    if "model_right" not in df:
+        df = df.assign(n_variants=float("nan"), model_right=float("nan"))
+    name = a.out.with_suffix(".md")
+    shown = str(name.relative_to(ROOT)) if name.is_relative_to(ROOT) else str(name)
+    md = table(df, shown)
+    atomic_write_text(name, md)
+    atomic_write_text(a.out.with_name(a.out.stem + "_summary.md"), summary(df, shown))
     print(md)
     return 0
 
