@@ -71,11 +71,14 @@ def summary(df: pd.DataFrame, md: str = "results/scaling/thin_data.md") -> str:
     right = known["model_right"].astype(bool)
     flagged = known["flagged"].astype(bool)
     reg = df[~df["world"].astype(str).str.startswith("gen")]
-    return (f"Over {len(df)} random datasets ({len(reg)} of registered worlds), with the `likelihood` model trained on "
-            f"each scored by the quality CSVs: the signal flags **{int((~right & flagged).sum())} of the "
-            f"{int((~right).sum())} wrong models** and {int((right & flagged).sum())} of the {int(right.sum())} right "
-            f"ones; on the registered worlds it flags {int(reg['flagged'].sum())} of {len(reg)} datasets "
-            f"(`{md}` has every row).\n")
+    unscored = len(df) - len(known)
+    return (f"Over {len(df)} random datasets" + (f" ({len(reg)} of registered worlds)" if len(reg) else "")
+            + ", with the `likelihood` model trained on each scored by the quality CSVs"
+            + (f" ({unscored} not scored: their random-data model was not kept)" if unscored else "")
+            + f": the signal flags **{int((~right & flagged).sum())} of the {int((~right).sum())} wrong models** and "
+            f"{int((right & flagged).sum())} of the {int(right.sum())} right ones"
+            + (f"; on the registered worlds it flags {int(reg['flagged'].sum())} of {len(reg)} datasets" if len(reg) else "")
+            + f" (`{md}` has every row).\n")
 
 
 def table(df: pd.DataFrame, md: str = "results/scaling/thin_data.md") -> str:
