@@ -70,7 +70,9 @@ def summary(df: pd.DataFrame, md: str = "results/scaling/thin_data.md") -> str:
     known = df.dropna(subset=["model_right"])
     right = known["model_right"].astype(bool)
     flagged = known["flagged"].astype(bool)
-    reg = df[~df["world"].astype(str).str.startswith("gen")]
+    from mtrlx.registry import worlds
+
+    reg = df[df["world"].astype(str).isin(set(worlds.names()))]
     unscored = len(df) - len(known)
     return (f"Over {len(df)} random datasets" + (f" ({len(reg)} of registered worlds)" if len(reg) else "")
             + ", with the `likelihood` model trained on each scored by the quality CSVs"
