@@ -76,7 +76,7 @@ def summary(df: pd.DataFrame, md: str = "results/scaling/thin_data.md") -> str:
     unscored = len(df) - len(known)
     return (f"Over {len(df)} random datasets" + (f" ({len(reg)} of registered worlds)" if len(reg) else "")
             + ", with the `likelihood` model trained on each scored by the quality CSVs"
-            + (f" ({unscored} not scored: their random-data model was not kept)" if unscored else "")
+            + (f" ({unscored} without a verdict there)" if unscored else "")
             + f": the signal flags **{int((~right & flagged).sum())} of the {int((~right).sum())} wrong models** and "
             f"{int((right & flagged).sum())} of the {int(right.sum())} right ones"
             + (f"; on the registered worlds it flags {int(reg['flagged'].sum())} of {len(reg)} datasets" if len(reg) else "")
