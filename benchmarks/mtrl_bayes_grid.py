@@ -67,13 +67,13 @@ def directed_round(runs: Path, world: Any, seed: int, episodes: int) -> None:
 
     from mtrlx.agents.explore import explore_round
     from mtrlx.data.collect import dataset_path, load_dataset
-    from mtrlx.models.checkpoint import rbm_path, sha256
+    from mtrlx.models.checkpoint import json_path, rbm_path, sha256
     from mtrlx.models.train import train_models
 
     dp = dataset_path(runs, world.name, seed)
     if len(load_dataset(dp, world).meta.get("rounds") or []) < 2:
         explore_round(runs, world, seed, episodes)
-    if json.loads(rbm_path(runs, world.name, seed).with_suffix(".json").read_text()).get("dataset_sha256") != sha256(dp):
+    if json.loads(json_path(rbm_path(runs, world.name, seed)).read_text()).get("dataset_sha256") != sha256(dp):
         train_models(runs, world, seed)
 
 

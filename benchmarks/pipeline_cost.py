@@ -38,8 +38,9 @@ def cost_table(st: pd.DataFrame) -> str:
             if s.empty:
                 r[name], complete = float("nan"), False
                 continue
-            r[name] = float(s["cpu_seconds"].mean())
-            total += float(s["cpu_seconds"].mean())
+            cpu = float(s["cpu_seconds"].mean())
+            r[name] = cpu
+            total += cpu
             wall += float(s["seconds"].mean())
         r["total"] = total if complete else float("nan")
         r["wall"] = wall if complete else float("nan")

@@ -232,13 +232,13 @@ def ensure_models(runs: Path, world: Any, seed: int) -> list[Path]:
     """``mtrlx.models.ensure.ensure_models`` with the command line's progress bars."""
     import json
 
-    from mtrlx.models.checkpoint import rbm_path
+    from mtrlx.models.checkpoint import json_path, rbm_path
     from mtrlx.models.ensure import ensure_models as ensure
 
     made = ensure(runs, world, seed, bar=LazyProgress)
     rp = rbm_path(runs, world.name, seed)
     if rp in made:
-        thin_data_hint(runs, world, seed, json.loads(rp.with_suffix(".json").read_text())["history"]["state_count"])
+        thin_data_hint(runs, world, seed, json.loads(json_path(rp).read_text())["history"]["state_count"])
     return made
 
 

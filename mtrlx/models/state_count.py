@@ -69,20 +69,23 @@ class StateCount:
                 "unconfirmed_cells": self.unconfirmed}
 
 
-def unconfirmed_cells(o: np.ndarray, s: np.ndarray, templates: np.ndarray) -> list[int]:
+def unconfirmed_cells(o: np.ndarray, s: np.ndarray, templates: np.ndarray, mism: np.ndarray | None = None) -> list[int]:
     """Per template, its *decisive* cells (where it differs from another template) that no sample
     confirms: none of the samples that fit this template and no other saw the cell. There the
     template, and the model state made from it, is a guess: a sample that saw the marker but not
     the good goal (or the reverse) fits several templates and tells the pair apart for none.
 
     ``o``, ``s``: ``(n, 1, K)`` the informative samples' codes and seen flags on the ``K`` variable
-    cells; ``templates``: ``(S, 1, K)``. Measured on the scale grid (28 / 56 / 112 x 2-16 variants,
+    cells; ``templates``: ``(S, 1, K)``; ``mism``: ``(n, S)`` each sample's mismatches per template,
+    where the caller has them (computed here otherwise). Measured on the scale grid (28 / 56 / 112 x 2-16 variants,
     marker behind; ``benchmarks/thin_data.py``): zero on every model up to 8 variants at 28 x 28, up
     to 4 at 56 x 56 and at 2 at 112 x 112, and on every registered world; above zero on every
     16-variant model, wrong or right, and on every 56 x 8, 112 x 4 and 112 x 8 one: where the random
     data are thin, which takes in every wrong model there but not only those.
     """
-    fits = (((o[:, None] != templates[None]) & s[:, None]).sum((2, 3))) == 0  # (n, S)
+    if mism is None:
+        mism = ((o[:, None] != templates[None]) & s[:, None]).sum((2, 3))
+    fits = mism == 0  # (n, S)
     alone = fits.sum(1) == 1
     seen = s[:, 0]
     T = templates[:, 0]
@@ -170,7 +173,7 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
     mism = ((o[:, None] != fits[pick][0][None]) & s[:, None]).sum((2, 3))
     return StateCount(n_states=pick + 1, maps=maps, assign=mism.argmin(1), weights=_mixing_weights(mism),
                       start=fits[pick][2], contradicted=counts, informative=int(rows.size),
-                      unconfirmed=unconfirmed_cells(o, s, fits[pick][0]))
+                      unconfirmed=unconfirmed_cells(o, s, fits[pick][0], mism))
 
 
 def prior_of_states(found: StateCount, state: np.ndarray, n_states: int) -> np.ndarray:
