@@ -36,6 +36,8 @@ plugins:
             filters: ["!^_"]
             show_submodules: false
             merge_init_into_class: true
+            extensions:
+              - docs/hooks.py:RolesToRefs
 validation:
   omitted_files: warn
   absolute_links: warn
@@ -45,12 +47,17 @@ nav:
   - Home: index.md
   - README: readme.md
   - Quickstart: quickstart.md
+  - Commands, Python API and files: reference.md
   - Worlds: worlds.md
   - Agents: agents.md
   - Models and plugins: models.md
+  - Planning: planning.md
   - Experiments and clusters: experiments.md
   - Statistics: statistics.md
+  - Differences from the paper: paper.md
   - Results: results.md
+  - Learned baselines: learned.md
+  - Worlds beyond the paper: scale.md
   - API reference:
       - api/mtrlx.md
       - api/worlds.md

@@ -1,10 +1,13 @@
-"""The README's result tables and counts, generated from the committed results, never typed.
+"""The README's result tables and counts, and the docs pages' generated includes, from the committed results.
 
 Reads ``results/summary.csv`` and ``results/claims.csv`` (what ``mtrlx reproduce`` wrote) and
 rewrites the block of README.md between the two ``readme_results`` markers: the paper's Tables 1
-and 2 with the reproduction's intervals, the claims' verdict counts and one line per claim.
-``--check`` only compares (``tests/test_docs.py`` runs it, so a re-run reproduction that changes a
-number fails the suite until the README is regenerated with ``python benchmarks/readme_results.py``).
+and 2 with the reproduction's intervals, the claims' verdict counts and one line per claim. It also
+refills every ``<!-- include: PATH -->`` block of README.md and of the pages in ``docs/`` (the long
+sections that moved there from the README carry their generated tables with them) with the file
+PATH as it is. ``--check`` only compares (``tests/test_docs.py`` runs it, so a re-run reproduction
+that changes a number fails the suite until the pages are regenerated with
+``python benchmarks/readme_results.py``).
 """
 
 from __future__ import annotations
@@ -58,8 +61,13 @@ def block(results: Path) -> list[str]:
     seeds = sorted({int(s) for s in summary["seeds"]})
     counts = claims["verdict"].value_counts()
     parts = [f"{int(counts.get(v, 0))} {v}" for v in ("holds", "fails", "inconclusive", "untestable") if counts.get(v, 0)]
-    L += [f"**Claims** (`results/claims.md`; paired tests over {'/'.join(map(str, seeds))} seeds, Holm-adjusted over "
-          f"the {len(claims)} claims): {', '.join(parts)}.", ""]
+    # Holm's family is the claims that have a p-value: a Clopper-Pearson bound at a ceiling has none.
+    family = int(claims["p"].notna().sum())
+    no_p = len(claims) - family
+    holm = f"Holm-adjusted over the {family} claims with a p-value" + (
+        f"; the other {no_p} are Clopper–Pearson bounds at a ceiling" if no_p else "")
+    L += [f"**Claims** (`results/claims.md`; paired tests over {'/'.join(map(str, seeds))} seeds, {holm}): "
+          f"{len(claims)} claims, {', '.join(parts)}.", ""]
     for c in claims.to_dict("records"):
         L.append(f"- {c['claim']}: **{c['verdict']}** ({c['why']})")
     L += ["", END]
@@ -86,24 +94,35 @@ def render(readme: str, results: Path) -> str:
     return _includes(head + "\n".join(block(results)) + tail, results.parent)
 
 
+def pages(readme: Path) -> list[Path]:
+    """README.md and the docs pages beside it whose include blocks this script fills."""
+    docs = readme.parent / "docs"
+    return [readme] + sorted(docs.glob("*.md"))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--readme", type=Path, default=ROOT / "README.md")
     ap.add_argument("--results", type=Path, default=ROOT / "results")
-    ap.add_argument("--check", action="store_true", help="Only compare; exit 1 if the README is stale.")
+    ap.add_argument("--check", action="store_true", help="Only compare; exit 1 if a page is stale.")
     a = ap.parse_args()
-    old = a.readme.read_text(encoding="utf-8")
-    new = render(old, a.results)
-    if a.check:
-        if new != old:
-            print(f"{a.readme}: the results block is stale; run python benchmarks/readme_results.py", file=sys.stderr)
-            return 1
-        return 0
-    if new != old:
+    stale = []
+    for page in pages(a.readme):
+        old = page.read_text(encoding="utf-8")
+        new = render(old, a.results) if page == a.readme else _includes(old, a.results.parent)
+        if new == old:
+            continue
+        if a.check:
+            stale.append(page)
+            continue
         from mtrlx.io_utils import atomic_write_text
 
-        atomic_write_text(a.readme, new)
-        print(f"wrote {a.readme}")
+        atomic_write_text(page, new)
+        print(f"wrote {page}")
+    if stale:
+        print(f"{', '.join(map(str, stale))}: generated blocks are stale; run python benchmarks/readme_results.py",
+              file=sys.stderr)
+        return 1
     return 0
 
 

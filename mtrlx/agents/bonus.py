@@ -119,7 +119,7 @@ def overlay_seen(samples: np.ndarray, images: np.ndarray, masks: np.ndarray) -> 
 def maps_to_cells(maps: np.ndarray, chunk: int = 1 << 14) -> np.ndarray:
     """Nearest palette colour of every cell of ``(..., 3, H, W)`` maps -> int8 codes ``(..., H, W)``.
 
-    Same answer as :func:`mtrlx.worlds.world.rgb_to_cells` (ties aside) but through ``|x|^2 - 2 x.p + |p|^2``
+    Same answer as :func:`mtrlx.worlds.cells.rgb_to_cells` (ties aside) but through ``|x|^2 - 2 x.p + |p|^2``
     in cache-sized chunks of cells (measured ~6x faster than one big broadcast, which would need
     ~0.4 GB for 500 episodes x 10 samples).
     """

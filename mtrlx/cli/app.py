@@ -1,8 +1,10 @@
 """The ``mtrlx`` command line: thin Typer wrappers over importable functions.
 
-Every command catches the project's own errors and prints them as one line, exit code 2. Shared
-pieces are in ``cli_base.py``; the model commands in ``cli_models.py``, evaluate/render in
-``cli_eval.py`` (imported here so that they register on ``app``).
+Every command catches the project's own errors and prints them as one line, exit code 2. This
+module holds ``worlds`` and ``agents`` and ``report``; shared pieces are in :mod:`mtrlx.cli.base`,
+the model commands in :mod:`mtrlx.cli.models`, evaluate/render in :mod:`mtrlx.cli.evaluate`,
+reproduce/sweep in :mod:`mtrlx.cli.experiments`, train-policy in :mod:`mtrlx.cli.learned` and
+train/models in :mod:`mtrlx.cli.plugins` (imported here so that they register on ``app``).
 """
 
 from __future__ import annotations

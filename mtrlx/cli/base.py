@@ -1,7 +1,8 @@
 """What every ``mtrlx`` command shares: the Typer app, the consoles, ``friendly`` (project errors as
-one line, exit code 2), the progress bar and the common options. The commands live in ``cli.py``
-(worlds, agents, report, reproduce), ``cli_models.py`` (collect, training, model figures) and
-``cli_eval.py`` (evaluate, render).
+one line, exit code 2), the progress bar and the common options. The commands live in
+:mod:`mtrlx.cli.app` (worlds, agents, report), :mod:`mtrlx.cli.models` (collect, training, model
+figures), :mod:`mtrlx.cli.evaluate` (evaluate, render), :mod:`mtrlx.cli.experiments` (reproduce,
+sweep), :mod:`mtrlx.cli.learned` (train-policy) and :mod:`mtrlx.cli.plugins` (train, models).
 """
 
 from __future__ import annotations

@@ -21,6 +21,10 @@ import numpy as np
 from mtrlx.errors import MtrlxError
 from mtrlx.worlds.cells import PALETTE_F, START, WALL
 
+#: The exploration bonuses of ``GridVecEnv`` (``--bonus``); here, not in ``vecenv``, so that the
+#: policy's config can be checked without stable-baselines3 (the ``rl`` extra) installed.
+BONUSES = ("none", "count", "count-map")
+
 N_CATS = 10  # 0 unseen, 1 + cell code (empty .. magenta)
 LAYOUTS = ("compact", "full")
 

@@ -28,8 +28,7 @@ from mtrlx.errors import MtrlxError
 from mtrlx.identity import world_digest
 from mtrlx.io_utils import atomic_path, atomic_write_json, check_stored, provenance
 from mtrlx.learned.ckpt import check_recipe_world
-from mtrlx.learned.features import FeatureSpec
-from mtrlx.learned.vecenv import BONUSES, GridVecEnv
+from mtrlx.learned.features import BONUSES, FeatureSpec
 from mtrlx.worlds.world import World
 
 ALGOS = ("ppo", "recurrent-ppo")
@@ -108,6 +107,10 @@ def train_policy(
     written to ``out`` with ``_steps<N>`` before the suffix and ``on_checkpoint(N, path)`` is called.
     """
     import torch
+
+    # stable-baselines3 (the `rl` extra) only where a policy is trained: the config, the policy
+    # files and the flags' checks import without it
+    from mtrlx.learned.vecenv import GridVecEnv
 
     cfg.check()
     w = resolve_world(world)

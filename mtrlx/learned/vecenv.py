@@ -30,10 +30,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 
 from mtrlx.env import BatchedGridEnv, resolve_world
 from mtrlx.errors import MtrlxError
-from mtrlx.learned.features import FeatureSpec, featurize, featurize_categories
+from mtrlx.learned.features import BONUSES, FeatureSpec, featurize, featurize_categories
 from mtrlx.worlds.world import World
 
-BONUSES = ("none", "count", "count-map")
 
 
 class GridVecEnv(VecEnv):

@@ -2,7 +2,13 @@
 
 - :mod:`mtrlx.planning.valueiter`: value iteration and Q-bar over K sampled maps (the paper's planner);
 - :mod:`mtrlx.planning.naive`: its per-map references (tests and benchmarks only);
-- :mod:`mtrlx.planning.belief`: the Bayes-optimal planner over the consistent-variant belief;
+- :mod:`mtrlx.planning.horizon`: grid shortest paths and the sweeps value iteration needs;
+- :mod:`mtrlx.planning.belief_model`: the hypothesis dynamics every belief planner shares;
+- :mod:`mtrlx.planning.belief`: the dense Bayes-optimal planner over every belief subset;
+- :mod:`mtrlx.planning.belief_exact`: exact planning over the reachable (position, belief) states;
+- :mod:`mtrlx.planning.belief_search`: approximate online search (RTDP-Bel) from the current belief;
+- :mod:`mtrlx.planning.belief_upper`: the look-first upper bound of that search;
+- :mod:`mtrlx.planning.belief_select`: which planner plans a hypothesis set (``planner=auto|exact|approx``);
 - :mod:`mtrlx.planning.acting`: greedy and epsilon-greedy with random tie-breaking;
 - :mod:`mtrlx.planning.distinct`: exact deduplication of batches of maps.
 
