@@ -158,3 +158,77 @@ def test_version_and_help_defaults(runner: CliRunner) -> None:
     rh = " ".join(runner.invoke(app, ["train-rbm", "--help"], terminal_width=200).stdout.replace("│", " ").split())
     for v in (rbm.epochs, rbm.lr, rbm.sigma, rbm.k, rbm.restarts):
         assert f"(default: {v})" in rh, v
+
+
+#: (extra, the modules it brings): made unimportable by ``_without`` below.
+RL = ("stable_baselines3", "sb3_contrib")
+DASK = ("distributed",)
+
+#: A command that needs an extra, run without it: one line naming the extra, exit 2, before any work.
+MISSING_EXTRA = [
+    (RL, "rl", ["train-policy", "--algo", "ppo", "--world", "bw-e", "--steps", "64"]),
+    (RL, "rl", ["train-policy", "--algo", "recurrent-ppo", "--world", "bw-e", "--steps", "64"]),
+    (RL, "rl", ["evaluate", "--agent", "ppo", "--world", "bw-e", "--episodes", "2"]),
+    (RL, "rl", ["evaluate", "--agent", "recurrent-ppo", "--world", "bw-e", "--episodes", "2"]),
+    (RL, "rl", ["render", "--agent", "ppo", "--world", "bw-e"]),
+    (RL, "rl", ["reproduce", "--quick", "--agents", "ppo", "--worlds", "bw-e"]),
+    (RL, "rl", ["sweep", "experiments/quick.toml", "--set", "agents=recurrent-ppo", "--set", "worlds=bw-e"]),
+    (DASK, "dask", ["reproduce", "--quick", "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"]),
+    (DASK, "dask", ["sweep", "experiments/quick.toml", "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"]),
+]
+
+
+def _without(monkeypatch: pytest.MonkeyPatch, modules: tuple[str, ...]) -> None:
+    """Make ``modules`` (and their submodules) unimportable, as on a machine without their extra:
+    ``None`` in ``sys.modules`` makes ``import`` raise ImportError, whether or not they are installed."""
+    import sys
+
+    for name in list(sys.modules):
+        if name.split(".")[0] in modules:
+            monkeypatch.delitem(sys.modules, name)
+    for name in modules:
+        monkeypatch.setitem(sys.modules, name, None)
+
+
+@pytest.mark.parametrize(("modules", "extra", "args"), MISSING_EXTRA, ids=[" ".join(a[:3]) for _, _, a in MISSING_EXTRA])
+def test_a_missing_extra_is_one_line_naming_it(
+    modules: tuple[str, ...], extra: str, args: list[str], runner: CliRunner, tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import importlib
+
+    repo = Path(__file__).resolve().parent.parent
+    args = [str(repo / a) if a.startswith("experiments/") else a for a in args]
+    if args[0] in ("reproduce", "sweep"):
+        args += ["--runs", str(tmp_path / "runs"), "--results", str(tmp_path / "results")]
+    elif args[0] in ("train-policy", "evaluate", "render"):
+        args += ["--runs", str(tmp_path / "runs")]
+    monkeypatch.chdir(tmp_path)
+    _without(monkeypatch, modules)
+
+    def tripwire(*a: object, **k: object) -> None:
+        raise AssertionError(f"{' '.join(args)}: work started before the missing extra was found")
+
+    for target in WORK:
+        mod, _, attr = target.partition(":")
+        monkeypatch.setattr(importlib.import_module(mod), attr, tripwire)
+    r = runner.invoke(app, args)
+    err = r.stderr
+    assert r.exit_code == 2, (args, r.exit_code, r.stdout, err, r.exception)
+    assert "Traceback" not in err + r.stdout
+    assert len(err.strip().splitlines()) == 1, err
+    assert f"needs the {extra} extra" in err and f"mtrlx[{extra}]" in err, err
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "results").exists()
+
+
+def test_rl2_trains_and_evaluates_without_the_rl_extra(runner: CliRunner, tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """RL² is the project's own loop on torch: it needs no stable-baselines3."""
+    monkeypatch.chdir(tmp_path)
+    _without(monkeypatch, RL)
+    r = runner.invoke(app, ["train-policy", "--algo", "rl2", "--world", "bw-e", "--steps", "512", "--num-envs", "8"])
+    assert r.exit_code == 0, (r.stdout, r.stderr, r.exception)
+    assert (tmp_path / "runs" / "bw-e" / "policy_rl2_seed0.zip").is_file()
+    r = runner.invoke(app, ["evaluate", "--agent", "rl2", "--world", "bw-e", "--episodes", "2"])
+    assert r.exit_code == 0, (r.stdout, r.stderr, r.exception)
+    assert (tmp_path / "results" / "episodes" / "bw-e__rl2__seed0.csv").is_file()

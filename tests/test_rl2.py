@@ -4,6 +4,7 @@ and ``train-policy --config`` runs to the end from an experiment file."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import zipfile
 from pathlib import Path
@@ -12,8 +13,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-pytest.importorskip("torch", reason="needs the `rl` extra: pip install -e '.[rl]'")
-pytest.importorskip("stable_baselines3", reason="needs the `rl` extra: pip install -e '.[rl]'")
+# RL² is the project's own loop on torch (a core dependency); only the ppo case needs the `rl` extra.
+needs_sb3 = pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
+                               reason="ppo needs the `rl` extra: pip install -e '.[rl]'")
 
 import torch
 
@@ -94,7 +96,7 @@ def _noisy_evaluator(path: Path) -> dict[str, float]:
     return {"episodes": 1.0, "success": 0.0, "return": 0.0, "length": 1.0}
 
 
-@pytest.mark.parametrize("algo", ["rl2", "ppo"])
+@pytest.mark.parametrize("algo", ["rl2", pytest.param("ppo", marks=needs_sb3)])
 def test_interrupted_run_resumes_bit_for_bit(tmp_path: Path, algo: str) -> None:
     world = load_world(_tmaze(tmp_path))
     run = RunConfig(max_steps=6 * 1024, eval_every=2048, eval_every_early=1024, early_until=2048,

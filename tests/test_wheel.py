@@ -1,8 +1,14 @@
 """The wheel a user installs carries its worlds and experiment files and works from any folder.
 
-Builds the wheel from this checkout, installs it (no dependencies: they come from this
-environment, through ``--system-site-packages``) into a fresh virtual environment, and runs the
-documented first commands in an empty folder, far from the checkout.
+Builds the wheel from this checkout, installs it (no dependencies: they come from the environment
+running the tests) into a fresh virtual environment, and runs the documented first commands in an
+empty folder, far from the checkout.
+
+The dependencies are the running interpreter's, not the base interpreter's: where pytest runs in a
+virtual environment, ``system_site_packages`` would show the new one the base Python's packages
+(without gymnasium, say), so instead a ``.pth`` file lists the running interpreter's site-packages
+folders. A path line adds the folder but runs none of its ``.pth`` files, so this checkout's own
+editable install (a ``.pth`` hook there) stays out, and the wheel is what imports.
 """
 
 from __future__ import annotations
@@ -28,12 +34,24 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if build.returncode != 0:
         pytest.fail(f"wheel build failed: {build.stderr[-2000:]}")
     env_dir = tmp / "venv"
-    venv.create(env_dir, system_site_packages=True, with_pip=True)
+    venv.create(env_dir, system_site_packages=False, with_pip=True)
     py = env_dir / "bin" / "python"
+    own = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    (Path(own) / "_mtrlx_test_deps.pth").write_text("".join(f"{p}\n" for p in _site_dirs()))
     (whl,) = wheels.glob("mtrlx-*.whl")
     inst = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(whl)], capture_output=True, text=True)
     assert inst.returncode == 0, inst.stderr[-2000:]
     return env_dir
+
+
+def _site_dirs() -> list[str]:
+    """The running interpreter's site-packages folders (its venv's, and any it sees beyond it)."""
+    import sysconfig
+
+    paths = [sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
+    paths += [p for p in sys.path if Path(p).name in ("site-packages", "dist-packages")]
+    return [p for p in dict.fromkeys(paths) if Path(p).is_dir()]
 
 
 def _run(env_dir: Path, cwd: Path, *args: str, timeout: int = 300) -> subprocess.CompletedProcess[str]:

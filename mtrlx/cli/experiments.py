@@ -64,6 +64,10 @@ def _run_controls(seed: int | None, runs: Path | None, results: Path | None, wor
     chk.at_least("--workers", workers, 0)
     chk.out_dir("--runs", runs)
     chk.out_dir("--results", results)
+    if executor == "dask":  # the file's executor is checked when the executor is made, still before any task
+        from mtrlx.errors import require_extra
+
+        require_extra("dask", "--executor dask", ("distributed",))
     values = {"seed": seed, "runs": None if runs is None else str(runs),
               "results": None if results is None else str(results), "workers": workers, "threads": threads}
     fields = {"executor": executor, "scheduler": scheduler, "fresh": fresh, "force": tuple(_names(force) or ())}

@@ -15,7 +15,7 @@ import typer
 
 from mtrlx.cli import checks as chk
 from mtrlx.cli.base import RUNS_OPT, SEED_OPT, app, console, friendly
-from mtrlx.errors import MtrlxError
+from mtrlx.errors import MtrlxError, require_extra
 
 ALGO_NAMES = ("ppo", "rl2", "recurrent-ppo")
 
@@ -57,14 +57,8 @@ def train_policy_cmd(
                                                 ("layout", layout)) if v is not None}
     if algo == "rl2":
         given.pop("layout", None)
-    try:
-        if algo == "rl2":
-            import torch  # noqa: F401
-        else:
-            import sb3_contrib  # noqa: F401
-            import stable_baselines3  # noqa: F401
-    except ImportError as e:
-        raise MtrlxError(f"train-policy needs the rl extra: pip install 'mtrlx[rl]' ({e})") from None
+    if algo != "rl2":  # rl2 is the project's own loop on torch alone; ppo and recurrent-ppo are SB3's
+        require_extra("rl", f"train-policy --algo {algo}", ("stable_baselines3", "sb3_contrib"))
     from mtrlx.registry import get_world
 
     if config is not None:

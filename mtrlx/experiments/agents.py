@@ -131,7 +131,10 @@ def agent_class(name: str) -> Any:
 def resolve(spec: AgentSpec, epsilon: float | None = None) -> AgentSpec:
     """Check ``spec`` against its agent (unknown agent or option, bad value: ``MtrlxError``), apply a
     shared ``epsilon`` where the agent has one and its spec does not set it, drop default values."""
+    from mtrlx.errors import check_requires
+
     cls = agent_class(spec.name)
+    check_requires(cls, f"agent {spec.name}")  # a missing extra is one line before any work
     defaults = getattr(cls, "defaults", None)
     opts = spec.opts
     if epsilon is not None and isinstance(defaults, dict) and "epsilon" in defaults:

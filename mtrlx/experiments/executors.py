@@ -27,7 +27,7 @@ import uuid
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from mtrlx.errors import MtrlxError
+from mtrlx.errors import MtrlxError, require_extra
 from mtrlx.experiments.tasks import Progress, RunContext, Task, execute, skip_record, skippable
 from mtrlx.io_utils import remove_partial
 
@@ -112,10 +112,9 @@ class DaskExecutor:
         return False
 
     def __init__(self, scheduler: str, retries: int = DASK_RETRIES) -> None:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise MtrlxError('--executor dask needs Dask: pip install -e ".[dask]"') from None
+        require_extra("dask", "--executor dask", ("distributed",))
+        from distributed import Client
+
         try:
             self.client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as e:

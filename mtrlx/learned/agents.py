@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from mtrlx.agents.base import Agent, Info, Obs, probability
-from mtrlx.errors import MtrlxError
+from mtrlx.errors import MtrlxError, check_requires
 from mtrlx.learned.features import FeatureSpec, featurize
 from mtrlx.planning.valueiter import epsilon_greedy
 from mtrlx.worlds.world import World
@@ -31,6 +31,7 @@ class _PolicyAgent(Agent):
     checks: ClassVar[dict[str, Any]] = {"epsilon": probability, "policy": lambda n, v: str(v)}
 
     def __init__(self, world: World | str, *, runs: Path = Path("runs"), seed: int = 0, **options: Any) -> None:
+        check_requires(type(self), f"agent {self.name}")
         super().__init__(world, runs=runs, seed=seed, **options)
         from mtrlx.learned.train import load_policy, policy_path
 
@@ -68,6 +69,8 @@ class PPOAgent(_PolicyAgent):
 
     name: ClassVar[str] = "ppo"
     algo: ClassVar[str] = "ppo"
+    #: Optional dependencies by pip extra (``errors.check_requires``: one line where one is missing).
+    requires: ClassVar[dict[str, tuple[str, ...]]] = {"rl": ("stable_baselines3",)}
 
 
 class RecurrentPPOAgent(_PolicyAgent):
@@ -75,6 +78,7 @@ class RecurrentPPOAgent(_PolicyAgent):
 
     name: ClassVar[str] = "recurrent-ppo"
     algo: ClassVar[str] = "recurrent-ppo"
+    requires: ClassVar[dict[str, tuple[str, ...]]] = {"rl": ("stable_baselines3", "sb3_contrib")}
 
 
 class RL2Agent(Agent):
