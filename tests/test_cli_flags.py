@@ -79,6 +79,27 @@ WORK = ["mtrlx.data.collect:collect", "mtrlx.models.train:train_vae_for", "mtrlx
         "mtrlx.analysis.figures:world_figure", "mtrlx.models.plugin:train_model", "mtrlx.learned.train:train_policy"]
 
 
+def _import_the_package() -> None:
+    """Import every module of mtrlx before any tripwire is set: a module first imported while one is
+    set (``models.ensure`` does ``from mtrlx.data.collect import collect``) would keep the tripwire
+    as its own name for the work after the test, and the next test file to use it would fail."""
+    import importlib
+    import pkgutil
+
+    import mtrlx
+
+    for m in pkgutil.walk_packages(mtrlx.__path__, "mtrlx."):
+        if m.name.endswith("__main__"):  # runs the command line
+            continue
+        try:
+            importlib.import_module(m.name)
+        except ImportError:  # a module of an extra that is not installed
+            pass
+
+
+_import_the_package()
+
+
 def _commands(group: object, prefix: str = "") -> list[str]:
     out = []
     for name, cmd in getattr(group, "commands", {}).items():

@@ -243,3 +243,29 @@ def test_the_site_builds_strictly_with_no_raw_role(tmp_path):
     api = (site / "api" / "evaluate" / "index.html").read_text(encoding="utf-8")
     assert "autorefs" in api, "no cross-reference in the API page: the roles were not converted"
     assert (site / "results" / "figures").is_dir() and (site / "readme" / "index.html").is_file()
+
+
+def test_results_readme_names_every_entry_under_results():
+    """results/README.md names each file or folder under results/ (a name, a path or a glob in
+    backticks; a folder named with a trailing ``/`` covers what is in it), with its command."""
+    import fnmatch
+
+    results = ROOT / "results"
+    # the entries are the first cells of the tables' rows (a heading's `folder/` covers nothing)
+    entries = " ".join(line.split("|")[1] for line in (results / "README.md").read_text(encoding="utf-8").splitlines()
+                       if line.startswith("|") and not line.startswith("|---"))
+    tokens = {tok.rstrip("/") for tok in re.findall(r"`([^`\s]+)`", entries)}
+    folders = {tok for tok in re.findall(r"`([^`\s]+)/`", entries)}
+    missing = []
+    for path in sorted(results.rglob("*")):
+        rel = path.relative_to(results).as_posix()
+        if path.is_dir() or rel == "README.md" or rel.endswith(".stamp.json"):
+            continue
+        parts = rel.split("/")
+        if any("/".join(parts[i:j]) in folders or parts[j - 1] in folders
+               for i in range(len(parts)) for j in range(i + 1, len(parts))):
+            continue  # inside a folder the README names as a whole
+        names = {rel, parts[-1], "/".join(parts[1:])}
+        if not any(fnmatch.fnmatch(n, tok) for n in names for tok in tokens):
+            missing.append(rel)
+    assert not missing, "entries under results/ that results/README.md does not name:\n" + "\n".join(missing)

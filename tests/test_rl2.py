@@ -11,13 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
-
-# RL² is the project's own loop on torch (a core dependency); only the ppo case needs the `rl` extra.
-needs_sb3 = pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
-                               reason="ppo needs the `rl` extra: pip install -e '.[rl]'")
-
 import torch
+from typer.testing import CliRunner
 
 from mtrlx.cli.app import app
 from mtrlx.evaluate.runner import evaluate
@@ -26,6 +21,10 @@ from mtrlx.learned.rl2 import RL2Config, RL2Net, train_rl2
 from mtrlx.learned.rl2_env import RL2Env, observe_parts
 from mtrlx.learned.runs import RunConfig, run_paths, run_to_end
 from mtrlx.worlds.world import load_world
+
+# RL² is the project's own loop on torch (a core dependency); only the ppo case needs the `rl` extra.
+needs_sb3 = pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
+                               reason="ppo needs the `rl` extra: pip install -e '.[rl]'")
 
 TINY = dict(num_envs=64, n_steps=16, n_minibatches=2, hidden=32, learning_rate=3e-3)
 

@@ -24,6 +24,11 @@ FIGURE_SUFFIXES = (".png", ".gif", ".svg", ".jpg", ".jpeg")
 PAPER_AGENTS = ("strl", "mtrl0", "mtrl-alpha")
 
 
+def plural(n: int, word: str) -> str:
+    """``1 world``, ``2 worlds``."""
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
 def _f(x: float, nd: int) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "–"
@@ -101,8 +106,9 @@ def render_markdown(
     L += [f"**{w}**" for w in warnings] + ([""] if warnings else [])
     n_seeds = sorted(set(summary["seeds"]))
     L.append(
-        f"{len(df)} episodes from {len(files)} CSV files; {len(worlds)} worlds, {len(specs)} agent specs, "
-        f"{'/'.join(map(str, n_seeds))} seeds per cell. Every number is the mean over seeds of the per-seed mean "
+        f"{plural(len(df), 'episode')} from {plural(len(files), 'CSV file')}; {plural(len(worlds), 'world')}, "
+        f"{plural(len(specs), 'agent spec')}, {'/'.join(map(str, n_seeds))} seed{'' if n_seeds == [1] else 's'} per "
+        "cell. Every number is the mean over seeds of the per-seed mean "
         "(a seed is one independent collect + train + evaluate run)."
     )
     L += ["", CELL_LEGEND]

@@ -145,7 +145,7 @@ def _aggregate(sm: pd.DataFrame, out: Path, seed: int = 0) -> tuple[str, str]:
     fig = out / "figures" / "performance_profile.png"
     main = "score_length" if "score_length" in scores else next(iter(scores))
     n_worlds = max(len(v) for v in scores[main].values())
-    ag.profile_figure(scores[main], fig, title=f"Performance profile ({main}, {n_worlds} worlds, runs = seeds)", seed=seed)
+    ag.profile_figure(scores[main], fig, title=f"Performance profile ({main}, {n_worlds} world{'' if n_worlds == 1 else 's'}, runs = seeds)", seed=seed)
     md = ["", "## Aggregate over worlds", "",
           "The field's aggregate (Agarwal et al. 2021, as in `rliable`): each seed's mean normalised per world "
           "(random = 0, bayes = 1; `score_length` from the episode length, shorter better; `score_reward` from the "

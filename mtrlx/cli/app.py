@@ -190,8 +190,32 @@ def report_cmd(
         raise MtrlxError(f"{episodes_dir}: no such episodes folder (make it with `mtrlx evaluate` or `mtrlx reproduce`)")
     chk.out_dir("--out", out)
     r = report(episodes_dir, out, bootstrap_seed=seed)
-    console.print(r.table_reward.round(3).to_string(), markup=False, highlight=False, soft_wrap=True)
+    print_table(_report_table(r.summary))
     wrote(r.written)
+
+
+def _report_table(summary: Any) -> Any:
+    """The paper's two tables in one: per agent spec and world, the mean final reward and the mean
+    length with their 95% intervals over seeds, as ``summary.csv`` and the README print them."""
+    from rich.table import Table
+    from rich.text import Text
+
+    from mtrlx.evaluate.runner import format_cell
+
+    rows = {(r["world"], r["agent"]): r for r in summary.to_dict("records")}
+    worlds = list(dict.fromkeys(summary["world"]))
+    table = Table(title="mean final reward and episode length, 95% interval over seeds (summary.csv)")
+    table.add_column("agent")
+    for w in worlds:
+        table.add_column(f"{w} reward", justify="right")
+        table.add_column(f"{w} length", justify="right")
+    for spec in dict.fromkeys(summary["agent"]):
+        cells = []
+        for w in worlds:
+            r = rows.get((w, spec))
+            cells += [format_cell(r, "final_reward", 2), format_cell(r, "length", 1)] if r is not None else ["–", "–"]
+        table.add_row(Text(str(spec)), *cells)  # Text: "[posterior=...]" is not markup
+    return table
 
 
 # ``reproduce`` and ``sweep`` live in cli_experiments.py.

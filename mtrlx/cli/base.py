@@ -59,13 +59,43 @@ app = typer.Typer(
     cls=OneLineErrors, add_completion=False, no_args_is_help=True,
     help="mtrlx: multi-task RL with deep generative models. Collect, train, evaluate, reproduce the paper.",
 )
-worlds_app = typer.Typer(no_args_is_help=True, help="List, show and export worlds.")
+worlds_app = typer.Typer(no_args_is_help=True, help="List, show, export and generate worlds.")
 agents_app = typer.Typer(no_args_is_help=True, help="List agents.")
 app.add_typer(worlds_app, name="worlds")
 app.add_typer(agents_app, name="agents")
 
-console = Console()
-err_console = Console(stderr=True)
+
+
+class _Console(Console):
+    """A rich console that does not wrap lines where its output is not a terminal: piped or
+    redirected, rich would break them at 80 columns ("434\nMiB"), which no reader of a file wants."""
+
+    def print(self, *objects: Any, soft_wrap: bool | None = None, **kwargs: Any) -> None:
+        if soft_wrap is None and not self.is_terminal:
+            soft_wrap = True
+        super().print(*objects, soft_wrap=soft_wrap, **kwargs)
+
+
+def _no_flag_type() -> None:
+    """Typer's help shows a ``<bool>`` type beside a plain flag (``--version``, ``--no-rbm``), which
+    takes no value: such a flag shows none."""
+    option: Any = getattr(typer.core, "TyperOption", None)
+    shown = getattr(option, "display_type_rich", None)
+    if option is None or shown is None or getattr(shown, "_plain_flags", False):
+        return
+
+    def display_type_rich(self: Any, ctx: Any) -> str | None:
+        if getattr(self, "is_flag", False) and not getattr(self, "count", False):
+            return None
+        return shown(self, ctx)
+
+    display_type_rich._plain_flags = True  # type: ignore[attr-defined]
+    option.display_type_rich = display_type_rich
+
+
+_no_flag_type()
+console = _Console()
+err_console = _Console(stderr=True)
 F = TypeVar("F", bound=Callable[..., Any])
 
 RUNS_OPT = typer.Option(Path("runs"), "--runs", help="Folder of collected data and trained models.")

@@ -44,9 +44,11 @@ def _agent_options(option: list[str] | None, **given: Any) -> dict[str, Any]:
     return opts
 
 
-def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str, Any], train_missing: bool = False) -> Any:
+def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str, Any], train_missing: bool = False,
+                made: list[Path] | None = None) -> Any:
     """The registry agent (its option checks and model loading run here); with ``train_missing``
-    the models it lacks are collected and trained with the defaults first (``ensure_models``)."""
+    the models it lacks are collected and trained with the defaults first (``ensure_models``), and
+    the files that wrote are appended to ``made`` (the command's last line names them too)."""
     from mtrlx.evaluate.runner import make_agent
 
     try:
@@ -58,9 +60,11 @@ def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str,
             raise
         from mtrlx.cli.models import ensure_models
 
-        made = ensure_models(runs, w, seed)
-        if not made:  # nothing was missing: the fault is another one (stale or damaged model)
+        new = ensure_models(runs, w, seed)
+        if not new:  # nothing was missing: the fault is another one (stale or damaged model)
             raise
+        if made is not None:
+            made.extend(new)
         return make_agent(w, agent, runs=runs, seed=seed, options=options)
 
 
@@ -124,12 +128,13 @@ def evaluate_cmd(
     path = out or episodes_path(Path("results"), w.name, label, seed)
     chk.out_file("--out", path)
     with torch_threads(n):
-        ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing)
+        trained: list[Path] = []
+        ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing, made=trained)
         with LazyProgress(f"evaluate {agent} on {w.name}", episodes) as bar:
             df = evaluate(w, agent, episodes=episodes, seed=seed, runs=runs, batch_size=batch_size, options=opts,
                           progress=bar.advance, agent=ag)
         write_csv(df, path)
-        written = [path]
+        written = [*trained, path]
         if record > 0:  # mtrlx.analysis.render: same env seeds; agent draws match the CSV only with --batch-size 1
             from mtrlx.analysis.render import render_episode
 

@@ -8,13 +8,14 @@ checkpoint when there is one; flags given on the line replace the file's values.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import typer
 
 from mtrlx.cli import checks as chk
-from mtrlx.cli.base import RUNS_OPT, SEED_OPT, app, console, friendly
+from mtrlx.cli.base import RUNS_OPT, SEED_OPT, LazyProgress, app, err_console, friendly, wrote
 from mtrlx.errors import MtrlxError, require_extra
 
 ALGO_NAMES = ("ppo", "rl2", "recurrent-ppo")
@@ -25,7 +26,7 @@ ALGO_NAMES = ("ppo", "rl2", "recurrent-ppo")
 def train_policy_cmd(
     algo: str = typer.Option("ppo", "--algo", help="ppo, rl2 or recurrent-ppo."),
     world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
-    steps: int = typer.Option(None, "--steps", help="Env steps of training (default 1000000; with --config: the file's max_steps)."),
+    steps: int = typer.Option(None, "--steps", help="Env steps of training (default 1000000, rounded up to whole updates of 32 steps x --num-envs; with --config: the file's max_steps)."),
     seed: int = SEED_OPT,
     bonus: str = typer.Option(None, "--bonus", help="Exploration bonus: none, count (positions) or count-map (ppo only). Default count."),
     beta: float = typer.Option(None, "--beta", help="Bonus scale: beta / sqrt(visits). Default 0.1."),
@@ -79,17 +80,27 @@ def train_policy_cmd(
 
     out = policy_path(runs, w.name, algo, seed)
     chk.out_file("--runs", out)
-    if algo == "rl2":
-        from mtrlx.io_utils import atomic_write_json
-        from mtrlx.learned.rl2 import train_rl2
+    # PPO (SB3's and RL²'s) trains whole updates of n_steps x num_envs env steps: a count between
+    # two is rounded up, and said so, rather than trained past in silence
+    per = cfg.n_steps * cfg.num_envs
+    whole = -(-cfg.steps // per) * per
+    if whole != cfg.steps:
+        err_console.print(f"note: {cfg.steps:,} steps rounded up to {whole:,}, {whole // per} whole "
+                          f"update{'s' if whole // per != 1 else ''} of {cfg.n_steps} steps x {cfg.num_envs} "
+                          "episodes (--num-envs)", markup=False, highlight=False, soft_wrap=True)
+        cfg = replace(cfg, steps=whole)
+    with LazyProgress(f"train-policy {algo} {w.name} seed {seed}", cfg.steps) as bar:
+        if algo == "rl2":
+            from mtrlx.io_utils import atomic_write_json
+            from mtrlx.learned.rl2 import train_rl2
 
-        rec = train_rl2(w, cfg, out)
-        atomic_write_json(out.with_suffix(".json"), rec)
-    else:
-        from mtrlx.learned import train as train_mod
+            rec = train_rl2(w, cfg, out, progress=bar.advance)
+            atomic_write_json(out.with_suffix(".json"), rec)
+        else:
+            from mtrlx.learned import train as train_mod
 
-        rec = train_mod.train_policy(w, cfg, out)
-    console.print(f"wrote {out} ({rec['trained_steps']} steps in {rec['train_seconds']:.1f} s)")
+            rec = train_mod.train_policy(w, cfg, out, progress=bar.advance)
+    wrote([out, out.with_suffix(".json")], f"({rec['trained_steps']:,} steps in {rec['train_seconds']:.1f} s)")
 
 
 def _run_to_end(algo: str, world: str, seed: int, steps: int | None, given: dict[str, Any], config: Path,

@@ -21,6 +21,7 @@ the value cannot anticipate it, and bootstrapping it would need a forward pass p
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -333,13 +334,18 @@ def policy_recipe(world: World, cfg: RL2Config, steps: int, train_seconds: float
             "train_seconds": round(float(train_seconds), 3), "provenance": provenance()}
 
 
-def train_rl2(world: World, cfg: RL2Config, out: Path) -> dict[str, Any]:
-    """Train ``cfg.steps`` (rounded up to whole updates) and write the policy file ``out``."""
+def train_rl2(world: World, cfg: RL2Config, out: Path,
+              progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Train ``cfg.steps`` (rounded up to whole updates) and write the policy file ``out``;
+    ``progress(n)`` is told the ``n`` env steps of each update."""
     torch.set_num_threads(1)  # small batches: more threads only contend on a shared machine
     tr = RL2Trainer(world, cfg)
     t0 = time.perf_counter()
     while tr.steps < cfg.steps:
+        before = tr.steps
         tr.update()
+        if progress is not None:
+            progress(tr.steps - before)
     return tr.save_policy(out, time.perf_counter() - t0)
 
 

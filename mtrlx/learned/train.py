@@ -100,8 +100,10 @@ def train_policy(
     *,
     checkpoints: list[int] | None = None,
     on_checkpoint: Callable[[int, Path], None] | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
-    """Train, write the policy file ``out`` (and its recipe); return the recipe.
+    """Train, write the policy file ``out`` (and its recipe); return the recipe. ``progress(n)``
+    is told the ``n`` env steps of each rollout (PPO trains whole rollouts, ``n_steps x num_envs``).
 
     At each step count in ``checkpoints`` (reached at the end of an update) the current policy is
     written to ``out`` with ``_steps<N>`` before the suffix and ``on_checkpoint(N, path)`` is called.
@@ -144,6 +146,10 @@ def train_policy(
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
             return True
+
+        def _on_rollout_end(self) -> None:  # a rollout's env steps, before its update
+            if progress is not None:
+                progress(cfg.n_steps * cfg.num_envs)
 
         def _on_rollout_start(self) -> None:  # after each update
             while pending and self.num_timesteps >= pending[0]:

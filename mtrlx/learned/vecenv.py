@@ -34,7 +34,6 @@ from mtrlx.learned.features import BONUSES, FeatureSpec, featurize, featurize_ca
 from mtrlx.worlds.world import World
 
 
-
 class GridVecEnv(VecEnv):
     """``num_envs`` auto-resetting episodes of ``world`` (see the module docstring)."""
 
