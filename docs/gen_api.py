@@ -15,6 +15,7 @@ be installed.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
@@ -32,7 +33,13 @@ def _first_line(path: Path) -> str:
     import ast
 
     doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or ""
-    return doc.strip().splitlines()[0].rstrip(".") if doc.strip() else ""
+    # the first sentence, which may run over more than one line (up to a full stop or a blank line)
+    para = " ".join(doc.strip().split("\n\n")[0].split())
+    first = re.split(r"(?<=\.)\s", para, maxsplit=1)[0]
+    # a module role links to that module's section (every module has one); other roles become code
+    first = re.sub(r":mod:`~?(mtrlx[\w.]*)`", r"[`\1`][\1]", first)
+    first = re.sub(r":\w+:`~?([^`]+)`", r"`\1`", first)
+    return first.rstrip(".")
 
 
 def public_modules() -> dict[str, list[str]]:

@@ -7,6 +7,8 @@
   hook adds every PNG and GIF under ``results/`` to the build under the same path, so
   ``mkdocs build --strict`` checks those links like any other and the images always are the ones
   the experiments wrote.
+- CLI commands' signatures show a ``typer.Option(default, "--flag", help=...)`` default as the
+  default itself, and placeholders such as ``<world>`` in a docstring's prose stay visible.
 - Docstrings are written with Sphinx roles (``:mod:`mtrlx.env```, ``:func:`evaluate```); the
   Google-style docstrings mkdocstrings renders know no roles, so they would show raw. Before a page
   is rendered each role becomes an autorefs cross-reference (``[`mtrlx.env`][mtrlx.env]``), which
@@ -76,6 +78,37 @@ def role_to_ref(text: str, known: set[str], context: str | None) -> str:
     return ROLE.sub(sub, text)
 
 
+PLACEHOLDER = re.compile(r"<([A-Za-z][\w-]*)>")
+
+
+def keep_placeholders(text: str) -> str:
+    """``RUNS/<world>/dataset_seed<k>.npz`` outside code would be read as HTML tags and vanish from
+    the page; such placeholders are escaped (code spans and fenced blocks are left alone)."""
+    parts = re.split(r"(```.*?```|`[^`]*`)", text, flags=re.S)
+    return "".join(p if i % 2 else PLACEHOLDER.sub(r"&lt;\1&gt;", p) for i, p in enumerate(parts))
+
+
+def cli_default(default):
+    """A command's parameter default as a reader of its signature wants it: ``typer.Option(28,
+    "--size", help=...)`` is shown as ``28`` (and ``typer.Option(...)``, a required option, as
+    no default); anything else is left as it is."""
+    import ast
+
+    text = str(default) if default is not None else ""
+    if not re.match(r"(typer\.)?(Option|Argument)\(", text):
+        return default
+    try:
+        call = ast.parse(text, mode="eval").body
+    except SyntaxError:
+        return default
+    if not isinstance(call, ast.Call) or not call.args:
+        return default
+    first = call.args[0]
+    if isinstance(first, ast.Constant) and first.value is Ellipsis:
+        return None
+    return ast.unparse(first)
+
+
 def _documented(pkg) -> set[str]:
     """The full dotted names of the objects the API pages render: public (no ``_`` in the path),
     defined here (not an imported alias) and, below module level, with a docstring of their own
@@ -114,7 +147,10 @@ else:
         def on_package(self, *, pkg, **kwargs) -> None:
             known = _documented(pkg)
             for obj in _objects(pkg):
+                if obj.is_function:
+                    for param in obj.parameters:
+                        param.default = cli_default(param.default)
                 doc = obj.docstring
-                if doc is None or ":`" not in doc.value:
+                if doc is None:
                     continue
-                doc.value = role_to_ref(doc.value, known, obj.path)
+                doc.value = keep_placeholders(role_to_ref(doc.value, known, obj.path))
