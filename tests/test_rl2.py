@@ -4,18 +4,15 @@ and ``train-policy --config`` runs to the end from an experiment file."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
-
-pytest.importorskip("torch", reason="needs the `rl` extra: pip install -e '.[rl]'")
-pytest.importorskip("stable_baselines3", reason="needs the `rl` extra: pip install -e '.[rl]'")
-
 import torch
+from typer.testing import CliRunner
 
 from mtrlx.cli.app import app
 from mtrlx.evaluate.runner import evaluate
@@ -24,6 +21,10 @@ from mtrlx.learned.rl2 import RL2Config, RL2Net, train_rl2
 from mtrlx.learned.rl2_env import RL2Env, observe_parts
 from mtrlx.learned.runs import RunConfig, run_paths, run_to_end
 from mtrlx.worlds.world import load_world
+
+# RL² is the project's own loop on torch (a core dependency); only the ppo case needs the `rl` extra.
+needs_sb3 = pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
+                               reason="ppo needs the `rl` extra: pip install -e '.[rl]'")
 
 TINY = dict(num_envs=64, n_steps=16, n_minibatches=2, hidden=32, learning_rate=3e-3)
 
@@ -94,7 +95,7 @@ def _noisy_evaluator(path: Path) -> dict[str, float]:
     return {"episodes": 1.0, "success": 0.0, "return": 0.0, "length": 1.0}
 
 
-@pytest.mark.parametrize("algo", ["rl2", "ppo"])
+@pytest.mark.parametrize("algo", ["rl2", pytest.param("ppo", marks=needs_sb3)])
 def test_interrupted_run_resumes_bit_for_bit(tmp_path: Path, algo: str) -> None:
     world = load_world(_tmaze(tmp_path))
     run = RunConfig(max_steps=6 * 1024, eval_every=2048, eval_every_early=1024, early_until=2048,

@@ -28,8 +28,7 @@ from mtrlx.errors import MtrlxError
 from mtrlx.identity import world_digest
 from mtrlx.io_utils import atomic_path, atomic_write_json, check_stored, provenance
 from mtrlx.learned.ckpt import check_recipe_world
-from mtrlx.learned.features import FeatureSpec
-from mtrlx.learned.vecenv import BONUSES, GridVecEnv
+from mtrlx.learned.features import BONUSES, FeatureSpec
 from mtrlx.worlds.world import World
 
 ALGOS = ("ppo", "recurrent-ppo")
@@ -101,13 +100,19 @@ def train_policy(
     *,
     checkpoints: list[int] | None = None,
     on_checkpoint: Callable[[int, Path], None] | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
-    """Train, write the policy file ``out`` (and its recipe); return the recipe.
+    """Train, write the policy file ``out`` (and its recipe); return the recipe. ``progress(n)``
+    is told the ``n`` env steps of each rollout (PPO trains whole rollouts, ``n_steps x num_envs``).
 
     At each step count in ``checkpoints`` (reached at the end of an update) the current policy is
     written to ``out`` with ``_steps<N>`` before the suffix and ``on_checkpoint(N, path)`` is called.
     """
     import torch
+
+    # stable-baselines3 (the `rl` extra) only where a policy is trained: the config, the policy
+    # files and the flags' checks import without it
+    from mtrlx.learned.vecenv import GridVecEnv
 
     cfg.check()
     w = resolve_world(world)
@@ -141,6 +146,10 @@ def train_policy(
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
             return True
+
+        def _on_rollout_end(self) -> None:  # a rollout's env steps, before its update
+            if progress is not None:
+                progress(cfg.n_steps * cfg.num_envs)
 
         def _on_rollout_start(self) -> None:  # after each update
             while pending and self.num_timesteps >= pending[0]:
