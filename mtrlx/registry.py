@@ -238,6 +238,7 @@ _BUILTIN_AGENTS = {
     "ppo": "mtrlx.learned.agents:PPOAgent",
     "recurrent-ppo": "mtrlx.learned.agents:RecurrentPPOAgent",
     "rl2": "mtrlx.learned.agents:RL2Agent",
+    "varibad": "mtrlx.learned.agents:VariBADAgent",
 }
 for _n, _t in _BUILTIN_AGENTS.items():
     agents.add_lazy(_n, _t)

@@ -17,13 +17,15 @@ from mtrlx.cli import checks as chk
 from mtrlx.cli.base import RUNS_OPT, SEED_OPT, app, console, friendly
 from mtrlx.errors import MtrlxError
 
-ALGO_NAMES = ("ppo", "rl2", "recurrent-ppo")
+ALGO_NAMES = ("ppo", "rl2", "recurrent-ppo", "varibad")
+#: the algorithms of the project's own torch loops (no Stable-Baselines3)
+TORCH_ALGOS = ("rl2", "varibad")
 
 
 @app.command("train-policy")
 @friendly
 def train_policy_cmd(
-    algo: str = typer.Option("ppo", "--algo", help="ppo, rl2 or recurrent-ppo."),
+    algo: str = typer.Option("ppo", "--algo", help="ppo, rl2, recurrent-ppo or varibad."),
     world: str = typer.Option(..., "--world", "-w", help="World name or folder."),
     steps: int = typer.Option(None, "--steps", help="Env steps of training (default 1000000; with --config: the file's max_steps)."),
     seed: int = SEED_OPT,
@@ -35,7 +37,7 @@ def train_policy_cmd(
     pause_at: int = typer.Option(None, "--pause-at", help="With --config: stop (resumably, checkpoint written) once this many env steps are trained."),
     runs: Path = RUNS_OPT,
 ) -> None:
-    """Train a PPO / RL² / RecurrentPPO policy; writes runs/<world>/policy_<algo>_seed<k>.zip and a .json recipe."""
+    """Train a PPO / RL² / RecurrentPPO / VariBAD policy; writes runs/<world>/policy_<algo>_seed<k>.zip and a .json recipe."""
     from mtrlx.learned.features import LAYOUTS
 
     if algo not in ALGO_NAMES:
@@ -50,15 +52,15 @@ def train_policy_cmd(
         raise MtrlxError(f"--beta must be a finite number >= 0, got {beta}")
     if layout is not None and layout not in LAYOUTS:
         raise MtrlxError(f"--obs must be one of {', '.join(LAYOUTS)}, got {layout!r}")
-    if algo == "rl2" and layout == "full":
-        raise MtrlxError("--obs full is for ppo; rl2 reads the compact observation")
+    if algo in TORCH_ALGOS and layout == "full":
+        raise MtrlxError(f"--obs full is for ppo; {algo} reads the compact observation")
     chk.out_dir("--runs", runs)
     given: dict[str, Any] = {k: v for k, v in (("bonus", bonus), ("beta", beta), ("num_envs", num_envs),
                                                 ("layout", layout)) if v is not None}
-    if algo == "rl2":
+    if algo in TORCH_ALGOS:
         given.pop("layout", None)
     try:
-        if algo == "rl2":
+        if algo in TORCH_ALGOS:
             import torch  # noqa: F401
         else:
             import sb3_contrib  # noqa: F401
@@ -75,6 +77,10 @@ def train_policy_cmd(
         from mtrlx.learned.rl2 import RL2Config
 
         cfg = RL2Config(steps=steps or 1_000_000, seed=seed, **given)
+    elif algo == "varibad":
+        from mtrlx.learned.varibad import VariBADConfig
+
+        cfg = VariBADConfig(steps=steps or 1_000_000, seed=seed, **given)
     else:
         from mtrlx.learned.train import TrainConfig
 
@@ -90,6 +96,12 @@ def train_policy_cmd(
         from mtrlx.learned.rl2 import train_rl2
 
         rec = train_rl2(w, cfg, out)
+        atomic_write_json(out.with_suffix(".json"), rec)
+    elif algo == "varibad":
+        from mtrlx.io_utils import atomic_write_json
+        from mtrlx.learned.varibad import train_varibad
+
+        rec = train_varibad(w, cfg, out)
         atomic_write_json(out.with_suffix(".json"), rec)
     else:
         from mtrlx.learned import train as train_mod

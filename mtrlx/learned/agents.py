@@ -1,4 +1,4 @@
-"""Registered agents ``ppo``, ``recurrent-ppo`` and ``rl2``: a trained policy under the planning agents' protocol.
+"""Registered agents ``ppo``, ``recurrent-ppo``, ``rl2`` and ``varibad``: a trained policy under the planning agents' protocol.
 
 Each step the policy's greedy (most probable) action is taken epsilon-greedily with the batch's rng
 (``planning.epsilon_greedy``, epsilon 0.1 by default like the planning agents), so ``mtrlx evaluate``
@@ -128,4 +128,64 @@ class RL2Agent(Agent):
         q[np.arange(self.batch_size), logits.argmax(1).numpy()] = 1.0
         actions = epsilon_greedy(q, self._options["epsilon"], self.rng)
         self._prev = np.asarray(actions, dtype=np.int64).copy()
+        return actions
+
+
+class VariBADAgent(Agent):
+    """A VariBAD policy trained by `mtrlx train-policy --algo varibad`: the encoder's belief over the
+    task, updated every step from what the agent sees, and the policy on the observation and that
+    belief (epsilon-greedy, like every agent)."""
+
+    name: ClassVar[str] = "varibad"
+    defaults: ClassVar[dict[str, Any]] = {"epsilon": 0.1, "policy": ""}
+    checks: ClassVar[dict[str, Any]] = {"epsilon": probability, "policy": lambda n, v: str(v)}
+
+    def __init__(self, world: World | str, *, runs: Path = Path("runs"), seed: int = 0, **options: Any) -> None:
+        super().__init__(world, runs=runs, seed=seed, **options)
+        from mtrlx.learned.runs import run_paths
+        from mtrlx.learned.varibad import load_varibad_policy
+
+        path = Path(self._options["policy"]) if self._options["policy"] else run_paths(
+            self.runs, self.world.name, "varibad", self.seed)["policy"]
+        if not path.is_file():
+            raise MtrlxError(
+                f"{path}: no trained policy; make it with: mtrlx train-policy --algo varibad "
+                f"--world {self.world.name} --seed {self.seed} --runs {self.runs}")
+        self.net, recipe = load_varibad_policy(path, self.world)
+        self.crop = int(recipe["config"]["crop"])
+        self._h: Any = None
+
+    def reset(self, batch_size: int, rng: np.random.Generator) -> None:
+        import torch
+
+        from mtrlx.learned.rl2 import NO_ACTION
+
+        super().reset(batch_size, rng)
+        self._h = torch.zeros(batch_size, self.net.hidden)
+        self._prev = np.full(batch_size, NO_ACTION, dtype=np.int64)
+        self._prev_pos = np.full((batch_size, 2), -1, dtype=np.int64)
+        self._first = True
+
+    def act(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
+        import torch
+
+        from mtrlx.learned.features import seen_categories
+        from mtrlx.learned.rl2_env import observe_parts
+
+        pos = np.array(obs["position"], dtype=np.int64)
+        window, present = observe_parts(seen_categories(obs["image"], obs["mask"]), pos, self.crop)
+        bumped = (pos == self._prev_pos).all(1)  # a move that left the agent in place (as in training)
+        start = torch.full((self.batch_size,), 1.0 if self._first else 0.0)
+        w, p, pr = torch.from_numpy(window), torch.from_numpy(pos), torch.from_numpy(present)
+        with torch.no_grad():
+            x = self.net.enc_embed(w, p, pr, torch.from_numpy(self._prev), torch.from_numpy(bumped))
+            self._h = self.net.enc_step(x, self._h, start)
+            mu, logvar = self.net.belief(self._h)
+            logits, _ = self.net.policy(w, p, pr, torch.cat([mu, logvar], dim=1))
+        self._first = False
+        q = np.zeros((self.batch_size, 4), dtype=np.float32)
+        q[np.arange(self.batch_size), logits.argmax(1).numpy()] = 1.0
+        actions = epsilon_greedy(q, self._options["epsilon"], self.rng)
+        self._prev = np.asarray(actions, dtype=np.int64).copy()
+        self._prev_pos = pos
         return actions

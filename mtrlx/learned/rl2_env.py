@@ -64,13 +64,18 @@ class StepOut:
     success: np.ndarray
     ep_return: np.ndarray
     ep_length: np.ndarray
+    #: the world's own reward of this step (no bonus), for VariBAD's reward decoder
+    world_reward: np.ndarray | None = None
+    #: ``(len(ended), H * W) int8`` seen categories of each ended episode at its end (0 unseen), when
+    #: the env was made with ``keep_final_seen``; what the episode saw, never an unseen cell
+    final_seen: np.ndarray | None = None
 
 
 class RL2Env:
     """``num_envs`` auto-resetting episodes of ``world`` with integer observations (module docstring)."""
 
     def __init__(self, world: World | str, num_envs: int, *, crop: int = 9, bonus: str = "none",
-                 beta: float = 0.1, seed: int = 0) -> None:
+                 beta: float = 0.1, seed: int = 0, keep_final_seen: bool = False) -> None:
         if bonus not in RL2_BONUSES:
             raise MtrlxError(f"rl2 bonus must be one of {', '.join(RL2_BONUSES)}, got {bonus!r}")
         if crop < 1 or crop % 2 == 0:
@@ -81,6 +86,7 @@ class RL2Env:
             raise MtrlxError(f"crop ({crop}) must be at least the world's view size ({self.world.view_size})")
         self.env = BatchedGridEnv(self.world, num_envs, copy_obs=False)
         self.num_envs, self.crop, self.bonus, self.beta, self.seed = num_envs, crop, bonus, float(beta), int(seed)
+        self.keep_final_seen = keep_final_seen
         H, W = self.world.shape
         r = crop // 2
         cells = self.world.variants.astype(np.int64)
@@ -123,6 +129,7 @@ class RL2Env:
         env = self.env
         _, reward, term, trunc, _ = env.step(actions)
         reward = reward.astype(np.float32)
+        world_reward = reward.copy()
         if self.bonus == "count":
             flat = env.pos[:, 0] * env.width + env.pos[:, 1]
             np.add.at(self._pos_counts, flat, 1)
@@ -130,7 +137,12 @@ class RL2Env:
         done = term | trunc
         ended = np.flatnonzero(done)
         out = StepOut(reward, done, ended, env.final_reward[ended] > 0, env.episode_return[ended].copy(),
-                      env.t[ended].copy())
+                      env.t[ended].copy(), world_reward)
+        if self.keep_final_seen and ended.size:
+            r = self.crop // 2
+            H, W = self.world.shape
+            cats = self._cats[env.variant[ended], r:r + H, r:r + W]
+            out.final_seen = np.where(env.seen[ended], cats, 0).reshape(ended.size, -1).astype(np.int8)
         if ended.size:
             w = self.world.weights
             env.reset_episodes(ended, self._rng.choice(len(w), size=ended.size, p=w))

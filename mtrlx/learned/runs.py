@@ -2,7 +2,8 @@
 
 One run is one command (``mtrlx train-policy --config experiments/learning.toml --algo A --world W
 --seed K --runs R``). The experiment file holds the stopping rule (table ``[run]``) and each
-algorithm's hyper-parameters (``[ppo]``: ``train.TrainConfig``, ``[rl2]``: ``rl2.RL2Config``). The
+algorithm's hyper-parameters (``[ppo]``: ``train.TrainConfig``, ``[rl2]``: ``rl2.RL2Config``,
+``[varibad]``: ``varibad.VariBADConfig``). The
 run trains update by update and
 
 * every ``eval_every`` steps (``eval_every_early`` up to ``early_until``) writes the policy (``<R>/<W>/<algo>_seed<K>/policies/steps<N>.zip``,
@@ -43,7 +44,7 @@ from mtrlx.io_utils import atomic_write_json, atomic_write_text, provenance, rea
 from mtrlx.learned.ckpt import read_zip, write_zip
 from mtrlx.worlds.world import World
 
-RUN_ALGOS = ("ppo", "rl2")
+RUN_ALGOS = ("ppo", "rl2", "varibad")
 LOG_COLUMNS = ("kind", "steps", "train_seconds", "cpu_seconds", "steps_per_s", "episodes", "success", "return",
                "length")
 Evaluator = Callable[[Path], dict[str, float]]
@@ -98,8 +99,8 @@ def _typed(cls: Any, table: Any, where: str) -> Any:
         if k not in known:
             raise MtrlxError(f"{where}: unknown setting {k!r} (known: {', '.join(sorted(known))})")
         want = type(getattr(cls(), k))
-        ok = isinstance(v, want) and not isinstance(v, bool) or (want is float and isinstance(v, int)
-                                                                 and not isinstance(v, bool))
+        ok = (isinstance(v, bool) if want is bool else isinstance(v, want) and not isinstance(v, bool)) or (
+            want is float and isinstance(v, int) and not isinstance(v, bool))
         if not ok:
             raise MtrlxError(f"{where}: {k} must be a {want.__name__}, got {v!r}")
         out[k] = want(v)
@@ -124,7 +125,7 @@ def read_experiment(path: Path, algo: str) -> tuple[RunConfig, dict[str, Any]]:
         data = parent
     unknown = sorted(set(data) - {"run", *RUN_ALGOS, "description"})
     if unknown:
-        raise MtrlxError(f"{path}: unknown table(s) {', '.join(unknown)} (known: run, ppo, rl2)")
+        raise MtrlxError(f"{path}: unknown table(s) {', '.join(unknown)} (known: run, {', '.join(RUN_ALGOS)})")
     run = _typed(RunConfig, data.get("run", {}), f"{path}: [run]")
     run.check(str(path))
     hyper = data.get(algo, {})
@@ -142,6 +143,12 @@ def make_trainer(world: World, algo: str, hyper: dict[str, Any], seed: int, wher
         cfg = _typed(RL2Config, {**hyper, "seed": seed}, f"{where}: [rl2]")
         cfg.check()
         return RL2Trainer(world, cfg)
+    if algo == "varibad":
+        from mtrlx.learned.varibad import VariBADConfig, VariBADTrainer
+
+        vcfg = _typed(VariBADConfig, {**hyper, "seed": seed}, f"{where}: [varibad]")
+        vcfg.check()
+        return VariBADTrainer(world, vcfg)
     from mtrlx.learned.ppo_run import PPOTrainer
     from mtrlx.learned.train import TrainConfig
 
