@@ -25,7 +25,9 @@ seed = the training seed, every 500k steps) writes to ``--out`` (``results/learn
   run got to), final success and mean length, beside ``bayes`` (the length floor) and the model
   agents' cost: the env steps of their random collection (no reward) and their training seconds
   (collect + VAE + RBM, ``results/timings.csv`` of the committed reproduction);
-* ``model_points_<world>.csv`` and ``learning_curves.png`` (success and length against env steps).
+* ``model_points_<world>.csv`` and ``learning_curves.png`` (success and length against env steps);
+* ``varibad.md``: one paragraph, from those tables, on where VariBAD stands against RL², PPO, the
+  model agents and ``bayes`` in env steps and path length (docs/varibad.md quotes it).
 """
 
 from __future__ import annotations
@@ -164,6 +166,9 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
     rows: list[dict] = []
     both = f"steps_to_0.95_len<={length_target:g}"
     c = curves[curves["world"] == world]
+    p = points[points["world"] == world]
+    bayes = p[p["agent"] == "bayes"]["length"]
+    floor = float(bayes.iloc[0]) if len(bayes) else 0.0  # the length floor, mean over its seeds
     for algo, ga in c.groupby("algo"):
         reached: dict[float, list[int]] = {t: [] for t in THRESHOLDS}
         for seed, g in ga.groupby("seed"):
@@ -186,6 +191,7 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
                          "steps_to_0.9": _reach(g, 0.9), "steps_to_0.95": _reach(g, 0.95), **extra,
                          "final_success": round(float(last["success"]), 3),
                          "final_length": round(float(last["length"]), 1),
+                         "length_x_bayes": round(float(last["length"]) / floor, 3) if floor else "",
                          "train_wall_s": round(float(last["train_seconds"])),
                          "train_cpu_s": round(float(last["cpu_seconds"])), "state": state})
         n = ga["seed"].nunique()
@@ -194,8 +200,8 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
                                           if reached[t] else f"none of {n} reached") for t in THRESHOLDS},
                      **({both: (f"mean {np.mean(reached[-1.0]):,.0f} ({len(reached[-1.0])} of {n} reached)"
                                 if reached.get(-1.0) else f"none of {n} reached")} if length_target else {}),
-                     "final_success": "", "final_length": "", "train_wall_s": "", "train_cpu_s": "", "state": ""})
-    p = points[points["world"] == world]
+                     "final_success": "", "final_length": "", "length_x_bayes": "", "train_wall_s": "",
+                     "train_cpu_s": "", "state": ""})
     for _, r in p.iterrows():
         if r["agent"] in MODEL_AGENTS or r["agent"] == "bayes":
             model = r["agent"] in MODEL_AGENTS
@@ -205,6 +211,7 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
                          "steps_to_0.95": "", **({both: ""} if length_target else {}),
                          "final_success": round(float(r["success"]), 3),
                          "final_length": round(float(r["length"]), 1),
+                         "length_x_bayes": round(float(r["length"]) / floor, 3) if floor else "",
                          "train_wall_s": round(float(r["train_seconds"])) if model else 0,
                          "train_cpu_s": "", "state": "collect + VAE + RBM (timings.csv)" if model else "reference"})
     cols = list(rows[0]) if rows else []
@@ -270,6 +277,15 @@ def report(a: argparse.Namespace) -> None:
         pts = pd.DataFrame(model_points(world, a.episodes_dir, a.timings))
         atomic_write_text(a.out / f"model_points_{world}.csv", pts.round(4).to_csv(index=False))
         curves = pd.DataFrame(learned_rows(a.runs, world, a.algos, a.seeds))
+        committed = a.out / f"curves_{world}.csv"
+        if committed.is_file():  # runs made elsewhere (their logs are not here) keep their committed rows
+            old = pd.read_csv(committed)
+            have = set(curves["algo"]) if not curves.empty else set()
+            kept = old[~old["algo"].isin(have)]
+            if len(kept):
+                print(f"{world}: kept the committed rows of {', '.join(sorted(set(kept['algo'])))} "
+                      f"(no run logs for them under {a.runs})")
+                curves = pd.concat([kept, curves], ignore_index=True) if not curves.empty else kept
         if curves.empty:
             print(f"{world}: no run logs under {a.runs}")
             continue
@@ -279,11 +295,65 @@ def report(a: argparse.Namespace) -> None:
         all_rows += rows
         print(f"\n{world}\n{md}")
     atomic_write_text(a.out / "table.csv", pd.DataFrame(all_rows).to_csv(index=False))
+    para = varibad_paragraph(all_rows, a.worlds)
+    if para:
+        atomic_write_text(a.out / "varibad.md", para + "\n")
+        print(f"\n{para}")
+        doc = ROOT / "docs" / "varibad.md"
+        if doc.is_file():  # the docs page quotes it between its markers
+            text = doc.read_text()
+            begin, end = text.index("<!-- varibad_results: begin"), text.index("<!-- varibad_results: end")
+            head = text[begin:text.index("-->", begin) + 3]
+            atomic_write_text(doc, text[:begin] + head + "\n" + para + "\n" + text[end:])
     curves = pd.concat([pd.read_csv(p) for p in sorted(a.out.glob("curves_*.csv"))])
     pts = pd.concat([pd.read_csv(p) for p in sorted(a.out.glob("model_points_*.csv"))])
     summary = summarize(curves)
     atomic_write_text(a.out / "summary.csv", summary.to_csv(index=False))
     figure(summary, pts, a.out / "learning_curves.png", curves)
+
+
+def varibad_paragraph(rows: list[dict], worlds: list[str]) -> str:
+    """Where VariBAD stands against the other agents, in env steps and path length, from the tables'
+    rows (the per-seed rows of each learned algorithm and the model agents' and bayes's rows)."""
+
+    def steps(r: dict) -> float:
+        v = str(r["steps_to_0.95"]).replace(",", "")
+        return float(v) if v.isdigit() else float("nan")
+
+    parts = []
+    for world in worlds:
+        w = [r for r in rows if r["world"] == world]
+        per: dict[str, list[dict]] = {}
+        for r in w:
+            who = str(r["who"])
+            if ", seed " in who:
+                per.setdefault(who.split(" ")[0], []).append(r)
+        if "varibad" not in per:
+            continue
+        desc = []
+        for algo in ("varibad", "rl2", "ppo"):
+            if algo not in per:
+                continue
+            g = per[algo]
+            st = [steps(r) for r in g]
+            reached = [x for x in st if x == x]
+            lens = [float(r["final_length"]) for r in g]
+            xb = [float(r["length_x_bayes"]) for r in g if r["length_x_bayes"] != ""]
+            desc.append(f"{algo} reached 0.95 success in {len(reached)} of {len(g)} seeds"
+                        + (f" (mean {np.mean(reached):,.0f} env steps)" if reached else "")
+                        + f", final mean length {np.mean(lens):.1f}"
+                        + (f" (x{np.mean(xb):.2f} bayes)" if xb else ""))
+        model = [r for r in w if str(r["who"]).split(" ")[0] in MODEL_AGENTS]
+        floor = [r for r in w if str(r["who"]).startswith("bayes")]
+        if model:
+            best = min(model, key=lambda r: float(r["final_length"]))
+            desc.append(f"the model agents use {int(best['env_steps']):,} env steps of reward-free random "
+                        f"collection; the best, {str(best['who']).split(' ')[0]}, walks {float(best['final_length']):.1f}"
+                        f" (x{float(best['length_x_bayes']):.2f} bayes) at success {float(best['final_success']):.3f}")
+        if floor:
+            desc.append(f"bayes, the floor, walks {float(floor[0]['final_length']):.1f}")
+        parts.append(f"**{world}**: " + "; ".join(desc) + ".")
+    return "\n\n".join(parts)
 
 
 def _run_config(config: Path) -> Any:
@@ -296,7 +366,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("mode", choices=["run", "report"])
     ap.add_argument("--worlds", nargs="+", default=["bw-e", "bw-h"])
-    ap.add_argument("--algos", nargs="+", default=["ppo", "rl2"])
+    ap.add_argument("--algos", nargs="+", default=["ppo", "rl2", "varibad"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--config", type=Path, default=ROOT / "experiments" / "learning.toml")
     ap.add_argument("--runs", type=Path, default=Path("runs/learning"))

@@ -6,7 +6,8 @@
 First table, measured in the same run, one torch thread each, the experiment file's settings
 (``experiments/learning.toml``: 256 episodes, 32 steps per update, 4 epochs): ``ppo`` (SB3 PPO,
 MlpPolicy 64 x 64, on ``GridVecEnv``), ``rl2`` (the project's GRU loop, ``mtrlx.learned.rl2``, GRU
-64) and ``recurrent-ppo`` (sb3-contrib RecurrentPPO, LSTM 64, on ``GridVecEnv``, the reference);
+64), ``varibad`` (``mtrlx.learned.varibad``: GRU 64 belief encoder, its ELBO steps included, MLP
+policy) and ``recurrent-ppo`` (sb3-contrib RecurrentPPO, LSTM 64, on ``GridVecEnv``, the reference);
 env steps of training per second of wall time (setup and the first update included), and rl2's
 ratio to recurrent-ppo.
 
@@ -76,19 +77,34 @@ def rl2_train(world: str, steps: int) -> int:
     return tr.steps
 
 
+def varibad_train(world: str, steps: int) -> int:
+    from mtrlx.learned.runs import _typed, read_experiment
+    from mtrlx.learned.varibad import VariBADConfig, VariBADTrainer
+    from mtrlx.registry import get_world
+
+    _, hyper = read_experiment(Path(__file__).resolve().parent.parent / "experiments" / "learning.toml", "varibad")
+    tr = VariBADTrainer(get_world(world), _typed(VariBADConfig, hyper, "varibad"))
+    while tr.steps < steps:
+        tr.update()
+    return tr.steps
+
+
 def algo_table(world: str, steps: int, num_envs: int, threads: int = 1) -> None:
     ppo = _rates(lambda: sb3_train(world, steps, num_envs, False))
     rl2 = _rates(lambda: rl2_train(world, steps))
+    vb = _rates(lambda: varibad_train(world, steps))
     rec = _rates(lambda: sb3_train(world, steps, num_envs, True))
     print(f"| algo ({world}, {steps:,} steps, {threads} torch thread{'s' if threads > 1 else ''}) | policy "
           "| env steps/s (wall) | env steps per CPU s |")
     print("|---|---|---:|---:|")
     for name, pol, (w, c) in (("ppo (SB3 PPO on GridVecEnv, count bonus)", "MLP 64x64", ppo),
                               ("rl2 (mtrlx.learned.rl2, count bonus)", "GRU 64", rl2),
+                              ("varibad (mtrlx.learned.varibad, count bonus)", "GRU 64 encoder + MLP 64", vb),
                               ("recurrent-ppo (sb3-contrib RecurrentPPO, count bonus)", "LSTM 64", rec)):
         print(f"| {name} | {pol} | {w:,.0f} | {c:,.0f} |")
     print(f"\nrl2 / recurrent-ppo: {rl2[0] / rec[0]:.1f}x (wall), {rl2[1] / rec[1]:.1f}x (CPU); "
-          f"rl2 / ppo: {rl2[0] / ppo[0]:.2f}x (wall)\n", flush=True)
+          f"rl2 / ppo: {rl2[0] / ppo[0]:.2f}x (wall); varibad / rl2: {vb[0] / rl2[0]:.2f}x (wall), "
+          f"{vb[1] / rl2[1]:.2f}x (CPU)\n", flush=True)
 
 
 def env_rate(env: object, steps: int) -> float:
