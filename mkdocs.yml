@@ -57,6 +57,7 @@ nav:
   - Differences from the paper: paper.md
   - Results: results.md
   - Learned baselines: learned.md
+  - VariBAD: varibad.md
   - Worlds beyond the paper: scale.md
   - API reference:
       - api/mtrlx.md
