@@ -49,7 +49,7 @@ from mtrlx.evaluate.stats import clip_interval, mean_interval
 from mtrlx.io_utils import atomic_path, atomic_write_text
 from mtrlx.learned.runs import run_paths
 
-MODEL_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info")
+MODEL_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info", "mtrl-bayes")
 REFERENCES = ("bayes", "oracle", "strl")  # no collected data: drawn as lines
 THRESHOLDS = (0.9, 0.95)
 ROOT = Path(__file__).resolve().parent.parent
@@ -104,6 +104,8 @@ def model_points(world: str, episodes_dir: Path, timings: Path) -> list[dict]:
     out = []
     for agent in (*MODEL_AGENTS, *REFERENCES):
         files = sorted(episodes_dir.glob(f"{world}__{agent}__seed*.csv"))
+        if not files:  # worlds outside the reproduction: their reference rows beside the curves
+            files = sorted((ROOT / "results" / "learning" / "episodes").glob(f"{world}__{agent}__seed*.csv"))
         if not files:
             continue
         per_seed = [read_csv(f) for f in files]
@@ -249,7 +251,8 @@ def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path, curves: pd.D
             for _, r in p.iterrows():
                 if r["agent"] in MODEL_AGENTS:
                     lo, hi = max(r[f"{m}_low"], 0.0), min(r[f"{m}_high"], top)
-                    colour = {"mtrl0": "tab:green", "mtrl-alpha": "tab:red", "mtrl-info": "tab:purple"}[r["agent"]]
+                    colour = {"mtrl0": "tab:green", "mtrl-alpha": "tab:red", "mtrl-info": "tab:purple",
+                              "mtrl-bayes": "tab:olive"}[r["agent"]]
                     ax.errorbar([r["collect_steps"]], [r[m]], yerr=[[r[m] - lo], [hi - r[m]]], fmt="s",
                                 color=colour, mec="k", capsize=3, label=f"{r['agent']} (collection steps, no reward)")
                 else:
@@ -341,7 +344,7 @@ def varibad_paragraph(rows: list[dict], worlds: list[str]) -> str:
             xb = [float(r["length_x_bayes"]) for r in g if r["length_x_bayes"] != ""]
             desc.append(f"{algo} reached 0.95 success in {len(reached)} of {len(g)} seeds"
                         + (f" (mean {np.mean(reached):,.0f} env steps)" if reached else "")
-                        + f", final mean length {np.mean(lens):.1f}"
+                        + f", mean length {np.mean(lens):.1f} at the evaluation that ended each run"
                         + (f" (x{np.mean(xb):.2f} bayes)" if xb else ""))
         model = [r for r in w if str(r["who"]).split(" ")[0] in MODEL_AGENTS]
         floor = [r for r in w if str(r["who"]).startswith("bayes")]

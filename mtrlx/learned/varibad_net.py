@@ -9,9 +9,9 @@ Zintgraf et al., *VariBAD: a very good method for Bayes-adaptive deep RL via met
   previous step bumped: VariBAD's ``(s', a, r)``, where a move's reward is 0 or the bump's -0.2 and
   a goal's ends the episode) -> ReLU -> GRU cell -> ``(mu, logvar)`` of a ``latent``-dimensional
   Gaussian, reset at each episode's start;
-* **policy** ``pi(a | s_t, mu_t, logvar_t)``: its own sparse input layer on the observation,
-  concatenated with the belief (detached: no policy gradient reaches the encoder, as in the paper),
-  two tanh layers, policy logits and value;
+* **policy** ``pi(a | s_t, mu_t, logvar_t)``: actor and critic apart, each two tanh layers of
+  ``hidden`` units on the observation (a sparse input layer) and the belief (detached: no policy
+  gradient reaches the encoder, as in the paper), like the ppo baseline's MlpPolicy;
 * **map decoder** ``p(cell | m)``: the colour of every cell the episode saw (by its end), one
   categorical per cell; **reward decoder** ``p(r_j | pos_j, a_j, m)`` over the four rewards
   (0, bump, red, blue) of every transition of the episode.
@@ -84,8 +84,14 @@ class VariBADNet(nn.Module):
         self.enc_inp = _layer(nn.Linear(self._enc_in.n_in, hidden), float(np.sqrt(2)))
         self.enc_gru = nn.GRUCell(hidden, hidden)
         self.enc_out = nn.Linear(hidden, 2 * latent)
-        self.pol_inp = _layer(nn.Linear(self._pol_in.n_in, hidden), float(np.sqrt(2)))
-        self.pol_fc = _layer(nn.Linear(hidden + 2 * latent, hidden), float(np.sqrt(2)))
+        # actor and critic apart, each tanh 64 x 64 on the observation and the belief, as SB3's
+        # MlpPolicy (the ppo baseline), so that the two differ by the belief and its training alone
+        self.pi_inp = _layer(nn.Linear(self._pol_in.n_in, hidden), float(np.sqrt(2)))
+        self.v_inp = _layer(nn.Linear(self._pol_in.n_in, hidden), float(np.sqrt(2)))
+        self.pi_lat = _layer(nn.Linear(2 * latent, hidden), float(np.sqrt(2)))
+        self.v_lat = _layer(nn.Linear(2 * latent, hidden), float(np.sqrt(2)))
+        self.pi_fc = _layer(nn.Linear(hidden, hidden), float(np.sqrt(2)))
+        self.v_fc = _layer(nn.Linear(hidden, hidden), float(np.sqrt(2)))
         self.pi = _layer(nn.Linear(hidden, 4), 0.01)
         self.v = _layer(nn.Linear(hidden, 1), 1.0)
         self.map_dec = nn.Sequential(nn.Linear(latent, 2 * hidden), nn.ReLU(),
@@ -120,9 +126,10 @@ class VariBADNet(nn.Module):
                belief: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(logits (N, 4), value (N,))``; ``belief`` is ``cat(mu, logvar)``, already detached."""
         idx, val = self._pol_in.index(window, pos, present)
-        x = F.relu(SparseInput.apply(idx, val, self.pol_inp.weight, self.pol_inp.bias, self._pol_in.n_in))
-        h = torch.tanh(self.pol_fc(torch.cat([x, belief], dim=1)))
-        return self.pi(h), self.v(h).squeeze(-1)
+        n = self._pol_in.n_in
+        a = torch.tanh(SparseInput.apply(idx, val, self.pi_inp.weight, self.pi_inp.bias, n) + self.pi_lat(belief))
+        c = torch.tanh(SparseInput.apply(idx, val, self.v_inp.weight, self.v_inp.bias, n) + self.v_lat(belief))
+        return self.pi(torch.tanh(self.pi_fc(a))), self.v(torch.tanh(self.v_fc(c))).squeeze(-1)
 
     # ---------------------------------------------------------------- decoders
     def map_nll(self, m: torch.Tensor, seen_map: torch.Tensor) -> torch.Tensor:
