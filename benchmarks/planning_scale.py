@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     import pandas as pd
 
     from mtrlx.io_utils import atomic_path
-    from mtrlx.planning.belief_search import DEFAULT_TRIALS
+    from mtrlx.planning.belief import DEFAULT_TRIALS
 
     a.trials = DEFAULT_TRIALS if a.trials is None else a.trials
     rows: list[dict[str, Any]] = []

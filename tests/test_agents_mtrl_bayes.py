@@ -71,7 +71,7 @@ def test_a_right_model_gives_bayes_itself(small: World) -> None:
     # the same through an injected model whose hypotheses are the variants, duplicated (they merge)
     cells = variants(small)
     agent = MTRLBayesAgent(small, hypotheses=(np.concatenate([cells, cells]), np.ones(4)))
-    assert agent.planner.n == 2
+    assert agent.planner.model.n == 2
     assert agent.expected_steps() == pytest.approx(BayesAgent(small).expected_steps(), rel=1e-9)
 
 

@@ -23,12 +23,12 @@ def world_cells(name: str) -> tuple[np.ndarray, np.ndarray, object]:
 
 def test_duplicates_merge_and_change_nothing() -> None:
     cells, prior, w = world_cells("quad")
-    base = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    base = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
     # variant 0 twice, with its weight split: the same planning problem
     dup = np.concatenate([cells, cells[:1]])
     p = np.concatenate([prior, prior[:1]]) * np.array([0.5, 1, 1, 1, 0.5])
-    merged = BeliefPlanner(dup, p, w.offsets, w.start, epsilon=0.1)
-    assert merged.n == 4 and list(merged.index) == [0, 1, 2, 3, 0]
+    merged = BeliefPlanner.over(dup, p, w.offsets, w.start, epsilon=0.1)
+    assert merged.model.n == 4 and list(merged.index) == [0, 1, 2, 3, 0]
     assert merged.expected_steps() == pytest.approx(base.expected_steps(), rel=1e-9)
     c, pr, idx = merge_duplicates(dup, np.ones(5))
     assert c.shape[0] == 4 and pr.tolist() == [2.0, 1.0, 1.0, 1.0] and idx.tolist() == [0, 1, 2, 3, 0]
@@ -36,7 +36,7 @@ def test_duplicates_merge_and_change_nothing() -> None:
 
 def test_subsets_are_closed_and_start_from_the_first_window() -> None:
     cells, prior, w = world_cells("bw-h")
-    p = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    p = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
     # BW-H: nothing decisive in the first window, so one start belief that splits into two singletons
     assert sorted(p.subsets.tolist()) == [1, 2, 3]
     assert set(p.init_masks.values()) == {3}
@@ -74,7 +74,7 @@ def test_too_many_subsets_is_a_clear_error(tmp_path: Path) -> None:
     w = load_world(folder)
     cells = np.stack([w.cells(v) for v in range(12)])
     with pytest.raises(MtrlxError, match="belief subsets"):
-        BeliefPlanner(cells, np.ones(12), w.offsets, w.start, epsilon=0.1, max_subsets=50)
+        BeliefPlanner.over(cells, np.ones(12), w.offsets, w.start, epsilon=0.1, max_subsets=50)
 
 
 def test_success_reachable() -> None:
@@ -89,9 +89,9 @@ def test_success_reachable() -> None:
 def test_bad_hypotheses_are_refused() -> None:
     cells, prior, w = world_cells("bw-h")
     with pytest.raises(MtrlxError, match="prior"):
-        BeliefPlanner(cells, np.zeros(2), w.offsets, w.start, epsilon=0.1)
+        BeliefPlanner.over(cells, np.zeros(2), w.offsets, w.start, epsilon=0.1)
     with pytest.raises(MtrlxError, match="at most 1 distinct"):
-        BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, max_hypotheses=1)
+        BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, max_hypotheses=1)
 
 
 def test_checking_only_the_newly_seen_cells_gives_the_same_belief() -> None:
@@ -100,7 +100,7 @@ def test_checking_only_the_newly_seen_cells_gives_the_same_belief() -> None:
     from mtrlx.env import BatchedGridEnv
 
     cells, prior, w = world_cells("quad")
-    p = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    p = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
     env = BatchedGridEnv(w, 12)
     obs, _ = env.reset(seed=4)
     rng = np.random.default_rng(0)

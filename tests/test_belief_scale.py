@@ -12,8 +12,8 @@ from mtrlx.agents.bayes import BayesAgent
 from mtrlx.errors import MtrlxError
 from mtrlx.evaluate.runner import evaluate
 from mtrlx.planning.belief import BeliefPlanner, TooManySubsets
-from mtrlx.planning.belief_exact import BeliefTooLarge, ReachablePlanner
-from mtrlx.planning.belief_search import SearchPlanner
+from mtrlx.planning.belief import BeliefTooLarge, ReachablePlanner
+from mtrlx.planning.belief import SearchPlanner
 from mtrlx.planning.horizon import UNREACHED, bfs_distance, bfs_distance_near, goal_reach
 from mtrlx.registry import get_world
 from mtrlx.worlds.cells import EMPTY, GREEN
@@ -39,8 +39,8 @@ def test_reachable_solver_matches_the_dense_one() -> None:
     for name in ("bw-h", "quad"):
         w = get_world(name)
         cells, prior = hyps(w)
-        d = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
-        r = ReachablePlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+        d = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
+        r = ReachablePlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
         assert r.expected_steps() == pytest.approx(d.expected_steps(), abs=1e-5)
         H, W = w.shape
         sub, pos = r.index_.masks[r.keys // (H * W)], r.keys % (H * W)
@@ -53,7 +53,7 @@ def test_sixteen_variants_refused_by_the_subset_cap_are_planned(
 ) -> None:
     cells, prior = hyps(sixteen)
     with pytest.raises(TooManySubsets, match="belief subsets"):
-        BeliefPlanner(cells, prior, sixteen.offsets, sixteen.start, epsilon=0.1)
+        BeliefPlanner.over(cells, prior, sixteen.offsets, sixteen.start, epsilon=0.1)
     monkeypatch.setenv("MTRLX_BELIEF_MEMORY_MB", "128")  # refuse the exact solve early (fast test)
     agent = BayesAgent(sixteen)  # planner=auto: the search
     assert agent.planner_used == "approx"
@@ -85,11 +85,11 @@ def test_a_resolved_belief_costs_no_trial() -> None:
     """One hypothesis left: the bound is exact, so the decision is one backup and equals the exact Q."""
     w = get_world("bw-h")
     cells, prior = hyps(w)
-    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
     flat = np.array([w.start[0] * w.shape[1] + w.start[1]])
     q = s.search(np.array([1]), flat)
     assert s.backups == 1
-    exact = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    exact = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
     np.testing.assert_allclose(q[0], exact.q_table(np.array([1]), np.array([w.start]))[0][:, w.start[0], w.start[1]],
                                rtol=1e-5)
 
@@ -97,21 +97,21 @@ def test_a_certified_belief_costs_no_trial_and_acts_as_exact(monkeypatch: pytest
     """BW-H's start, both hypotheses: the look-first policy (walk to see the marker, then go) is
     within CERTIFY of the admissible bound, so no trial runs and the decision is the exact planner's;
     with the certificate switched off the trials run."""
-    from mtrlx.planning import belief_search
+    from mtrlx.planning.belief import search as belief_search
 
     w = get_world("bw-h")
     cells, prior = hyps(w)
     flat = np.array([w.start[0] * w.shape[1] + w.start[1]])
-    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
     q = s.search(np.array([3]), flat)
     assert s.backups == 1
     lo, hi = s.value(np.array([3]), flat)[0], s.uvalue(np.array([3]), flat)[0]
     assert lo <= hi <= (1 + belief_search.CERTIFY) * lo
-    exact = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    exact = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
     qe = exact.q_table(np.array([3]), np.array([w.start]))[0][:, w.start[0], w.start[1]]
     assert q[0].argmin() == qe.argmin()
     monkeypatch.setattr(belief_search, "CERTIFY", -1.0)
-    s2 = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    s2 = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
     s2.search(np.array([3]), flat)
     assert s2.backups > 1 + 5
 
@@ -120,7 +120,7 @@ def test_memory_limit_refuses_in_one_line_or_hands_over(sixteen: World, monkeypa
     monkeypatch.setenv("MTRLX_BELIEF_MEMORY_MB", "1")
     cells, prior = hyps(sixteen)
     with pytest.raises(BeliefTooLarge, match=r"reachable \(position, belief\) states .* MiB limit") as e:
-        ReachablePlanner(cells, prior, sixteen.offsets, sixteen.start, epsilon=0.1)
+        ReachablePlanner.over(cells, prior, sixteen.offsets, sixteen.start, epsilon=0.1)
     assert "\n" not in str(e.value)
     with pytest.raises(MtrlxError, match="planner=approx"):
         BayesAgent(sixteen, planner="exact")
@@ -133,8 +133,8 @@ def test_memory_limit_refuses_in_one_line_or_hands_over(sixteen: World, monkeypa
 def test_search_bound_is_admissible() -> None:
     w = get_world("bw-h")
     cells, prior = hyps(w)
-    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
-    exact = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1).expected_steps()
+    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
+    exact = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1).expected_steps()
     assert s.expected_steps() <= exact + 1e-9  # the bound, before any search
 
 
@@ -219,8 +219,8 @@ def test_subset_bound_is_admissible_and_tighter_than_full_information() -> None:
     a lower bound (at most the exact value) at every cell of the reachable solver's start subset."""
     w = get_world("bw-h")
     cells, prior = hyps(w)
-    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
-    r = ReachablePlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
+    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
+    r = ReachablePlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
     H, W = w.shape
     full = int(s.universe)
     v = s._subset_values(full)
@@ -241,9 +241,9 @@ def test_hypotheses_that_differ_only_in_what_they_show_are_decided() -> None:
     b = a.copy()
     free = np.argwhere(a == EMPTY)[0]
     b[tuple(free)] = GREEN  # a coloured, walkable cell
-    s = SearchPlanner(np.stack([a, b, cells[1]]), np.ones(3) / 3, w.offsets, w.start, epsilon=0.1)
-    assert s.dyn_class[0] == s.dyn_class[1] != s.dyn_class[2]
-    assert s.decided(np.array([0b011, 0b001, 0b101, 0b111])).tolist() == [True, True, False, False]
+    s = SearchPlanner.over(np.stack([a, b, cells[1]]), np.ones(3) / 3, w.offsets, w.start, epsilon=0.1)
+    assert s.model.dyn_class[0] == s.model.dyn_class[1] != s.model.dyn_class[2]
+    assert s.model.decided(np.array([0b011, 0b001, 0b101, 0b111])).tolist() == [True, True, False, False]
 
 
 def test_look_first_bound_lies_above_the_exact_value_and_close_to_it() -> None:
@@ -252,22 +252,22 @@ def test_look_first_bound_lies_above_the_exact_value_and_close_to_it() -> None:
     and at a cell whose view decides, U is the full-information value there."""
     w = get_world("bw-h")
     cells, prior = hyps(w)
-    s = SearchPlanner(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
-    e = BeliefPlanner(cells, prior, w.offsets, w.start, epsilon=0.1)
-    W = s.shape[1]
+    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    e = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
+    W = s.model.shape[1]
     sub = s.universe
-    undecided = ((sub & s.view_agree) == sub).all(axis=0)
+    undecided = ((sub & s.model.view_agree) == sub).all(axis=0)
     cells_open = np.flatnonzero(undecided & (cells != 1).all(axis=0).reshape(-1))
     assert cells_open.size > 100
     s._rows(np.array([sub]), create=True)
     U = s.uvalue(np.full(cells_open.size, sub), cells_open)
     V = e.values(np.full(cells_open.size, sub), np.stack(np.divmod(cells_open, W), axis=1))
     assert (U >= V - 1e-6).all() and (U <= 1.1 * V).all()
-    from mtrlx.planning.belief_upper import look_first_values
+    from mtrlx.planning.belief.bounds import look_first_values
 
-    bound = s._bound(np.full(s.shape[0] * W, sub), np.arange(s.shape[0] * W))
+    bound = s._bound(np.full(s.model.shape[0] * W, sub), np.arange(s.model.shape[0] * W))
     from mtrlx.worlds.world import BLUE, RED, WALL
 
     walk = ((cells != WALL) & (cells != RED) & (cells != BLUE)).all(axis=0).reshape(-1)
-    dec = np.flatnonzero(s.deciding(sub) & walk)
-    assert dec.size and np.allclose(look_first_values(s, sub, bound)[dec], bound[dec], rtol=1e-5)
+    dec = np.flatnonzero(s.model.deciding(sub) & walk)
+    assert dec.size and np.allclose(look_first_values(s.model, sub, bound)[dec], bound[dec], rtol=1e-5)

@@ -21,8 +21,7 @@ import numpy as np
 
 from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, non_negative, positive_int
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.belief_search import DEFAULT_TRIALS
-from mtrlx.planning.belief_select import PLANNERS, make_belief_planner
+from mtrlx.planning.belief import DEFAULT_TRIALS, PLANNERS, make_belief_planner
 from mtrlx.worlds.world import World
 
 
@@ -56,7 +55,7 @@ class BeliefAgent(PlanningAgent):
         raise NotImplementedError
 
     def make_planner(self, cells: np.ndarray, prior: np.ndarray, origin: tuple[int, int]) -> Any:
-        """The planner option ``planner`` picks (``mtrlx.planning.belief_select``)."""
+        """The planner option ``planner`` picks (``mtrlx.planning.belief.select``)."""
         o = self._options
         return make_belief_planner(
             cells, prior, self.world.offsets, origin, planner=o["planner"], epsilon=float(o["epsilon"]),

@@ -4,7 +4,7 @@ What it knows: the trained model of ``runs/<world>/*_seed<k>.pt`` and what the a
 does not: the world's variant files (nor ``info["variant"]``). The hypotheses are the decoded maps of
 the RBM's ``2^n_hidden`` hidden states with the ``likelihood`` posterior's prior (``rbm.log_prior``,
 the state frequencies of the informative training maps); identical maps are merged. They go to the
-same planners as ``bayes``'s variant files (``mtrlx.planning.belief_select``, option ``planner``): a belief is the set of
+same planners as ``bayes``'s variant files (``mtrlx.planning.belief.select``, option ``planner``): a belief is the set of
 hypotheses consistent with every seen cell, planned exactly with the epsilon noise, so with a model
 whose decoded maps are the variants ``mtrl-bayes`` *is* ``bayes`` (same actions, same CSV).
 
@@ -54,8 +54,7 @@ from mtrlx.agents.base import Info, Obs, choice, probability
 from mtrlx.agents.bayes import BayesAgent, BeliefAgent
 from mtrlx.agents.bonus import maps_to_cells
 from mtrlx.env import MOVES
-from mtrlx.planning.belief import BeliefPlanner
-from mtrlx.planning.belief_model import merge_duplicates, success_reachable
+from mtrlx.planning.belief import BeliefPlanner, merge_duplicates, success_reachable
 from mtrlx.planning.horizon import bfs_distance
 from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, WALL
 from mtrlx.worlds.world import World
@@ -320,8 +319,8 @@ class MTRLBayesAgent(BeliefAgent):
 
 
 def _nbytes(planner: Any) -> int:
-    """Bytes of a planner's arrays (what its cache entry holds)."""
-    return sum(v.nbytes for v in vars(planner).values() if isinstance(v, np.ndarray))
+    """Bytes of a planner's arrays and its hypothesis model's (what its cache entry holds)."""
+    return int(planner.nbytes())
 
 
 __all__ = ["MTRLBayesAgent", "distance_q", "model_hypotheses", "overlay_seen"]

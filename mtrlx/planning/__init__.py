@@ -2,7 +2,8 @@
 
 - :mod:`mtrlx.planning.valueiter`: value iteration and Q-bar over K sampled maps (the paper's planner);
 - :mod:`mtrlx.planning.naive`: its per-map references (tests and benchmarks only);
-- :mod:`mtrlx.planning.belief`: the Bayes-optimal planner over the consistent-variant belief;
+- :mod:`mtrlx.planning.belief`: the belief planners over a hypothesis set (exact and approximate, one
+  hypothesis model: :mod:`mtrlx.planning.belief.model`);
 - :mod:`mtrlx.planning.acting`: greedy and epsilon-greedy with random tie-breaking;
 - :mod:`mtrlx.planning.distinct`: exact deduplication of batches of maps.
 

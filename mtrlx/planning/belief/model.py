@@ -1,4 +1,11 @@
-"""The hypothesis dynamics every belief planner shares (exact, reachable-state exact, and search).
+"""The framework half of the belief planners: one hypothesis model, and the base every planner builds on.
+
+:class:`BeliefModel` is the hypothesis set and its belief dynamics, built once per hypothesis set
+and handed to whichever planner plans it (``select.make_belief_planner`` tries the dense solver, the
+reachable-state solver and the search on the *same* model instead of rebuilding it for each);
+:class:`Planner` is what a planner is over it (``model``, ``kind``, the agent-facing queries), with
+the one constructor from raw hypotheses (:meth:`Planner.over`). :class:`SubsetIndex` maps bitmasks
+to dense ids for the planners that grow their state set.
 
 A belief is a *subset* of hypotheses (an int64 bitmask, bit u = hypothesis u): the posterior given
 everything seen is the prior restricted to the hypotheses consistent with every seen cell. Hypotheses
@@ -14,6 +21,8 @@ Identical hypotheses are merged first (their prior summed): they can never be to
 """
 
 from __future__ import annotations
+
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 from scipy import ndimage
@@ -250,4 +259,110 @@ class BeliefModel:
 
 
 
-__all__ = ["HARD_MAX_HYPOTHESES", "BeliefModel", "merge_duplicates", "success_reachable"]
+class SubsetIndex:
+    """Bitmask -> dense id, grown as subsets are found (sorted array + searchsorted: vectorised)."""
+
+    def __init__(self) -> None:
+        self.sorted = np.zeros(0, dtype=np.int64)
+        self.ids = np.zeros(0, dtype=np.int64)
+        self.masks = np.zeros(0, dtype=np.int64)  # id -> bitmask
+
+    def __len__(self) -> int:
+        return len(self.masks)
+
+    def find(self, masks: np.ndarray) -> np.ndarray:
+        """Ids of ``masks`` (-1 where unknown)."""
+        m = np.asarray(masks, dtype=np.int64)
+        if not len(self.sorted):
+            return np.full(m.shape, -1, dtype=np.int64)
+        i = np.minimum(np.searchsorted(self.sorted, m), len(self.sorted) - 1)
+        return np.where(self.sorted[i] == m, self.ids[i], -1)
+
+    def add(self, masks: np.ndarray) -> np.ndarray:
+        """Ids of ``masks``, new ones appended in order of first appearance."""
+        uniq, inv = np.unique(np.asarray(masks, dtype=np.int64), return_inverse=True)
+        got = self.find(uniq)
+        new = uniq[got < 0]
+        if new.size:
+            got[got < 0] = np.arange(len(self.masks), len(self.masks) + new.size)
+            self.masks = np.concatenate([self.masks, new])
+            order = np.argsort(self.masks, kind="stable")
+            self.sorted, self.ids = self.masks[order], order.astype(np.int64)
+        return got[np.asarray(inv).reshape(-1)].reshape(np.shape(masks))
+
+
+P = TypeVar("P", bound="Planner")
+
+
+class Planner:
+    """A planner over one :class:`BeliefModel` (``model``): the queries the belief agents make.
+
+    Subclasses take ``model`` and their own options; :meth:`over` builds the model from raw
+    hypotheses first. The belief bookkeeping (``universe``, ``consistent_new``, ``bump_consistent``)
+    is the model's, the same whichever planner acts on it."""
+
+    kind: ClassVar[str] = ""
+
+    def __init__(self, model: BeliefModel) -> None:
+        self.model = model
+
+    @classmethod
+    def over(
+        cls: type[P],
+        cells: np.ndarray,
+        prior: np.ndarray,
+        offsets: np.ndarray,
+        origin: tuple[int, int],
+        *,
+        epsilon: float,
+        red_cost: float = 1000.0,
+        max_hypotheses: int | None = None,
+        merge: bool = True,
+        **options: Any,
+    ) -> P:
+        """The planner over the hypotheses ``cells (S, H, W)`` with ``prior (S,)`` (``BeliefModel``'s
+        arguments), with this planner's ``options``."""
+        model = BeliefModel(cells, prior, offsets, origin, epsilon=epsilon, red_cost=red_cost,
+                            max_hypotheses=max_hypotheses, merge=merge)
+        return cls(model, **options)
+
+    # the model's, for the agents
+    @property
+    def universe(self) -> int:
+        return self.model.universe
+
+    @property
+    def red_cost(self) -> float:
+        return self.model.red_cost
+
+    @property
+    def cells(self) -> np.ndarray:
+        return self.model.cells
+
+    @property
+    def prior(self) -> np.ndarray:
+        return self.model.prior
+
+    @property
+    def index(self) -> np.ndarray:
+        return self.model.index
+
+    @property
+    def init_masks(self) -> dict[int, int]:
+        return self.model.init_masks
+
+    def consistent(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        return self.model.consistent(image, mask)
+
+    def consistent_new(self, image: np.ndarray, mask: np.ndarray, checked: np.ndarray) -> np.ndarray:
+        return self.model.consistent_new(image, mask, checked)
+
+    def bump_consistent(self, last_pos: np.ndarray, last_action: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        return self.model.bump_consistent(last_pos, last_action, pos)
+
+    def nbytes(self) -> int:
+        """Bytes of the planner's arrays and its model's (what a cache entry of it holds)."""
+        return sum(v.nbytes for o in (self, self.model) for v in vars(o).values() if isinstance(v, np.ndarray))
+
+
+__all__ = ["HARD_MAX_HYPOTHESES", "BeliefModel", "Planner", "SubsetIndex", "merge_duplicates", "success_reachable"]

@@ -39,7 +39,7 @@ the bound (solving each cost 0.15 s at 112 x 112).
 
 Two bounds, as BRTDP and AEMS keep them. Beside the admissible values the table keeps an upper
 bound, the value of a concrete policy: walk to a view that decides the belief, then act with full
-information (``belief_upper.look_first_values``, one Dijkstra per subset), backed up along the
+information (``bounds.look_first_values``, one Dijkstra per subset), backed up along the
 trials like the lower one. It does three things. (1) Certificate: where it is within ``CERTIFY``
 (1%) of the admissible value, that policy is within 1% of the optimum and no trial runs; and a
 state whose value two waves of trials in a row left unchanged gets no more this decision (at
@@ -66,9 +66,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.belief_exact import SubsetIndex
-from mtrlx.planning.belief_model import BeliefModel
-from mtrlx.planning.belief_upper import look_first_values
+from mtrlx.planning.belief.bounds import look_first_values
+from mtrlx.planning.belief.model import BeliefModel, Planner, SubsetIndex
 
 #: Memory of the value table, MiB: past it, subsets met later keep the bound (no new rows).
 MAX_TABLE_MB = 1024
@@ -82,44 +81,31 @@ DEPTH_PER_SIDE = 2
 CERTIFY = 0.01
 
 
-class SearchPlanner(BeliefModel):
+class SearchPlanner(Planner):
     """RTDP-Bel over (position, subset) with the full-information bound (module docstring)."""
 
     kind = "approx"
 
     def __init__(
-        self,
-        cells: np.ndarray,
-        prior: np.ndarray,
-        offsets: np.ndarray,
-        origin: tuple[int, int],
-        *,
-        epsilon: float,
-        red_cost: float = 1000.0,
-        trials: int = DEFAULT_TRIALS,
-        depth: int | None = None,
-        seed: int = 0,
-        max_hypotheses: int | None = None,
-        merge: bool = True,
+        self, model: BeliefModel, *, trials: int = DEFAULT_TRIALS, depth: int | None = None, seed: int = 0,
     ) -> None:
-        super().__init__(cells, prior, offsets, origin, epsilon=epsilon, red_cost=red_cost,
-                         max_hypotheses=max_hypotheses, merge=merge)
+        super().__init__(model)
         if trials < 0:
             raise MtrlxError(f"search planner: trials must be >= 0, got {trials}")
-        H, W = self.shape
+        H, W = self.model.shape
         self.trials = int(trials)
         self.depth = int(depth) if depth is not None else DEPTH_PER_SIDE * (H + W)
         self.rng = np.random.default_rng(seed)
-        self.bound = self.full_info()  # (S, HW)
+        self.bound = self.model.full_info()  # (S, HW)
         self._index = SubsetIndex()
         self._table = np.zeros((0, H * W), dtype=np.float32)
         self._utable = np.zeros((0, H * W), dtype=np.float32)
         self._max_rows = max(1, MAX_TABLE_MB * 2**20 // (8 * H * W))
         self.backups = 0
-        self._agree = self.agree_mask.reshape(self.n, 4, H * W)
-        self._npos = self.next_pos.reshape(self.n, 4, H * W)
-        self._term = self.is_term.reshape(self.n, 4, H * W)
-        self._tcost = np.broadcast_to(self.term_cost, self.is_term.shape).reshape(self.n, 4, H * W)
+        self._agree = self.model.agree_mask.reshape(self.model.n, 4, H * W)
+        self._npos = self.model.next_pos.reshape(self.model.n, 4, H * W)
+        self._term = self.model.is_term.reshape(self.model.n, 4, H * W)
+        self._tcost = np.broadcast_to(self.model.term_cost, self.model.is_term.shape).reshape(self.model.n, 4, H * W)
 
     # -------------------------------------------------------------- the value table
     def _rows(self, subs: np.ndarray, *, create: bool) -> np.ndarray:
@@ -138,7 +124,7 @@ class SearchPlanner(BeliefModel):
                 self._table = np.concatenate([self._table, extra])
                 self._utable = np.concatenate([self._utable, extra])
             for b, row in zip(new.tolist(), self._index.find(new).tolist(), strict=True):
-                self._utable[row] = look_first_values(self, b, self._bound_row(b))
+                self._utable[row] = look_first_values(self.model, b, self._bound_row(b))
             rows = self._index.find(subs)
         return rows
 
@@ -147,7 +133,7 @@ class SearchPlanner(BeliefModel):
         subsets a trial only imagines start at the bound: solving each of them cost 0.15 s at
         112 x 112 and trials imagined ~150 per decision)."""
         todo = np.unique(subs[self._index.find(subs) < 0])
-        todo = todo[~self.decided(todo)]
+        todo = todo[~self.model.decided(todo)]
         for b, row in zip(todo.tolist(), self._rows(todo, create=True).tolist(), strict=True):
             if row >= 0:  # no row past MAX_TABLE_MB: that subset keeps the bound
                 self._table[row] = self._subset_values(b)
@@ -163,9 +149,9 @@ class SearchPlanner(BeliefModel):
         (exact, decided) across the map, so trials walk to the information first. One sparse matrix
         of the subset's own moves; sweeps stop at a change below 1e-4 or after ``depth`` (early
         values are still lower bounds)."""
-        HW = self.shape[0] * self.shape[1]
-        us = np.flatnonzero(self.members(np.array([sub]))[0])
-        w = self.prior[us] / self.prior[us].sum()
+        HW = self.model.shape[0] * self.model.shape[1]
+        us = np.flatnonzero(self.model.members(np.array([sub]))[0])
+        w = self.model.prior[us] / self.model.prior[us].sum()
         ns = sub & self._agree[us]  # (k, 4, HW)
         npos, term = self._npos[us], self._term[us]
         stay = ~term & (ns == sub)
@@ -179,7 +165,7 @@ class SearchPlanner(BeliefModel):
         k_, a_, p_ = np.nonzero(stay)
         T = sp.csr_matrix((w[k_], (a_ * HW + p_, npos[k_, a_, p_])), shape=(4 * HW, HW))
         J = self._bound_row(sub)
-        eps, cap = self.epsilon, self.red_cost
+        eps, cap = self.model.epsilon, self.model.red_cost
         for _ in range(self.depth):
             Q = (const + T @ J).reshape(4, HW)
             Jn = np.minimum(((1.0 - eps) * Q + eps * Q.mean(axis=0)).min(axis=0), cap)
@@ -190,14 +176,14 @@ class SearchPlanner(BeliefModel):
         return J.astype(np.float32)
 
     def _bound(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        m = self.members(subs) * self.prior  # (N, S)
+        m = self.model.members(subs) * self.model.prior  # (N, S)
         tot = m.sum(axis=1)
         b = (m * self.bound[:, pos].T).sum(axis=1)
-        return np.where(tot > 0, b / np.where(tot > 0, tot, 1.0), self.red_cost)
+        return np.where(tot > 0, b / np.where(tot > 0, tot, 1.0), self.model.red_cost)
 
     def _bound_row(self, sub: int) -> np.ndarray:
         """``(H * W,)`` the bound of one subset at every position."""
-        HW = self.shape[0] * self.shape[1]
+        HW = self.model.shape[0] * self.model.shape[1]
         return self._bound(np.full(HW, sub, dtype=np.int64), np.arange(HW))
 
     def _both(self, subs: np.ndarray, pos: np.ndarray, dec: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -207,10 +193,10 @@ class SearchPlanner(BeliefModel):
         rows = self._rows(subs, create=False)
         ok = rows >= 0
         lo = np.full(len(subs), np.nan)
-        hi = np.full(len(subs), self.red_cost)
+        hi = np.full(len(subs), self.model.red_cost)
         lo[ok] = self._table[rows[ok], pos[ok]]
         hi[ok] = self._utable[rows[ok], pos[ok]]
-        dec = self.decided(subs) if dec is None else dec
+        dec = self.model.decided(subs) if dec is None else dec
         exact = np.isnan(lo) | dec
         if exact.any():
             b = self._bound(subs[exact], pos[exact])
@@ -231,8 +217,8 @@ class SearchPlanner(BeliefModel):
         """``(N, 4)`` Q of each intended action (noise included) at the states, from the admissible
         values and from the look-first upper bound; stores ``min Q`` of each."""
         N = len(subs)
-        f, u = np.nonzero(self.members(subs))
-        w = self.prior[u]
+        f, u = np.nonzero(self.model.members(subs))
+        w = self.model.prior[u]
         tot = np.bincount(f, weights=w, minlength=N)
         w = w / tot[f]
         p = pos[f]
@@ -243,11 +229,11 @@ class SearchPlanner(BeliefModel):
         ucont = cont.copy()
         live = ~term
         nl = ns[live]
-        dec = self.decided(nl)
+        dec = self.model.decided(nl)
         if not dec.all():
             self._rows(nl[~dec], create=True)  # a successor's look-first row, before it is read
         cont[live], ucont[live] = self._both(nl, np_[live], dec)
-        eps = self.epsilon
+        eps = self.model.epsilon
         out = []
         for c in (cont, ucont):
             Q = 1.0 + np.zeros((N, 4))
@@ -256,7 +242,7 @@ class SearchPlanner(BeliefModel):
         Qx, Ux = out
         rows = self._rows(subs, create=True)
         ok = rows >= 0
-        self._table[rows[ok], pos[ok]] = np.minimum(Qx.min(axis=1), self.red_cost)[ok]
+        self._table[rows[ok], pos[ok]] = np.minimum(Qx.min(axis=1), self.model.red_cost)[ok]
         self._utable[rows[ok], pos[ok]] = np.minimum(Ux.min(axis=1), self._utable[rows[ok], pos[ok]])[ok]
         self.backups += N
         return Qx, Ux
@@ -268,7 +254,7 @@ class SearchPlanner(BeliefModel):
         its bound as its exact value, so no trial is spent there and a trial ends on reaching one.
         Counting members instead kept trials walking to a goal at 16 hypotheses, where seeing the
         good goal leaves 8 marker codes that no longer matter (every trial ran its full depth)."""
-        return ~self.decided(subs)
+        return ~self.model.decided(subs)
 
     def search(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Run the trials from every episode's (subset, flat position) at once; ``(N, 4)`` Q after them.
@@ -299,7 +285,7 @@ class SearchPlanner(BeliefModel):
             ran[todo] += 1
             s, p = subs[todo], pos[todo]
             ceiling = self.uvalue(s, p)  # what a known policy achieves from each trial's start
-            cum = np.cumsum(self.members(s) * self.prior, axis=1)
+            cum = np.cumsum(self.model.members(s) * self.model.prior, axis=1)
             truth = (cum < self.rng.random(len(s))[:, None] * cum[:, -1:]).sum(axis=1)  # u ~ posterior
             alive = np.ones(len(s), dtype=bool)
             path: list[tuple[np.ndarray, np.ndarray]] = []
@@ -316,7 +302,7 @@ class SearchPlanner(BeliefModel):
                 stop = cut | (Ux.min(axis=1) - lv <= 1e-6)
                 pruned[todo[idx[cut]]] += 1
                 a = (Qx + 1e-9 * self.rng.random(Qx.shape)).argmin(axis=1)  # greedy, random ties
-                noise = self.rng.random(len(idx)) < self.epsilon
+                noise = self.rng.random(len(idx)) < self.model.epsilon
                 a = np.where(noise, self.rng.integers(0, 4, len(idx)), a)
                 u = truth[idx]
                 ended = self._term[u, a, p[idx]] | stop
@@ -339,38 +325,38 @@ class SearchPlanner(BeliefModel):
         # achieve (AEMS's rule). Either rule alone lost: the optimistic Q wandered among 16 goals at
         # 112 x 112, the look-first one missed goals on the way (28 x 28, 4 variants: 1.024x exact).
         trust_upper = ~searched | (pruned > 0.5 * np.maximum(ran, 1))
-        known = QU.min(axis=1) < self.red_cost * (1.0 - 1e-9)
+        known = QU.min(axis=1) < self.model.red_cost * (1.0 - 1e-9)
         return np.where((known & trust_upper)[:, None], QU, QL)
 
     # -------------------------------------------------------------- the planners' shared queries
     def q_table(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """``(B, 4, H, W)``: the searched Q at each episode's cell, ``red_cost`` elsewhere (the agent
         decides again at every step)."""
-        H, W = self.shape
+        H, W = self.model.shape
         flat = pos[:, 0] * W + pos[:, 1]
-        out = np.full((len(beliefs), 4, H * W), self.red_cost)
+        out = np.full((len(beliefs), 4, H * W), self.model.red_cost)
         out[np.arange(len(beliefs)), :, flat] = self.search(beliefs, flat)
         return out.reshape(len(beliefs), 4, H, W)
 
     def values(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """``(B,)`` current estimate (a lower bound until searched); ``inf`` for an empty belief."""
-        W = self.shape[1]
-        b = np.asarray(beliefs, dtype=np.int64) & self.universe
+        W = self.model.shape[1]
+        b = np.asarray(beliefs, dtype=np.int64) & self.model.universe
         v = self.value(b, pos[:, 0] * W + pos[:, 1])
         return np.where(b != 0, v, np.inf)
 
     def hopeless_at(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """No member offers a reachable success (the bound is exact about that: it is ``red_cost``
         only where no member's map has a path to blue)."""
-        return ~(self.values(beliefs, pos) < self.red_cost * (1.0 - 1e-9))
+        return ~(self.values(beliefs, pos) < self.model.red_cost * (1.0 - 1e-9))
 
     def expected_steps(self) -> float:
         """The estimate at the start (the admissible bound before any search: a lower bound)."""
-        W = self.shape[1]
-        us = list(self.init_masks)
-        masks = np.array([self.init_masks[u] for u in us], dtype=np.int64)
-        v = self.value(masks, np.full(len(us), self.origin[0] * W + self.origin[1]))
-        pr = self.prior[us]
+        W = self.model.shape[1]
+        us = list(self.model.init_masks)
+        masks = np.array([self.model.init_masks[u] for u in us], dtype=np.int64)
+        v = self.value(masks, np.full(len(us), self.model.origin[0] * W + self.model.origin[1]))
+        pr = self.model.prior[us]
         return float((pr * v).sum() / pr.sum())
 
     @property

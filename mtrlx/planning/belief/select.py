@@ -1,15 +1,16 @@
 """Which belief planner plans a hypothesis set: ``planner=exact|approx|auto`` (docs/agents.md, "Belief planning at scale").
 
-- ``exact``: the dense solver (:class:`~mtrlx.planning.belief.BeliefPlanner`, every cell of every
+- ``exact``: the dense solver (:class:`~mtrlx.planning.belief.dense.BeliefPlanner`, every cell of every
   subset) where the subsets that occur are few (``MAX_SUBSETS``), else the reachable-state solver
-  (:class:`~mtrlx.planning.belief_exact.ReachablePlanner`) within the memory limit; past that, the
-  one-line :class:`~mtrlx.planning.belief_exact.BeliefTooLarge`.
-- ``approx``: the online RTDP-Bel search (:class:`~mtrlx.planning.belief_search.SearchPlanner`).
+  (:class:`~mtrlx.planning.belief.reachable.ReachablePlanner`) within the memory limit; past that, the
+  one-line :class:`~mtrlx.planning.belief.reachable.BeliefTooLarge`.
+- ``approx``: the online RTDP-Bel search (:class:`~mtrlx.planning.belief.search.SearchPlanner`).
 - ``auto`` (default): ``exact`` where it fits, else ``approx``.
 
 The dense solver is tried first because it is what the project's results were made with (the same
 values to the last bit, so the paper worlds' ``bayes`` episodes are unchanged); both exact solvers
-agree to the convergence tolerance where both run.
+agree to the convergence tolerance where both run. The hypothesis model is built once and handed to
+each planner tried (a fallback does not rebuild the dynamics).
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.belief import BeliefPlanner, TooManySubsets
-from mtrlx.planning.belief_exact import BeliefTooLarge, ReachablePlanner
-from mtrlx.planning.belief_search import DEFAULT_TRIALS, SearchPlanner
+from mtrlx.planning.belief.dense import BeliefPlanner, TooManySubsets
+from mtrlx.planning.belief.model import BeliefModel
+from mtrlx.planning.belief.reachable import BeliefTooLarge, ReachablePlanner
+from mtrlx.planning.belief.search import DEFAULT_TRIALS, SearchPlanner
 
 PLANNERS = ("auto", "exact", "approx")
 
@@ -60,18 +62,18 @@ def make_belief_planner(
     """The planner ``planner`` asks for (module docstring); a bad name is a one-line ``MtrlxError``."""
     if planner not in PLANNERS:
         raise MtrlxError(f"planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
-    common = dict(epsilon=epsilon, red_cost=red_cost, **kwargs)
+    model = BeliefModel(cells, prior, offsets, origin, epsilon=epsilon, red_cost=red_cost, **kwargs)
     if planner != "approx":
         try:
-            return BeliefPlanner(cells, prior, offsets, origin, tol=tol, max_sweeps=max_sweeps, **common)
+            return BeliefPlanner(model, tol=tol, max_sweeps=max_sweeps)
         except TooManySubsets:
             pass
         try:
-            return ReachablePlanner(cells, prior, offsets, origin, tol=tol, max_sweeps=max_sweeps, **common)
+            return ReachablePlanner(model, tol=tol, max_sweeps=max_sweeps)
         except BeliefTooLarge:
             if planner == "exact":
                 raise
-    return SearchPlanner(cells, prior, offsets, origin, trials=trials, seed=seed, **common)
+    return SearchPlanner(model, trials=trials, seed=seed)
 
 
 __all__ = ["PLANNERS", "BeliefPlanning", "make_belief_planner"]

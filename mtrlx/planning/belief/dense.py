@@ -26,8 +26,8 @@ length is then the floor for any agent under the same epsilon and view. A subset
 itself or strict subsets, so subsets are solved in order of size (all subsets of one size at once,
 vectorised over (member, action, cell)); each level iterates only its own values to convergence. This
 dense solver covers every cell of every subset; where more subsets occur than it takes
-(``MAX_SUBSETS``), :mod:`mtrlx.planning.belief_exact` plans only the reachable (position, subset)
-states, and :mod:`mtrlx.planning.belief_search` searches online where even those do not fit.
+(``MAX_SUBSETS``), :mod:`mtrlx.planning.belief.reachable` plans only the reachable (position, subset)
+states, and :mod:`mtrlx.planning.belief.search` searches online where even those do not fit.
 """
 
 from __future__ import annotations
@@ -35,12 +35,12 @@ from __future__ import annotations
 import numpy as np
 
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.belief_model import HARD_MAX_HYPOTHESES, BeliefModel, merge_duplicates, success_reachable
+from mtrlx.planning.belief.model import BeliefModel, Planner
 from mtrlx.worlds.world import BLUE, RED, WALL
 
 #: Belief subsets the dense solver takes (it solves every cell of every subset: about subsets x
-#: members x 4 x H x W per sweep). Beyond it :mod:`mtrlx.planning.belief_exact` plans the reachable
-#: (position, subset) states only, bounded by memory (``mtrlx.planning.belief_select``).
+#: members x 4 x H x W per sweep). Beyond it :mod:`mtrlx.planning.belief.reachable` plans the reachable
+#: (position, subset) states only, bounded by memory (``mtrlx.planning.belief.select``).
 MAX_SUBSETS = 2048
 #: Elements of one (pairs, 4, H * W) array in the solve: levels are solved in chunks of this size.
 CHUNK = 1 << 22
@@ -50,7 +50,7 @@ class TooManySubsets(MtrlxError):
     """More belief subsets occur than the dense solver takes: plan the reachable states instead."""
 
 
-class BeliefPlanner(BeliefModel):
+class BeliefPlanner(Planner):
     """Bayes-optimal values over (position, consistent subset) of a hypothesis set (module docstring).
 
     After construction: ``cells`` (merged), ``prior``, ``index`` (input row -> merged row),
@@ -58,35 +58,24 @@ class BeliefPlanner(BeliefModel):
     expected steps of each *intended* action under the noise, ``init_masks`` (hypothesis -> first belief).
     """
 
+    kind = "exact"
+
     def __init__(
-        self,
-        cells: np.ndarray,
-        prior: np.ndarray,
-        offsets: np.ndarray,
-        origin: tuple[int, int],
-        *,
-        epsilon: float,
-        red_cost: float = 1000.0,
-        tol: float = 1e-7,
-        max_sweeps: int = 20_000,
-        max_hypotheses: int | None = None,
-        max_subsets: int = MAX_SUBSETS,
-        merge: bool = True,
+        self, model: BeliefModel, *, tol: float = 1e-7, max_sweeps: int = 20_000, max_subsets: int = MAX_SUBSETS,
     ) -> None:
+        super().__init__(model)
         self.max_subsets = int(max_subsets)
-        super().__init__(cells, prior, offsets, origin, epsilon=epsilon, red_cost=red_cost,
-                         max_hypotheses=max_hypotheses, merge=merge)
         self._enumerate()
         self._solve(tol=tol, max_sweeps=max_sweeps)
 
     # -------------------------------------------------------------- model
     def _enumerate(self) -> None:
-        V = self.n
+        V = self.model.n
         # s & flat[u] over every (action, cell) takes the values s & d for d in u's distinct masks:
         # the same successors at a fraction of the cost (a few distinct masks per hypothesis)
-        distinct = [np.unique(row) for row in self.agree_mask.reshape(V, -1)]
+        distinct = [np.unique(row) for row in self.model.agree_mask.reshape(V, -1)]
         seen: set[int] = set()
-        todo = sorted(set(self.init_masks.values()))
+        todo = sorted(set(self.model.init_masks.values()))
         while todo:
             s = todo.pop()
             if s in seen:
@@ -111,7 +100,7 @@ class BeliefPlanner(BeliefModel):
         return np.where(self.subsets[i] == b, i, -1)
 
     def _solve(self, *, tol: float, max_sweeps: int) -> None:
-        V, H, W = self.cells.shape
+        V, H, W = self.model.cells.shape
         HW = H * W
         n_sub = len(self.subsets)
         member = ((self.subsets[:, None] >> np.arange(V)[None, :]) & 1).astype(bool)  # (n, V)
@@ -134,27 +123,27 @@ class BeliefPlanner(BeliefModel):
     ) -> tuple[np.ndarray, np.ndarray]:
         """Values ``(J (n, HW), Q (n, 4, HW))`` of the subsets ``ids`` (all of one size), given ``J``
         of every strict subset."""
-        V, H, W = self.cells.shape
+        V, H, W = self.model.cells.shape
         HW = H * W
-        eps, cap = self.epsilon, self.red_cost
-        agree = self.agree_mask.reshape(V, 4, HW)
+        eps, cap = self.model.epsilon, self.model.red_cost
+        agree = self.model.agree_mask.reshape(V, 4, HW)
         # Cells a member cannot stand on (goals, walls) are never a continuation of a reachable state;
         # pinning them at the cap keeps them from creeping up one per sweep.
-        blocked = np.isin(self.cells.reshape(V, HW), (RED, BLUE, WALL))  # (V, HW)
+        blocked = np.isin(self.model.cells.reshape(V, HW), (RED, BLUE, WALL))  # (V, HW)
         ps, pu = np.nonzero(member[ids])  # member pairs, grouped by subset (row-major)
-        w = self.prior[pu]
+        w = self.model.prior[pu]
         tot = np.bincount(ps, weights=w, minlength=len(ids))
         w = np.divide(w, tot[ps], out=np.zeros_like(w), where=tot[ps] > 0)  # posterior of u given s
         s_of = self.subsets[ids][ps]
         nxt = s_of[:, None, None] & agree[pu]  # (P, 4, HW)
-        npos = self.next_pos.reshape(V, 4, HW)[pu]
-        term = self.is_term.reshape(V, 4, HW)[pu]
+        npos = self.model.next_pos.reshape(V, 4, HW)[pu]
+        term = self.model.is_term.reshape(V, 4, HW)[pu]
         stay = (nxt == s_of[:, None, None]) & ~term
         child = self.lookup(nxt)
         if (child[~stay & ~term] < 0).any():  # pragma: no cover - enumeration is closed by construction
             raise AssertionError("belief enumeration is not closed")
         # Continuations into strict subsets were solved at lower levels: fixed for this level.
-        const = np.where(term, self.term_cost.reshape(V, 4, HW)[pu], np.where(stay, 0.0, J[np.maximum(child, 0), npos]))
+        const = np.where(term, self.model.term_cost.reshape(V, 4, HW)[pu], np.where(stay, 0.0, J[np.maximum(child, 0), npos]))
         del nxt, child
         pinned = (member[ids][:, :, None] & blocked[None]).any(axis=1)  # (n_level, HW)
         Jl = np.where(pinned, cap, 0.0)
@@ -178,9 +167,9 @@ class BeliefPlanner(BeliefModel):
     # -------------------------------------------------------------- queries
     def expected_steps(self) -> float:
         """Expected episode length from the origin (ignoring the step limit), prior-weighted."""
-        r, c = self.origin
-        tot = sum(self.prior[u] * self.J[self.lookup(np.array([m]))[0], r, c] for u, m in self.init_masks.items())
-        return float(tot / sum(self.prior[u] for u in self.init_masks))
+        r, c = self.model.origin
+        tot = sum(self.model.prior[u] * self.J[self.lookup(np.array([m]))[0], r, c] for u, m in self.model.init_masks.items())
+        return float(tot / sum(self.model.prior[u] for u in self.model.init_masks))
 
     def value(self, rows: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """``(B,)`` expected steps to success of belief rows ``rows`` (>= 0) at positions ``pos (B, 2)``."""
@@ -191,19 +180,18 @@ class BeliefPlanner(BeliefModel):
         rows = np.asarray(rows)
         out = rows < 0
         ok = ~out
-        out[ok] = self.value(rows[ok], pos[ok]) >= self.red_cost * (1.0 - 1e-9)
+        out[ok] = self.value(rows[ok], pos[ok]) >= self.model.red_cost * (1.0 - 1e-9)
         return out
 
 
     # -------------------------------------------------------------- the planners' shared queries
-    kind = "exact"
 
     def q_table(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """``(B, 4, H, W)`` expected steps of each intended action for each belief (every cell: the
         table stays valid where the agent moves); an unplanned belief gets ``red_cost`` throughout."""
         rows = self.lookup(beliefs)
         out = self.Q[np.maximum(rows, 0)].copy()
-        out[rows < 0] = self.red_cost
+        out[rows < 0] = self.model.red_cost
         return out
 
     def values(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -213,10 +201,10 @@ class BeliefPlanner(BeliefModel):
 
     def hopeless_at(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """``(B,) bool``: no planned belief, or none of its members offers a success worth having."""
-        return ~(self.values(beliefs, pos) < self.red_cost * (1.0 - 1e-9))
+        return ~(self.values(beliefs, pos) < self.model.red_cost * (1.0 - 1e-9))
 
     def describe(self) -> str:
-        return f"exact (dense, {len(self.subsets)} subsets x {self.cells.shape[1] * self.cells.shape[2]} cells)"
+        return f"exact (dense, {len(self.subsets)} subsets x {self.model.cells.shape[1] * self.model.cells.shape[2]} cells)"
 
 
-__all__ = ["HARD_MAX_HYPOTHESES", "BeliefPlanner", "TooManySubsets", "merge_duplicates", "success_reachable"]
+__all__ = ["MAX_SUBSETS", "BeliefPlanner", "TooManySubsets"]

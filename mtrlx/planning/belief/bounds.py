@@ -31,7 +31,7 @@ from scipy.sparse.csgraph import dijkstra
 from mtrlx.worlds.world import BLUE, RED, WALL
 
 if TYPE_CHECKING:
-    from mtrlx.planning.belief_model import BeliefModel
+    from mtrlx.planning.belief.model import BeliefModel
 
 
 def _beside(mask: np.ndarray, *, border: bool) -> np.ndarray:
@@ -44,7 +44,7 @@ def _beside(mask: np.ndarray, *, border: bool) -> np.ndarray:
 def look_first_values(model: BeliefModel, sub: int, bound: np.ndarray) -> np.ndarray:
     """``(H * W,)`` float32: the look-first policy's expected steps from every cell for belief ``sub``.
 
-    ``model`` is a :class:`~mtrlx.planning.belief_model.BeliefModel`; ``bound (H * W,)`` the belief's
+    ``model`` is a :class:`~mtrlx.planning.belief.model.BeliefModel`; ``bound (H * W,)`` the belief's
     full-information values (``sum_u w_u J_u``), exact once it is decided."""
     H, W = model.shape
     cap = model.red_cost

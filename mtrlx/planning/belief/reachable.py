@@ -1,6 +1,6 @@
 """Exact belief planning over the *reachable* (position, belief) states only, bounded by memory.
 
-The dense solver (:mod:`mtrlx.planning.belief`) solves every cell of every belief subset that can
+The dense solver (:mod:`mtrlx.planning.belief.dense`) solves every cell of every belief subset that can
 occur anywhere; with 16 hypotheses told apart piecemeal thousands of subsets occur, but each only
 near the cells where it can arise. This planner enumerates the (position, subset) states reachable
 from the start breadth-first (vectorised: one level of the search is one numpy pass over all its
@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.belief_model import BeliefModel
+from mtrlx.planning.belief.model import BeliefModel, Planner, SubsetIndex
 
 #: Memory the exact solve may take, MiB (environment variable ``ENV_MEMORY``): a world past it is
 #: planned approximately (why: a state space that does not fit is better searched than swapped).
@@ -60,39 +60,7 @@ def memory_limit_mb() -> int:
     return v
 
 
-class SubsetIndex:
-    """Bitmask -> dense id, grown as subsets are found (sorted array + searchsorted: vectorised)."""
-
-    def __init__(self) -> None:
-        self.sorted = np.zeros(0, dtype=np.int64)
-        self.ids = np.zeros(0, dtype=np.int64)
-        self.masks = np.zeros(0, dtype=np.int64)  # id -> bitmask
-
-    def __len__(self) -> int:
-        return len(self.masks)
-
-    def find(self, masks: np.ndarray) -> np.ndarray:
-        """Ids of ``masks`` (-1 where unknown)."""
-        m = np.asarray(masks, dtype=np.int64)
-        if not len(self.sorted):
-            return np.full(m.shape, -1, dtype=np.int64)
-        i = np.minimum(np.searchsorted(self.sorted, m), len(self.sorted) - 1)
-        return np.where(self.sorted[i] == m, self.ids[i], -1)
-
-    def add(self, masks: np.ndarray) -> np.ndarray:
-        """Ids of ``masks``, new ones appended in order of first appearance."""
-        uniq, inv = np.unique(np.asarray(masks, dtype=np.int64), return_inverse=True)
-        got = self.find(uniq)
-        new = uniq[got < 0]
-        if new.size:
-            got[got < 0] = np.arange(len(self.masks), len(self.masks) + new.size)
-            self.masks = np.concatenate([self.masks, new])
-            order = np.argsort(self.masks, kind="stable")
-            self.sorted, self.ids = self.masks[order], order.astype(np.int64)
-        return got[np.asarray(inv).reshape(-1)].reshape(np.shape(masks))
-
-
-class ReachablePlanner(BeliefModel):
+class ReachablePlanner(Planner):
     """Exact values over the reachable (position, belief) states (module docstring).
 
     After construction: ``subsets`` (the index of the subsets found), ``keys (N,)`` sorted state
@@ -103,22 +71,9 @@ class ReachablePlanner(BeliefModel):
     kind = "exact"
 
     def __init__(
-        self,
-        cells: np.ndarray,
-        prior: np.ndarray,
-        offsets: np.ndarray,
-        origin: tuple[int, int],
-        *,
-        epsilon: float,
-        red_cost: float = 1000.0,
-        tol: float = 1e-7,
-        max_sweeps: int = 20_000,
-        max_hypotheses: int | None = None,
-        merge: bool = True,
-        memory_mb: int | None = None,
+        self, model: BeliefModel, *, tol: float = 1e-7, max_sweeps: int = 20_000, memory_mb: int | None = None,
     ) -> None:
-        super().__init__(cells, prior, offsets, origin, epsilon=epsilon, red_cost=red_cost,
-                         max_hypotheses=max_hypotheses, merge=merge)
+        super().__init__(model)
         self.limit_mb = memory_limit_mb() if memory_mb is None else int(memory_mb)
         self.index_ = SubsetIndex()
         self._expand()
@@ -126,17 +81,17 @@ class ReachablePlanner(BeliefModel):
 
     # -------------------------------------------------------------- enumeration
     def _estimate(self, states: int, triples: int, subsets: int) -> float:
-        H, W = self.shape
+        H, W = self.model.shape
         return (states * BYTES_PER_STATE + triples * BYTES_PER_PAIR + subsets * H * W) / 2**20
 
     def _expand(self) -> None:
-        H, W = self.shape
+        H, W = self.model.shape
         HW = H * W
-        agree = self.agree_mask.reshape(self.n, 4, HW)
-        npos_t = self.next_pos.reshape(self.n, 4, HW)
-        term_t = self.is_term.reshape(self.n, 4, HW)
-        p0 = self.origin[0] * W + self.origin[1]
-        first = np.unique(np.array(list(self.init_masks.values()), dtype=np.int64))
+        agree = self.model.agree_mask.reshape(self.model.n, 4, HW)
+        npos_t = self.model.next_pos.reshape(self.model.n, 4, HW)
+        term_t = self.model.is_term.reshape(self.model.n, 4, HW)
+        p0 = self.model.origin[0] * W + self.model.origin[1]
+        first = np.unique(np.array(list(self.model.init_masks.values()), dtype=np.int64))
         ids = self.index_.add(first)
         visited = np.zeros((max(16, 2 * len(ids)), HW), dtype=bool)  # (subset id, pos), grown by doubling
         visited[ids, p0] = True
@@ -144,7 +99,7 @@ class ReachablePlanner(BeliefModel):
         front_sub, front_pos = first, np.full(len(first), p0, dtype=np.int64)
         n_states, n_triples = len(first), 0
         while len(front_sub):
-            f, u = np.nonzero(self.members(front_sub))
+            f, u = np.nonzero(self.model.members(front_sub))
             s, p = front_sub[f], front_pos[f]
             n_triples += 4 * len(f)
             ns = s[:, None] & agree[u, :, p]  # (P, 4): the belief after each executed action
@@ -163,30 +118,30 @@ class ReachablePlanner(BeliefModel):
             n_states += len(k)
             front_sub, front_pos = self.index_.masks[k // HW], k % HW
             # triples still to come are at least the new frontier's members: count them in the check
-            need = self._estimate(n_states, n_triples + 4 * int(self.members(front_sub).sum()), len(self.index_))
+            need = self._estimate(n_states, n_triples + 4 * int(self.model.members(front_sub).sum()), len(self.index_))
             if need > self.limit_mb:
                 raise BeliefTooLarge(
                     f"exact belief planning needs more than {n_states:,} reachable (position, belief) states of "
-                    f"{self.n} hypotheses, about {need / 1024:.1f} GiB or more, over the {self.limit_mb} MiB limit "
+                    f"{self.model.n} hypotheses, about {need / 1024:.1f} GiB or more, over the {self.limit_mb} MiB limit "
                     f"({ENV_MEMORY}); use --option planner=approx (or auto)")
         self.keys = np.sort(np.concatenate(keys))
         self.memory_mb = self._estimate(len(self.keys), n_triples, len(self.index_))
 
     # -------------------------------------------------------------- solve
     def _solve(self, *, tol: float, max_sweeps: int) -> None:
-        H, W = self.shape
+        H, W = self.model.shape
         HW = H * W
         N = len(self.keys)
         sub, pos = self.index_.masks[self.keys // HW], self.keys % HW
-        i, u = np.nonzero(self.members(sub))
-        w = self.prior[u]
+        i, u = np.nonzero(self.model.members(sub))
+        w = self.model.prior[u]
         tot = np.bincount(i, weights=w, minlength=N)
         w = np.divide(w, tot[i], out=np.zeros_like(w), where=tot[i] > 0)  # posterior of u at state i
         p = pos[i]
-        term = self.is_term.reshape(self.n, 4, HW)[u, :, p]  # (P, 4)
-        tcost = np.broadcast_to(self.term_cost, self.is_term.shape).reshape(self.n, 4, HW)[u, :, p]
-        child = self.state_of(sub[i][:, None] & self.agree_mask.reshape(self.n, 4, HW)[u, :, p],
-                              self.next_pos.reshape(self.n, 4, HW)[u, :, p])
+        term = self.model.is_term.reshape(self.model.n, 4, HW)[u, :, p]  # (P, 4)
+        tcost = np.broadcast_to(self.model.term_cost, self.model.is_term.shape).reshape(self.model.n, 4, HW)[u, :, p]
+        child = self.state_of(sub[i][:, None] & self.model.agree_mask.reshape(self.model.n, 4, HW)[u, :, p],
+                              self.model.next_pos.reshape(self.model.n, 4, HW)[u, :, p])
         if (child[~term] < 0).any():  # pragma: no cover - the enumeration is closed by construction
             raise AssertionError("reachable belief enumeration is not closed")
         row = i[:, None] * 4 + np.arange(4)[None, :]
@@ -195,8 +150,8 @@ class ReachablePlanner(BeliefModel):
                           shape=(4 * N, N))
         del child, row, term, tcost
         # the admissible start: each member's full-information value, posterior-weighted
-        J = np.minimum(np.bincount(i, weights=w * self.full_info()[u, p], minlength=N), self.red_cost)
-        eps, cap = self.epsilon, self.red_cost
+        J = np.minimum(np.bincount(i, weights=w * self.model.full_info()[u, p], minlength=N), self.model.red_cost)
+        eps, cap = self.model.epsilon, self.model.red_cost
         Qx = np.zeros((N, 4))
         self.sweeps = 0
         for _ in range(max_sweeps):
@@ -221,7 +176,7 @@ class ReachablePlanner(BeliefModel):
 
     def state_of(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """State rows of (belief bitmask, flat position) pairs, -1 where not a reachable state."""
-        H, W = self.shape
+        H, W = self.model.shape
         sid = self.index_.find(beliefs)
         k = sid * (H * W) + np.asarray(pos, dtype=np.int64)
         j = np.minimum(np.searchsorted(self.keys, k), len(self.keys) - 1)
@@ -229,18 +184,18 @@ class ReachablePlanner(BeliefModel):
 
     def values(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """``(B,)`` expected steps at ``pos (B, 2)``; ``inf`` where the state was not planned."""
-        W = self.shape[1]
+        W = self.model.shape[1]
         j = self.state_of(beliefs, pos[:, 0] * W + pos[:, 1])
         return np.where(j >= 0, self.J[np.maximum(j, 0)], np.inf)
 
     def hopeless_at(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        return ~(self.values(beliefs, pos) < self.red_cost * (1.0 - 1e-9))
+        return ~(self.values(beliefs, pos) < self.model.red_cost * (1.0 - 1e-9))
 
     def q_table(self, beliefs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """``(B, 4, H, W)``: each belief's Q at every reachable cell of it (``red_cost`` elsewhere)."""
-        H, W = self.shape
+        H, W = self.model.shape
         HW = H * W
-        out = np.full((len(beliefs), 4, HW), self.red_cost)
+        out = np.full((len(beliefs), 4, HW), self.model.red_cost)
         sid = self.index_.find(beliefs)
         lo = np.searchsorted(self.keys, sid * HW)
         hi = np.searchsorted(self.keys, sid * HW + HW)
@@ -250,14 +205,14 @@ class ReachablePlanner(BeliefModel):
 
     def expected_steps(self) -> float:
         """Expected episode length from the origin (ignoring the step limit), prior-weighted."""
-        W = self.shape[1]
-        us = list(self.init_masks)
-        j = self.state_of(np.array([self.init_masks[u] for u in us]), np.full(len(us), self.origin[0] * W + self.origin[1]))
-        pr = self.prior[us]
+        W = self.model.shape[1]
+        us = list(self.model.init_masks)
+        j = self.state_of(np.array([self.model.init_masks[u] for u in us]), np.full(len(us), self.model.origin[0] * W + self.model.origin[1]))
+        pr = self.model.prior[us]
         return float((pr * self.J[j]).sum() / pr.sum())
 
     def describe(self) -> str:
         return f"exact (reachable, {self.states} states, {self.sweeps} sweeps, ~{self.memory_mb:.0f} MiB)"
 
 
-__all__ = ["BeliefTooLarge", "ReachablePlanner", "SubsetIndex", "memory_limit_mb"]
+__all__ = ["BeliefTooLarge", "ReachablePlanner", "memory_limit_mb"]
