@@ -68,7 +68,7 @@ def run_one(world: Any, planner: str, episodes: int, trials: int) -> tuple[dict[
 
     t0 = time.perf_counter()
     try:
-        agent = BayesAgent(world, planner=planner, trials=trials)
+        agent = BayesAgent(world, planner=planner, budget=trials)
     except MtrlxError as e:
         return {"planner": planner, "refused": str(e), "build_s": round(time.perf_counter() - t0, 2)}, None
     build = time.perf_counter() - t0
@@ -151,7 +151,7 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     grid_args(ap, sizes="28,56", markers="behind", episodes=200)
-    ap.add_argument("--trials", type=int, default=None, help="default: the planner's DEFAULT_TRIALS")
+    ap.add_argument("--trials", type=int, default=None, help="the search's budget (most trials per decision); default: DEFAULT_BUDGET")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--replot", action="store_true", help="only redraw table and figure from the CSV in --out")
     a = ap.parse_args(argv)
@@ -159,9 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     import pandas as pd
 
     from mtrlx.io_utils import atomic_path
-    from mtrlx.planning.belief import DEFAULT_TRIALS
+    from mtrlx.planning.belief import DEFAULT_BUDGET
 
-    a.trials = DEFAULT_TRIALS if a.trials is None else a.trials
+    a.trials = DEFAULT_BUDGET if a.trials is None else a.trials
     rows: list[dict[str, Any]] = []
     if a.replot:
         rows = [{k: v for k, v in r.items() if not (isinstance(v, float) and v != v) or k == "expected_steps"}

@@ -85,7 +85,7 @@ def test_a_resolved_belief_costs_no_trial() -> None:
     """One hypothesis left: the bound is exact, so the decision is one backup and equals the exact Q."""
     w = get_world("bw-h")
     cells, prior = hyps(w)
-    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, budget=5)
     flat = np.array([w.start[0] * w.shape[1] + w.start[1]])
     q = s.search(np.array([1]), flat)
     assert s.backups == 1
@@ -102,7 +102,7 @@ def test_a_certified_belief_costs_no_trial_and_acts_as_exact(monkeypatch: pytest
     w = get_world("bw-h")
     cells, prior = hyps(w)
     flat = np.array([w.start[0] * w.shape[1] + w.start[1]])
-    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, budget=5)
     q = s.search(np.array([3]), flat)
     assert s.backups == 1
     lo, hi = s.value(np.array([3]), flat)[0], s.uvalue(np.array([3]), flat)[0]
@@ -111,7 +111,7 @@ def test_a_certified_belief_costs_no_trial_and_acts_as_exact(monkeypatch: pytest
     qe = exact.q_table(np.array([3]), np.array([w.start]))[0][:, w.start[0], w.start[1]]
     assert q[0].argmin() == qe.argmin()
     monkeypatch.setattr(belief_search, "CERTIFY", -1.0)
-    s2 = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    s2 = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, budget=5)
     s2.search(np.array([3]), flat)
     assert s2.backups > 1 + 5
 
@@ -252,7 +252,7 @@ def test_look_first_bound_lies_above_the_exact_value_and_close_to_it() -> None:
     and at a cell whose view decides, U is the full-information value there."""
     w = get_world("bw-h")
     cells, prior = hyps(w)
-    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, trials=5)
+    s = SearchPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1, budget=5)
     e = BeliefPlanner.over(cells, prior, w.offsets, w.start, epsilon=0.1)
     W = s.model.shape[1]
     sub = s.universe

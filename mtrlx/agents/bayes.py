@@ -21,7 +21,7 @@ import numpy as np
 
 from mtrlx.agents.base import Info, Obs, PlanningAgent, choice, non_negative, positive_int
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.belief import DEFAULT_TRIALS, PLANNERS, make_belief_planner
+from mtrlx.planning.belief import DEFAULT_BUDGET, PLANNERS, make_belief_planner
 from mtrlx.worlds.world import World
 
 
@@ -29,12 +29,13 @@ class BeliefAgent(PlanningAgent):
     """Acts on a :class:`BeliefPlanner` over :meth:`hypotheses`; tracks each episode's belief."""
 
     # planner: exact | approx | auto (exact where the reachable belief states fit, else the RTDP-Bel
-    # search); trials: the search's budget per decision and episode (unused by the exact planners)
+    # search); budget: the search's most trials per decision and episode, which it stops short of where the
+    # gap between its bounds at the root closes (unused by the exact planners)
     defaults: ClassVar[dict[str, Any]] = {
-        **PlanningAgent.defaults, "persist": 1, "red_cost": 1000.0, "planner": "auto", "trials": DEFAULT_TRIALS,
+        **PlanningAgent.defaults, "persist": 1, "red_cost": 1000.0, "planner": "auto", "budget": DEFAULT_BUDGET,
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
-        **PlanningAgent.checks, "red_cost": non_negative, "planner": choice(*PLANNERS), "trials": positive_int,
+        **PlanningAgent.checks, "red_cost": non_negative, "planner": choice(*PLANNERS), "budget": positive_int,
     }
 
     def __init__(
@@ -59,7 +60,7 @@ class BeliefAgent(PlanningAgent):
         o = self._options
         return make_belief_planner(
             cells, prior, self.world.offsets, origin, planner=o["planner"], epsilon=float(o["epsilon"]),
-            red_cost=float(o["red_cost"]), tol=self._tol, max_sweeps=self._max_sweeps, trials=int(o["trials"]),
+            red_cost=float(o["red_cost"]), tol=self._tol, max_sweeps=self._max_sweeps, budget=int(o["budget"]),
         )
 
     def _init_planner(self) -> None:

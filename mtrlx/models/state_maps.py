@@ -10,8 +10,10 @@ to them:
    cells (``_classification_em``): a sample tied between states splits its vote evenly in the first,
    so a goal blue in one of four variants came out red in all four states; hard assignment on
    per-cell colour frequencies does not collapse the states as soft responsibilities did;
-3. the state prior is the maximum-likelihood mixing weight of the samples given the final maps
-   (``_mixing_weights``), not the equal shares of tied samples;
+3. the state prior is the posterior mean of a Dirichlet over the states' frequencies, fitted to
+   every collected episode's likelihood under the final maps (``mtrlx.models.prior``: each episode
+   one draw of the task, partial views counted, the concentration fitted by type-II maximum
+   likelihood), not the equal shares of tied samples;
 4. the decoder is tuned in rounds of steps until every state map is drawn (or a step cap).
 
 The paper's Algorithm 1 (``alg1``) never sees any of this: it decodes with the untuned VAE.
@@ -28,6 +30,7 @@ import torch
 import torch.nn.functional as F
 
 from mtrlx.data.collect import Dataset
+from mtrlx.models.prior import fit_state_prior
 from mtrlx.models.rbm import GaussianBernoulliRBM
 from mtrlx.models.vae import MaskedConvVAE
 from mtrlx.worlds.world import BLUE, EMPTY, MARKERS, PALETTE_F, RED, START, rgb_to_cells
@@ -180,6 +183,19 @@ def _mixing_weights(mism: np.ndarray, *, noise: float = 1e-3, iters: int = 1000,
     return (pi + 1e-6) / (1.0 + 1e-6 * S)  # no state at exactly 0: a log prior
 
 
+def episode_mismatches(ds: Dataset, maps: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """``(N, S)`` int: per collected episode (every one, informative or not), the seen cells that
+    each state's map ``maps (S, H, W)`` draws in another colour. In chunks of episodes, so the
+    decoded seen maps of a large dataset are never all in memory."""
+    out = np.zeros((len(ds), len(maps)), dtype=np.int64)
+    for lo in range(0, len(ds), chunk):
+        rows = np.arange(lo, min(len(ds), lo + chunk))
+        obs, seen = _observed_cells(ds, rows)
+        for st in range(len(maps)):  # one state at a time: (chunk, H, W), not (chunk, S, H, W)
+            out[rows, st] = ((obs != maps[st]) & seen).sum((1, 2))
+    return out
+
+
 def _fill_unseen(maps: np.ndarray, known: np.ndarray, var: np.ndarray, obs: np.ndarray, seen: np.ndarray) -> np.ndarray:
     """Fill each state's cells that none of its samples saw, on the variable cells, the cells ever
     seen in a goal or marker colour and the cells no sample ever saw (``label_blocks`` regions of
@@ -285,8 +301,8 @@ def tune_decoder_to_states(
     maps, resp, cem_it, cem_ok = _classification_em(obs, seen, maps, var, n_codes, cem_iters)
     known = np.einsum("ns,nhw->shw", (resp > 0).astype(np.float64), seen.astype(np.float64)) > 0
     maps = _fill_unseen(maps, known, var, obs, seen)
-    mism = ((obs[:, None] != maps[None]) & seen[:, None]).sum((2, 3))  # (n, S) against the final maps
-    freq = _mixing_weights(mism)
+    prior = fit_state_prior(episode_mismatches(ds, maps), maps)
+    freq = prior.mean
     target = torch.from_numpy(PALETTE_F[maps].transpose(0, 3, 1, 2).astype(np.float32))  # (S, 3, H, W)
     params = [q for name, q in vae.named_parameters() if name.startswith("dec_")]
     opt = torch.optim.Adam(params, lr=lr)
@@ -321,11 +337,11 @@ def tune_decoder_to_states(
         got = decoded()
     rbm.log_prior.copy_(torch.from_numpy(np.log(freq)))
     return {"em_iterations": it, "em_converged": not changed, "cem_iterations": cem_it,
-            "cem_converged": cem_ok, "state_frequencies": freq.tolist(),
+            "cem_converged": cem_ok, "state_frequencies": freq.tolist(), "state_prior": prior.summary(),
             "cells_off_target": int((got != maps).sum()), "decoder_steps": done,
             "final_loss": float(loss.detach()) if loss is not None else None,
             "seconds": time.perf_counter() - t0}
 
 
 
-__all__ = ["informative_cells", "informative_mask", "tune_decoder_to_states", "variable_cells"]
+__all__ = ["episode_mismatches", "informative_cells", "informative_mask", "tune_decoder_to_states", "variable_cells"]

@@ -204,7 +204,8 @@ def train_rbm_for(
         save_vae(vae, tp, history=vmeta["history"], extra={
             **keep, "tuned_from": str(vp), "tuned_from_sha256": vmeta["sha256"],
             "decoder_tuning": hist.get("decoder_tuning")})
-        extra = {"tuned_vae": str(tp), "tuned_vae_sha256": sha256(tp)}
+        extra = {"tuned_vae": str(tp), "tuned_vae_sha256": sha256(tp),
+                 "state_prior": (hist.get("decoder_tuning") or {}).get("state_prior")}
     out = rbm_path(runs, world.name, seed)
     cfg_used = RBMConfig.from_dict({**cfg.to_dict(), "n_hidden": rbm.n_hidden,
                                     "hidden": "softmax" if rbm.softmax else "binary"})

@@ -32,11 +32,11 @@ from mtrlx.planning.belief.model import (
     success_reachable,
 )
 from mtrlx.planning.belief.reachable import BeliefTooLarge, ReachablePlanner, memory_limit_mb
-from mtrlx.planning.belief.search import DEFAULT_TRIALS, SearchPlanner
+from mtrlx.planning.belief.search import DEFAULT_BUDGET, SearchPlanner
 from mtrlx.planning.belief.select import PLANNERS, BeliefPlanning, make_belief_planner
 
 __all__ = [
-    "DEFAULT_TRIALS", "HARD_MAX_HYPOTHESES", "MAX_SUBSETS", "PLANNERS", "BeliefModel", "BeliefPlanner",
+    "DEFAULT_BUDGET", "HARD_MAX_HYPOTHESES", "MAX_SUBSETS", "PLANNERS", "BeliefModel", "BeliefPlanner",
     "BeliefPlanning", "BeliefTooLarge", "Planner", "ReachablePlanner", "SearchPlanner", "SubsetIndex",
     "TooManySubsets", "make_belief_planner", "memory_limit_mb", "merge_duplicates", "success_reachable",
 ]

@@ -71,14 +71,20 @@ from mtrlx.planning.belief.model import BeliefModel, Planner, SubsetIndex
 
 #: Memory of the value table, MiB: past it, subsets met later keep the bound (no new rows).
 MAX_TABLE_MB = 1024
-#: Default trials per decision and episode (module docstring: measured within 1.03x of exact),
-#: and trial depth as a multiple of H + W.
-DEFAULT_TRIALS = 32
+#: Default budget: the most trials per decision and episode (the search stops sooner where the
+#: gap at the root closes, ``GAP``, or the bounds stop moving, ``PATIENCE``), and trial depth as a
+#: multiple of H + W.
+DEFAULT_BUDGET = 32
 DEPTH_PER_SIDE = 2
 #: Search stops where the look-first policy is proven within this share of the optimum (its value
 #: at most ``1 + CERTIFY`` times the admissible bound), and a trial ends once its path plus the
 #: bound ahead cannot come within that share of the policy known at its start.
 CERTIFY = 0.01
+#: The search from a state stops once its upper bound is within this share of its lower bound: the
+#: action then taken is within that share of the optimum wherever the bounds are right.
+GAP = CERTIFY
+#: ... or once this many waves in a row moved neither bound at the root by more than 1e-3 steps.
+PATIENCE = 2
 
 
 class SearchPlanner(Planner):
@@ -87,13 +93,19 @@ class SearchPlanner(Planner):
     kind = "approx"
 
     def __init__(
-        self, model: BeliefModel, *, trials: int = DEFAULT_TRIALS, depth: int | None = None, seed: int = 0,
+        self, model: BeliefModel, *, budget: int = DEFAULT_BUDGET, depth: int | None = None, seed: int = 0,
+        patience: int = PATIENCE, gap: float = GAP,
     ) -> None:
         super().__init__(model)
-        if trials < 0:
-            raise MtrlxError(f"search planner: trials must be >= 0, got {trials}")
+        if budget < 0:
+            raise MtrlxError(f"search planner: budget must be >= 0 trials, got {budget}")
         H, W = self.model.shape
-        self.trials = int(trials)
+        self.budget = int(budget)
+        self.patience, self.gap = int(patience), float(gap)
+        # per searched decision: trials run, and whether the gap at the root closed (the benchmark's)
+        self.searched = 0
+        self.trials_run = 0
+        self.closed = 0
         self.depth = int(depth) if depth is not None else DEPTH_PER_SIDE * (H + W)
         self.rng = np.random.default_rng(seed)
         self.bound = self.model.full_info()  # (S, HW)
@@ -276,10 +288,11 @@ class SearchPlanner(Planner):
         searched = np.zeros(len(subs), dtype=bool)
         searched[todo] = True
         ran = np.zeros(len(subs))
-        still = np.zeros(len(subs), dtype=int)  # waves in a row that left the state's value unchanged
-        last = np.full(len(subs), np.nan)
-        last[todo] = self.value(subs[todo], pos[todo])
-        for _ in range(self.trials):
+        still = np.zeros(len(subs), dtype=int)  # waves in a row that moved neither bound at the root
+        last_lo, last_hi = np.full(len(subs), np.nan), np.full(len(subs), np.nan)
+        last_lo[todo], last_hi[todo] = self._both(subs[todo], pos[todo])
+        closed = np.zeros(len(subs), dtype=bool)
+        for _ in range(self.budget):
             if not todo.size:
                 break
             ran[todo] += 1
@@ -311,12 +324,17 @@ class SearchPlanner(Planner):
                 alive[idx[ended]] = False
             for ps, pp in reversed(path):
                 self.backup(ps, pp)
-            # anytime: a state whose value two waves in a row left unchanged has what the budget buys
-            now = self.value(subs[todo], pos[todo])
-            same = np.abs(now - last[todo]) <= 1e-3
+            # stop on the gap at the root: the bounds met (within GAP), or PATIENCE waves moved neither
+            lo_now, hi_now = self._both(subs[todo], pos[todo])
+            shut = hi_now <= (1.0 + self.gap) * lo_now + 1e-9
+            closed[todo[shut]] = True
+            same = (np.abs(lo_now - last_lo[todo]) <= 1e-3) & (np.abs(hi_now - last_hi[todo]) <= 1e-3)
             still[todo] = np.where(same, still[todo] + 1, 0)
-            last[todo] = now
-            todo = todo[still[todo] < 2]
+            last_lo[todo], last_hi[todo] = lo_now, hi_now
+            todo = todo[~shut & (still[todo] < self.patience)]
+        self.searched += int(searched.sum())
+        self.trials_run += int(ran.sum())
+        self.closed += int(closed.sum())
         if searched.any():
             QL, QU = self.backup(subs, pos)
         # Act on the optimistic Q where the trials bore it out, i.e. most of them reached a decided
@@ -364,7 +382,8 @@ class SearchPlanner(Planner):
         return np.sort(self._index.masks)
 
     def describe(self) -> str:
-        return f"approx (RTDP-Bel, {self.trials} trials/decision, depth {self.depth}, {len(self._index)} subsets met)"
+        return (f"approx (RTDP-Bel, gap {self.gap:g}, budget {self.budget} trials/decision, depth {self.depth}, "
+                f"{len(self._index)} subsets met)")
 
 
-__all__ = ["SearchPlanner"]
+__all__ = ["DEFAULT_BUDGET", "GAP", "PATIENCE", "SearchPlanner"]

@@ -23,7 +23,7 @@ from mtrlx.errors import MtrlxError
 from mtrlx.planning.belief.dense import BeliefPlanner, TooManySubsets
 from mtrlx.planning.belief.model import BeliefModel
 from mtrlx.planning.belief.reachable import BeliefTooLarge, ReachablePlanner
-from mtrlx.planning.belief.search import DEFAULT_TRIALS, SearchPlanner
+from mtrlx.planning.belief.search import DEFAULT_BUDGET, SearchPlanner
 
 PLANNERS = ("auto", "exact", "approx")
 
@@ -55,7 +55,7 @@ def make_belief_planner(
     red_cost: float = 1000.0,
     tol: float = 1e-7,
     max_sweeps: int = 20_000,
-    trials: int = DEFAULT_TRIALS,
+    budget: int = DEFAULT_BUDGET,
     seed: int = 0,
     **kwargs: Any,
 ) -> Any:
@@ -73,7 +73,7 @@ def make_belief_planner(
         except BeliefTooLarge:
             if planner == "exact":
                 raise
-    return SearchPlanner(model, trials=trials, seed=seed)
+    return SearchPlanner(model, budget=budget, seed=seed)
 
 
 __all__ = ["PLANNERS", "BeliefPlanning", "make_belief_planner"]
