@@ -271,3 +271,25 @@ def test_look_first_bound_lies_above_the_exact_value_and_close_to_it() -> None:
     walk = ((cells != WALL) & (cells != RED) & (cells != BLUE)).all(axis=0).reshape(-1)
     dec = np.flatnonzero(s.model.deciding(sub) & walk)
     assert dec.size and np.allclose(look_first_values(s.model, sub, bound)[dec], bound[dec], rtol=1e-5)
+
+
+def test_the_search_stops_on_the_gap_at_the_root_within_its_budget() -> None:
+    """Each searched decision runs at most ``budget`` trials and stops sooner where the bounds at the
+    root meet (``GAP``): with budget 1 every searched decision ran exactly one trial; with budget 64
+    far fewer than 64 on average, and some searches ended because the gap closed. The budget is an
+    agent option and a CSV column."""
+    from mtrlx.evaluate.runner import evaluate
+
+    from mtrlx.agents.bayes import BayesAgent
+
+    w = get_world(Path(__file__).parent / "worlds" / "rooms")  # benchmarks/handmade_worlds.py
+    one = BayesAgent(w, planner="approx", budget=1)
+    evaluate(w, "bayes", episodes=40, seed=0, batch_size=40, agent=one)
+    assert one.planner.searched > 0 and one.planner.trials_run == one.planner.searched
+    df = evaluate(w, "bayes", episodes=40, seed=0, batch_size=40, options={"planner": "approx", "budget": 64})
+    assert (df["budget"] == 64).all() and (df["outcome"] == "success").mean() >= 0.9
+
+    ag = BayesAgent(w, planner="approx", budget=64)
+    evaluate(w, "bayes", episodes=40, seed=0, batch_size=40, agent=ag)
+    p = ag.planner
+    assert p.searched > 0 and p.trials_run < 16 * p.searched and p.closed > 0
