@@ -3,7 +3,8 @@
 What it knows: the trained model of ``runs/<world>/*_seed<k>.pt`` and what the agent has seen. What it
 does not: the world's variant files (nor ``info["variant"]``). The hypotheses are the decoded maps of
 the RBM's ``2^n_hidden`` hidden states with the ``likelihood`` posterior's prior (``rbm.log_prior``,
-the state frequencies of the informative training maps); identical maps are merged. They go to the
+the posterior mean of a Dirichlet over the states' frequencies fitted to every collected episode:
+``mtrlx.models.prior``); identical maps are merged. They go to the
 same planners as ``bayes``'s variant files (``mtrlx.planning.belief.select``, option ``planner``): a belief is the set of
 hypotheses consistent with every seen cell, planned exactly with the epsilon noise, so with a model
 whose decoded maps are the variants ``mtrl-bayes`` *is* ``bayes`` (same actions, same CSV).

@@ -12,8 +12,8 @@ Two posteriors share one trained model (``runs/<world>/{vae,vae_tuned,rbm}_seed<
   calibrated so that the code of the uninformed maps gets the prior (``rbm.calibrate_hidden_bias``).
 - ``"likelihood"`` (the project's): ``p(h | x) ~ p(h) * eps^(mismatches)``, where ``mismatches``
   counts the seen cells of ``x`` whose colour differs from the decoded map of state ``h`` (nearest
-  palette colour) and ``p(h)`` is ``rbm.log_prior`` (the state frequencies of the informative
-  training maps). Bayes' rule with the decoder as the likelihood of the seen cells: a map that shows
+  palette colour) and ``p(h)`` is ``rbm.log_prior`` (the states' frequencies as fitted to the
+  collected episodes, ``mtrlx.models.prior``). Bayes' rule with the decoder as the likelihood of the seen cells: a map that shows
   nothing decisive gets exactly the prior, one seen marker cell is decisive. It decodes with
   ``vae_tuned_seed<k>.pt``, whose decoder ``train-rbm`` fitted to the RBM's states
   (``train.tune_decoder_to_states``); the encoder is not used to sample (only for the Jacobian).

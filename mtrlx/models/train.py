@@ -8,7 +8,9 @@ variant, only a blend; left in, those codes form a third cluster that drags the 
 variants and makes the uninformed split arbitrary. Their mean code is kept to calibrate the hidden
 biases (``RBMConfig.calibrate``, a project fix; off is the paper's) and the state prior
 (``rbm.log_prior``, used by the "likelihood" posterior only) is set to the frequencies of the
-informative codes.
+informative codes, then, with the decoder tuned, to the posterior mean of a Dirichlet over the
+states' frequencies fitted to every episode (``mtrlx.models.prior``; its parameters are the RBM
+JSON's ``state_prior``).
 
 How many states: ``state_count.count_states`` finds the fewest whole-map templates that explain
 every informative sample, from the data alone; the RBM's hidden layer is sized from that count

@@ -14,7 +14,7 @@ The search. The objective and noise model are those of the exact planners (expec
 success, ``red_cost`` for red, epsilon-noise in the backup). Values of states not yet backed up are
 the admissible bound ``sum_u w_u J_u(p)``: each member hypothesis's expected steps with full
 knowledge of the map (``BeliefModel.full_info``), posterior-weighted (knowing the map can only
-help). Each decision runs ``trials`` RTDP trials per episode from the episodes' current (position,
+help). Each decision runs RTDP trials per episode from the episodes' current (position,
 belief) states at once (vectorised over them; a state held by m episodes runs m side by side): sample the
 true hypothesis from the posterior, then repeatedly back up the state (``V = min_a Q``), act
 greedily on the backed-up Q with the epsilon noise, and move, until a goal or ``depth``
@@ -28,7 +28,7 @@ Where the search spends its budget. A *decided* belief (``BeliefModel.decided``:
 or several with the same moves, goals and goal costs, that differ only in what they show) has its
 bound as its exact value, so a decision there runs no trial (one backup gives the exact Q) and a
 trial ends when it reaches one. Search therefore goes only where there is something to learn, and
-the budget ``trials`` buys depth of search in the undecided beliefs, not walks to the goal along a
+the budget buys depth of search in the undecided beliefs, not walks to the goal along a
 known map (trial depth ``DEPTH_PER_SIDE (H + W)``).
 
 The beliefs the episodes actually hold start tighter than the bound: ``_subset_values`` solves the
@@ -40,9 +40,12 @@ the bound (solving each cost 0.15 s at 112 x 112).
 Two bounds, as BRTDP and AEMS keep them. Beside the admissible values the table keeps an upper
 bound, the value of a concrete policy: walk to a view that decides the belief, then act with full
 information (``bounds.look_first_values``, one Dijkstra per subset), backed up along the
-trials like the lower one. It does three things. (1) Certificate: where it is within ``CERTIFY``
-(1%) of the admissible value, that policy is within 1% of the optimum and no trial runs; and a
-state whose value two waves of trials in a row left unchanged gets no more this decision (at
+trials like the lower one. It does four things. (1) Certificate: where it is within ``CERTIFY``
+(1%) of the admissible value, that policy is within 1% of the optimum and no trial runs. (1b) The
+stop: trials from a state run in waves until the gap at the root closes to ``GAP`` (1%: the two
+bounds prove the action within 1% of the optimum), or ``PATIENCE`` (2) waves in a row move neither
+bound by 1e-3 steps, or the ``budget`` (default 32, the agents' option ``budget``) is spent; so a state
+whose bounds two waves of trials in a row left unchanged gets no more this decision (at
 112 x 112 with 4 variants, where the optimum checks goals and the certificate does not hold, the
 full budget cost 67 CPU ms per decision and episode, this 15 ms, for the same length). (2)
 Branch and bound: a trial ends once its path's steps plus the admissible value ahead reach the
@@ -271,9 +274,10 @@ class SearchPlanner(Planner):
     def search(self, subs: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Run the trials from every episode's (subset, flat position) at once; ``(N, 4)`` Q after them.
 
-        ``trials`` waves; in each, a state held by m episodes runs m trials side by side (the
+        At most ``budget`` waves (fewer where the gap at the root closes, module docstring); in
+        each, a state held by m episodes runs m trials side by side (the
         budget is per decision and episode, as the agents' is), vectorised over all states. Sharing
-        one state's ``trials`` among its m episodes instead cut the search at the start of a batch
+        one state's trials among its m episodes instead cut the search at the start of a batch
         100-fold and lost quality (56 x 56, 8 variants behind: 85 mean steps against exact's 74,
         and 128 shared trials did not bring it back)."""
         subs = np.asarray(subs, dtype=np.int64)
