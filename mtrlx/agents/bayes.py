@@ -30,12 +30,15 @@ class BeliefAgent(PlanningAgent):
 
     # planner: exact | approx | auto (exact where the reachable belief states fit, else the RTDP-Bel
     # search); budget: the search's most trials per decision and episode, which it stops short of where the
-    # gap between its bounds at the root closes (unused by the exact planners)
+    # gap between its bounds at the root closes (unused by the exact planners); trials: its name before
+    # (kept so that committed CSVs keep their column; a budget left at its default takes it)
     defaults: ClassVar[dict[str, Any]] = {
-        **PlanningAgent.defaults, "persist": 1, "red_cost": 1000.0, "planner": "auto", "budget": DEFAULT_BUDGET,
+        **PlanningAgent.defaults, "persist": 1, "red_cost": 1000.0, "planner": "auto", "trials": DEFAULT_BUDGET,
+        "budget": DEFAULT_BUDGET,
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
-        **PlanningAgent.checks, "red_cost": non_negative, "planner": choice(*PLANNERS), "budget": positive_int,
+        **PlanningAgent.checks, "red_cost": non_negative, "planner": choice(*PLANNERS), "trials": positive_int,
+        "budget": positive_int,
     }
 
     def __init__(
@@ -58,9 +61,10 @@ class BeliefAgent(PlanningAgent):
     def make_planner(self, cells: np.ndarray, prior: np.ndarray, origin: tuple[int, int]) -> Any:
         """The planner option ``planner`` picks (``mtrlx.planning.belief.select``)."""
         o = self._options
+        budget = int(o["budget"]) if int(o["budget"]) != DEFAULT_BUDGET else int(o["trials"])
         return make_belief_planner(
             cells, prior, self.world.offsets, origin, planner=o["planner"], epsilon=float(o["epsilon"]),
-            red_cost=float(o["red_cost"]), tol=self._tol, max_sweeps=self._max_sweeps, budget=int(o["budget"]),
+            red_cost=float(o["red_cost"]), tol=self._tol, max_sweeps=self._max_sweeps, budget=budget,
         )
 
     def _init_planner(self) -> None:
