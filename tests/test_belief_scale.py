@@ -293,3 +293,26 @@ def test_the_search_stops_on_the_gap_at_the_root_within_its_budget() -> None:
     evaluate(w, "bayes", episodes=40, seed=0, batch_size=40, agent=ag)
     p = ag.planner
     assert p.searched > 0 and p.trials_run < 16 * p.searched and p.closed > 0
+
+
+def test_auto_builds_the_hypothesis_model_once_for_every_planner_it_tries(
+    sixteen: World, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """16 hypotheses told apart piecemeal: the dense solver refuses (too many subsets), the
+    reachable-state one refuses (a 1 MiB limit), the search plans; the model is built once and the
+    search's is that one."""
+    from mtrlx.planning.belief import BeliefModel, make_belief_planner
+    from mtrlx.planning.belief import model as framework
+
+    built: list[object] = []
+    orig = framework.BeliefModel.__init__
+
+    def counting(self: object, *args: object, **kwargs: object) -> None:
+        built.append(self)
+        orig(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(framework.BeliefModel, "__init__", counting)
+    monkeypatch.setenv("MTRLX_BELIEF_MEMORY_MB", "1")
+    cells, prior = hyps(sixteen)
+    p = make_belief_planner(cells, prior, sixteen.offsets, sixteen.start, planner="auto", epsilon=0.1)
+    assert p.kind == "approx" and len(built) == 1 and p.model is built[0] and isinstance(p.model, BeliefModel)

@@ -352,6 +352,10 @@ def test_decoder_tuning_gives_every_state_a_variant(tmp_path: Path) -> None:
     assert match.sum(0).tolist() == [1, 1, 1, 1] and match.sum(1).tolist() == [1, 1, 1, 1]
     prior = np.exp(rbm.log_prior.numpy())
     assert np.all(np.abs(prior - 0.25) < 0.1)
+    # the prior is the recorded Dirichlet posterior's mean, fitted to every episode
+    sp = rhist["decoder_tuning"]["state_prior"]
+    assert sp["episodes"] == len(ds) and len(sp["alpha"]) == 4 and sp["concentration"] > 0
+    assert np.allclose(prior, sp["mean"], rtol=1e-9)
 
 
 def test_classification_em_separates_a_goal_that_tied_samples_voted_away() -> None:
