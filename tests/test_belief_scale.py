@@ -11,9 +11,13 @@ import pytest
 from mtrlx.agents.bayes import BayesAgent
 from mtrlx.errors import MtrlxError
 from mtrlx.evaluate.runner import evaluate
-from mtrlx.planning.belief import BeliefPlanner, TooManySubsets
-from mtrlx.planning.belief import BeliefTooLarge, ReachablePlanner
-from mtrlx.planning.belief import SearchPlanner
+from mtrlx.planning.belief import (
+    BeliefPlanner,
+    BeliefTooLarge,
+    ReachablePlanner,
+    SearchPlanner,
+    TooManySubsets,
+)
 from mtrlx.planning.horizon import UNREACHED, bfs_distance, bfs_distance_near, goal_reach
 from mtrlx.registry import get_world
 from mtrlx.worlds.cells import EMPTY, GREEN
@@ -278,9 +282,8 @@ def test_the_search_stops_on_the_gap_at_the_root_within_its_budget() -> None:
     root meet (``GAP``): with budget 1 every searched decision ran exactly one trial; with budget 64
     far fewer than 64 on average, and some searches ended because the gap closed. The budget is an
     agent option and a CSV column."""
-    from mtrlx.evaluate.runner import evaluate
-
     from mtrlx.agents.bayes import BayesAgent
+    from mtrlx.evaluate.runner import evaluate
 
     w = get_world(Path(__file__).parent / "worlds" / "rooms")  # benchmarks/handmade_worlds.py
     one = BayesAgent(w, planner="approx", budget=1)
