@@ -58,6 +58,7 @@ nav:
   - Results: results.md
   - Learned baselines: learned.md
   - VariBAD: varibad.md
+  - Right off the generator: robustness.md
   - Worlds beyond the paper: scale.md
   - API reference:
       - api/mtrlx.md

@@ -69,14 +69,20 @@ def test_reward_classes() -> None:
 
 
 def test_belief_separates_the_variants_and_the_policy_uses_it(tmp_path: Path) -> None:
+    torch.set_num_threads(1)  # as train-policy runs: the float sums, hence the run, are then fixed
     world = load_world(_tmaze(tmp_path))
-    # (measured: the encoder's means at the junction part by ~4 after ~45k steps; the training
-    # success leaves the memoryless 0.5 at ~65k and is 1.0 from ~90k)
-    tr = VariBADTrainer(world, VariBADConfig(steps=100_000, vae_updates=8, vae_lr=3e-3, **TINY))
+    # (measured: the encoder's means at the junction part by ~2.5-4 after ~30-45k steps; the training
+    # success leaves the memoryless 0.5 at ~65k and passes 0.9 by ~90-120k, depending on the float
+    # sums of the machine: trained until it does, at most 250k steps)
+    tr = VariBADTrainer(world, VariBADConfig(steps=250_000, vae_updates=8, vae_lr=3e-3, **TINY))
     before = _junction_beliefs(tr)
     assert float((before[0] - before[1]).abs().max()) < 0.5  # an untrained encoder barely tells them apart
-    while tr.steps < 100_000:
+    window: list[float] = []
+    while tr.steps < 250_000 and not (tr.steps >= 60_000 and min(window[-3:], default=0.0) >= 0.9):
         tr.update()
+        if tr.updates % 5 == 0:
+            window.append(tr.take_stats()["success"])
+    assert tr.steps < 250_000, f"training success stayed at {window[-3:]}"
     after = _junction_beliefs(tr)
     assert float((after[0] - after[1]).abs().max()) > 1.0
     out = tmp_path / "runs" / "tmaze" / "policy_varibad_seed0.zip"
