@@ -16,7 +16,7 @@ from mtrlx.agents.mtrl_bayes import MTRLBayesAgent
 from mtrlx.errors import MtrlxError
 from mtrlx.evaluate.episodes import option_columns, read_episodes, record_columns
 from mtrlx.evaluate.runner import evaluate, write_csv
-from mtrlx.planning.horizon import resolve_iters
+from mtrlx.planning.horizon import resolve_iters, world_reach
 from mtrlx.registry import get_world
 from mtrlx.worlds.cells import BLUE, RED
 from mtrlx.worlds.world import World, load_world
@@ -73,7 +73,7 @@ def test_records_are_columns_not_options(tmp_path: Path) -> None:
 def test_sweeps_used_is_the_resolved_iters() -> None:
     w = get_world("bw-e")
     auto = evaluate(w, "oracle", episodes=3, seed=0, options={"iters": "auto"})
-    assert (auto["iters"] == "auto").all() and (auto["sweeps_used"] == resolve_iters("auto", w)).all()
+    assert (auto["iters"] == "auto").all() and (auto["sweeps_used"] == resolve_iters("auto", world_reach(w))).all()
     fixed = evaluate(w, "strl", episodes=3, seed=0, options={"iters": 7})
     assert (fixed["sweeps_used"] == 7).all()
 

@@ -48,7 +48,7 @@ import numpy as np
 
 from mtrlx.env import resolve_world
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.horizon import reach_warning, resolve_iters
+from mtrlx.planning.horizon import grid_reach, reach_warning, resolve_iters
 from mtrlx.planning.valueiter import epsilon_greedy, q_at
 from mtrlx.worlds.world import World
 
@@ -64,7 +64,7 @@ Info = dict[str, Any]
 RECORDS: dict[str, str] = {
     "planner_used": "the belief planner that planned the episode: exact, or approx if the search planned any "
                     "of its decisions (bayes, mtrl-bayes)",
-    "sweeps_used": "value-iteration sweeps per plan (option iters resolved; iters=auto from the world)",
+    "sweeps_used": "value-iteration sweeps per plan (option iters resolved; iters=auto from what the agent knows)",
     "fallback": "1 when mtrl-bayes's hypotheses were all contradicted in that episode and it fell back, else 0",
 }
 
@@ -234,11 +234,23 @@ class PlanningAgent(Agent):
         #: ``persist_mode="action"``: the action chosen at each episode's last replan.
         self.held = np.zeros(batch_size, dtype=np.int64)
 
+    def horizon_reach(self) -> int | None:
+        """Steps from the start to the farthest goal this agent knows of, from what it knows (a model
+        agent: its model's hypotheses; never the variant files unless the agent is privileged), or
+        None when it knows of no goal (then ``iters=auto`` plans as far as the open grid reaches,
+        ``grid_reach``, and no warning is given)."""
+        return None
+
     @property
     def iters(self) -> int:
-        """Value-iteration sweeps this agent runs (option ``iters`` resolved; ``auto`` from the world)."""
+        """Value-iteration sweeps this agent runs (option ``iters`` resolved; ``auto`` from
+        ``horizon_reach``, once)."""
         if not hasattr(self, "_iters"):
-            self._iters = resolve_iters(self._options["iters"], self.world)
+            def reach() -> int:
+                r = self.horizon_reach()
+                return grid_reach(self.world.shape, self.world.start) if r is None else r
+
+            self._iters = resolve_iters(self._options["iters"], reach)
         return self._iters
 
     def records(self) -> dict[str, Any]:
@@ -250,11 +262,12 @@ class PlanningAgent(Agent):
         return out
 
     def horizon_warning(self) -> str | None:
-        """One line when a fixed ``iters`` cannot reach the world's goals from the start (else None);
+        """One line when a fixed ``iters`` cannot reach the goals the agent knows of (else None);
         ``evaluate`` prints it. Agents without option ``iters`` plan to convergence: None."""
         if "iters" not in self._options or self._options["iters"] == "auto":
             return None
-        return reach_warning(self.name, int(self._options["iters"]), self.world)
+        reach = self.horizon_reach()
+        return None if reach is None else reach_warning(self.name, int(self._options["iters"]), self.world.name, reach)
 
     def replan_mask(self, obs: Obs, info: Info, active: np.ndarray) -> np.ndarray:
         """Which episodes replan before this step: every ``persist`` steps, starting at step 0."""

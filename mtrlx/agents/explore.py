@@ -25,6 +25,7 @@ import numpy as np
 
 from mtrlx.data.collect import Dataset, persistent_choice, walk_world
 from mtrlx.env import MOVES, BatchedGridEnv
+from mtrlx.env.observed import KnownMoves, seen_codes
 from mtrlx.errors import DataError
 from mtrlx.io_utils import provenance
 from mtrlx.planning.horizon import UNREACHED, bfs_distance_near
@@ -76,46 +77,55 @@ def directed_collect(
 
 
 def _walk(env: BatchedGridEnv, disputed: np.ndarray, u: np.ndarray, persistence: float) -> None:
-    B, H, W = env.seen.shape
+    """Step ``env`` to the end with the directed walker. It reads only what the episodes observe (the
+    seen map, the position, whether an episode ended) and its own bumps: never the variant or its
+    walls (``tests/test_blind.py`` holds it to that)."""
+    obs = env.observation()
+    B, H, W = obs["mask"].shape
     rows = np.arange(B)
     dist = np.full((B, H, W), UNREACHED, dtype=np.int64)
     radius = np.zeros(B, dtype=np.int64)  # dist is exact up to here (bfs_distance_near)
-    blocked = np.zeros((B, H, W), dtype=bool)  # seen walls and goals, as of the last plan
-    hard = np.isin(env.world.variants, (WALL, RED, BLUE))  # (V, H, W), read only where seen
+    blocked = np.zeros((B, H, W), dtype=bool)  # seen walls and goals (and cells bumped into), as of the last plan
+    known = KnownMoves(B, (H, W))
     n_targets = np.full(B, -1, dtype=np.int64)
     stale = np.ones(B, dtype=bool)
     prev = np.full(B, -1, dtype=np.int64)
+    done = np.zeros(B, dtype=bool)
     step = 0
-    while not env.done.all():
-        seen = env.seen
+    while not done.all():
+        seen = obs["mask"] > 0
+        pos = obs["position"]
         targets = disputed[None] & ~seen
         none = ~targets.any((1, 2))
         targets[none] = ~seen[none]  # nothing disputed left unseen: the unseen rest
         count = targets.sum((1, 2))
-        here = dist[rows, env.pos[:, 0], env.pos[:, 1]]
+        here = dist[rows, pos[:, 0], pos[:, 1]]
         beyond = ((here == UNREACHED) & (radius < np.iinfo(np.int64).max)) | (here >= radius)
-        redo = (stale | (count != n_targets) | beyond) & ~env.done
+        redo = (stale | (count != n_targets) | beyond) & ~done
         if redo.any():
-            # A seen cell shows its true colour, so its code is the variant map's (no colour decoding).
-            blocked[redo] = seen[redo] & hard[env.variant[redo]]
-            dist[redo], radius[redo] = bfs_distance_near(~blocked[redo], targets[redo], env.pos[redo])
+            # A seen cell shows its true colour, so the observed image gives its code.
+            blocked[redo] = np.isin(seen_codes(obs["image"][redo], obs["mask"][redo]), (WALL, RED, BLUE)) \
+                | known.bumped[redo]
+            dist[redo], radius[redo] = bfs_distance_near(~blocked[redo], targets[redo], pos[redo])
             n_targets[redo] = count[redo]
-        valid = env.valid_actions()
-        nb = env.pos[:, None, :] + MOVES[None]  # (B, 4, 2)
+        valid = known.valid_actions(obs)
+        nb = pos[:, None, :] + MOVES[None]  # (B, 4, 2)
         r, c = np.clip(nb[..., 0], 0, H - 1), np.clip(nb[..., 1], 0, W - 1)
         d = dist[rows[:, None], r, c]
         # A blocked cell has the distance at which BFS entered it; never step onto it (a goal ends the walk).
         d = np.where(valid & (d != UNREACHED) & ~blocked[rows[:, None], r, c], d, np.iinfo(np.int64).max)
-        here = dist[rows, env.pos[:, 0], env.pos[:, 1]]
+        here = dist[rows, pos[:, 0], pos[:, 1]]
         closer = d < np.where(here == UNREACHED, np.iinfo(np.int64).max, here)[:, None]
         best = closer & (d == d.min(1, keepdims=True))
         # No step closer (no target in reach, or standing where the plan ran out): the random walk.
         safe = valid & ~blocked[rows[:, None], r, c]
         pool = np.where(best.any(1)[:, None], best, np.where(safe.any(1)[:, None], safe, valid))
         a = persistent_choice(pool, u[:, step], prev, persistence)
-        before = env.pos.copy()
-        env.step(a)
-        stale = (env.pos == before).all(1)  # a bump: a wall the plan did not know
+        before, active = pos.copy(), ~done
+        obs, _, terminated, truncated, _ = env.step(a)
+        known.moved(before, a, obs["position"], active)
+        done = done | terminated | truncated
+        stale = (obs["position"] == before).all(1)  # a bump: a wall the plan did not know
         prev = a
         step += 1
 

@@ -48,6 +48,7 @@ from mtrlx.agents.bonus import (
 )
 from mtrlx.models.exact import ExactPosteriorSampler
 from mtrlx.planning.distinct import distinct_per_row
+from mtrlx.planning.horizon import goal_reach
 from mtrlx.planning.valueiter import GAMMA, ITERS, MDP, aggregate_q, mdp_from_cells
 from mtrlx.worlds.world import World
 
@@ -85,6 +86,23 @@ def check_capabilities(agent: str, sampler: object, model: str, needs: tuple[str
 
     for cap in needs:
         require(sampler, cap, agent=agent, model=model)
+
+
+#: Prior draws that stand in for a model's hypotheses where it offers none (``known_maps``).
+PRIOR_DRAWS = 64
+
+
+def known_maps(sampler: Any, shape: tuple[int, int]) -> np.ndarray:
+    """``(S, H, W)`` cell maps a model knows: its hypotheses (the decoded maps of its hidden states)
+    where it offers them, else ``PRIOR_DRAWS`` draws of its posterior given nothing seen, from a
+    fixed generator so that no episode's random stream is touched."""
+    hyp = getattr(sampler, "hypotheses", None)
+    if callable(hyp):
+        return np.asarray(hyp()[0])
+    H, W = shape
+    draws = sampler.sample(np.zeros((1, 3, H, W), np.float32), np.zeros((1, H, W), np.int8), PRIOR_DRAWS,
+                           np.random.default_rng(0))
+    return maps_to_cells(np.asarray(draws))[0]
 
 
 class MTRL0Agent(PlanningAgent):
@@ -131,6 +149,11 @@ class MTRL0Agent(PlanningAgent):
     def capabilities_needed(self) -> tuple[str, ...]:
         """The model capabilities this agent needs with its options (``needs`` by default)."""
         return self.needs
+
+    def horizon_reach(self) -> int | None:
+        """``goal_reach`` over the maps the model knows (``known_maps``), never the variant files:
+        with a right model they are the variants' maps, so ``iters=auto`` is what it was."""
+        return goal_reach(known_maps(self.sampler, self.world.shape), self.world.start)
 
     def reset(self, batch_size: int, rng: np.random.Generator) -> None:
         super().reset(batch_size, rng)

@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from mtrlx.agents.base import Agent, Info, Obs, PlanningAgent, iters_option
+from mtrlx.planning.horizon import world_reach
 from mtrlx.planning.valueiter import GAMMA, ITERS, mdp_from_cells, q_table, value_iteration
 from mtrlx.worlds.world import World
 
@@ -42,6 +43,10 @@ class OracleAgent(PlanningAgent):
         mdp = mdp_from_cells(cells)
         V = value_iteration(*mdp, gamma=GAMMA, iters=self.iters)
         self._tables = q_table(V, *mdp, gamma=GAMMA)  # (V, 4, H, W)
+
+    def horizon_reach(self) -> int | None:
+        # privileged: the oracle knows the variant maps
+        return world_reach(self.world)
 
     def plan(self, obs: Obs, info: Info, idx: np.ndarray) -> np.ndarray:
         # The only agent allowed to read the variant (privileged information).

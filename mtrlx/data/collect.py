@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from mtrlx.env import BatchedGridEnv, resolve_world
+from mtrlx.env.observed import KnownMoves
 from mtrlx.errors import DataError
 from mtrlx.io_utils import atomic_path, check_stored, provenance
 from mtrlx.worlds.blocks import label_blocks
@@ -32,7 +33,10 @@ FORMAT_VERSION = 1
 
 @dataclass
 class CollectConfig:
-    """Random collection: ``episodes`` epsilon = 1 episodes, only actions that stay on the grid and off walls.
+    """Random collection: ``episodes`` epsilon = 1 episodes, only actions that stay on the grid and off
+    the walls the walk knows of (seen, or bumped into: ``mtrlx.env.observed.KnownMoves``, never the
+    variant's walls; with a view of side >= 3 the neighbours are always seen, so these are the true
+    valid actions).
 
     ``persistence`` is the probability of repeating the previous action when it is still allowed
     (otherwise a uniformly random allowed action); 0 is the paper's uniform collector. Why not 0:
@@ -151,10 +155,12 @@ def collect(
         u = np.stack([np.random.default_rng(action_seqs[i]).random((env.max_steps, 2)) for i in range(lo, hi)])
         step = 0
         prev = np.full(B, -1, dtype=np.int64)
+        known = KnownMoves(B, (H, W))  # the moves the walk may take, from what it has seen (never the walls)
         while not env.done.all():
-            a = persistent_choice(env.valid_actions(), u[:, step], prev, persistence)
-            prev = a
+            a = persistent_choice(known.valid_actions(obs), u[:, step], prev, persistence)
+            prev, before, active = a, obs["position"].copy(), ~env.done
             obs, *_ = env.step(a)
+            known.moved(before, a, obs["position"], active)
             step += 1
         out_img[lo:hi] = np.round(obs["image"] * 255).astype(np.uint8)
         out_mask[lo:hi] = obs["mask"]
@@ -233,9 +239,18 @@ def load_dataset(path: Path, world: World | None = None) -> Dataset:
         if tuple(img.shape[2:]) != world.shape:
             raise DataError(f"{path}: maps are {img.shape[2]}x{img.shape[3]} but world {world.name} is "
                             f"{world.shape[0]}x{world.shape[1]}")
-        if n and int(arrays["variants"].max()) >= world.n_variants:
-            raise DataError(f"{path}: variant index out of range for world {world.name}")
+        # The stored variant labels are not checked against the world here: the trainers never read
+        # them (tests/test_blind.py poisons them); the scorers that do check them (``labels``).
     return Dataset(img, msk, arrays["variants"], arrays["lengths"], arrays["outcomes"], meta)
+
+
+def labels(ds: Dataset, world: World) -> np.ndarray:
+    """``ds.variants`` checked against ``world``: the true variants, for scoring only (coverage, model
+    quality); a label out of range is a one-line DataError."""
+    v = np.asarray(ds.variants)
+    if v.size and (int(v.min()) < 0 or int(v.max()) >= world.n_variants):
+        raise DataError(f"dataset of world {ds.meta.get('world')!r}: variant index out of range for world {world.name}")
+    return v
 
 
 def coverage(ds: Dataset, world: World) -> dict[str, dict[str, float]]:
@@ -248,12 +263,13 @@ def coverage(ds: Dataset, world: World) -> dict[str, dict[str, float]]:
 
     diff = world.distinguishing_mask()
     out: dict[str, dict[str, float]] = {}
-    labels = label_blocks(diff)
+    blocks = label_blocks(diff)
+    truth = labels(ds, world)
     for v, name in enumerate(world.variant_names):
-        sel = ds.variants == v
+        sel = truth == v
         res: dict[str, float] = {"samples": float(sel.sum())}
-        for lab in range(1, labels.max() + 1):
-            cells = labels == lab
+        for lab in range(1, blocks.max() + 1):
+            cells = blocks == lab
             r, c = np.argwhere(cells)[0]
             kind = "marker" if world.variants[v][r, c] in MARKERS else "goal"
             key = f"{kind}@{r},{c}"
@@ -280,7 +296,7 @@ def coverage_summary(ds: Dataset, world: World) -> dict[str, float]:
     saw_marker = (seen & marker).any((1, 2))
     per_goal = np.stack([(seen & (goals == g)).any((1, 2)) for g in range(1, goals.max() + 1)], 1) \
         if goals.max() else np.zeros((len(ds), 0), dtype=bool)
-    good = v[np.asarray(ds.variants)] == BLUE  # (N, H, W): each sample's own blue cells
+    good = v[labels(ds, world)] == BLUE  # (N, H, W): each sample's own blue cells
     saw_good = (seen & good).any((1, 2))
     n = max(1, len(ds))
     return {
