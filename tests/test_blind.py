@@ -34,6 +34,7 @@ from mtrlx.agents.mtrl import MTRL0Agent, MTRLAlphaAgent
 from mtrlx.agents.mtrl_bayes import MTRLBayesAgent
 from mtrlx.analysis import aggregate
 from mtrlx.data import collect as collect_mod
+from mtrlx.data import directed as directed_mod
 from mtrlx.data.collect import Dataset, collect, dataset_path, save_dataset
 from mtrlx.env import BatchedGridEnv
 from mtrlx.env.observed import KnownMoves
@@ -347,8 +348,8 @@ def _cheat_walker(monkeypatch: pytest.MonkeyPatch) -> None:
             super().__init__(batch_size, shape)
             self.bumped = np.isin(made[-1].true_cells(), (WALL, RED, BLUE))
 
-    monkeypatch.setattr(explore, "BatchedGridEnv", Env)
-    monkeypatch.setattr(explore, "KnownMoves", Cheat)
+    monkeypatch.setattr(directed_mod, "BatchedGridEnv", Env)
+    monkeypatch.setattr(directed_mod, "KnownMoves", Cheat)
 
 
 def _cheat_collector(monkeypatch: pytest.MonkeyPatch) -> None:

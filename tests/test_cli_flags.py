@@ -32,7 +32,8 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
         ("--world", "no-such-world"), ("--world", "./no/such/folder")]),
     "train-vae": ([], COMMON + THREADS + [
         ("--epochs", "0"), ("--epochs", "-1"), ("--lr", "0"), ("--lr", "nan"), ("--batch-size", "0"),
-        ("--latent-dim", "0"), ("--recon-sigma", "-1"), ("--runs", FILE), ("--world", "no-such-world")]),
+        ("--latent-dim", "0"), ("--recon-sigma", "-1"), ("--runs", FILE), ("--world", "no-such-world"),
+        ("--directed", "sometimes")]),
     "train-rbm": ([], COMMON + THREADS + [
         ("--epochs", "0"), ("--lr", "-1"), ("--sigma", "0"), ("--hidden", "0"), ("--hidden", "17"),
         ("--cd-k", "0"), ("--restarts", "0"), ("--runs", FILE)]),
@@ -40,7 +41,7 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
         ("--episodes", "0"), ("--episodes", "-5"), ("--epsilon", "1.5"), ("--persist", "0"), ("--samples", "0"),
         ("--alpha", "-1"), ("--batch-size", "0"), ("--record", "-1"), ("--out", DIR), ("--out", UNDER_FILE),
         ("--out", "episodes.txt"), ("--out", IMPOSSIBLE + ".csv"), ("--runs", FILE), ("--agent", "no-such-agent"), ("--option", "no-equals"),
-        ("--option", "no_such_option=1"), ("--world", "no-such-world")]),
+        ("--option", "no_such_option=1"), ("--world", "no-such-world"), ("--directed", "never")]),
     "render": (["--agent", "random", "--world", "bw-h"], COMMON + THREADS + [
         ("--episode", "-1"), ("--scale", "0"), ("--out", DIR), ("--out", "episode.bmp"), ("--out", UNDER_FILE),
         ("--runs", FILE), ("--agent", "no-such-agent")]),
@@ -52,7 +53,7 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
     "sweep": (["experiments/ablations.toml"], COMMON + THREADS + [
         ("--workers", "-1"), ("--runs", FILE), ("--results", FILE), ("--results", UNDER_FILE)]),
     "model-quality": ([], [("--seeds", "-1"), ("--bogus-flag",), ("--out", DIR), ("--out", "q.txt"),
-                           ("--runs", FILE), *THREADS]),
+                           ("--runs", FILE), ("--directed", "no"), *THREADS]),
     "model-figures": ([], COMMON + THREADS + [("--out", FILE), ("--runs", FILE)]),
     "worlds list": ([], [("--bogus-flag",)]),
     "worlds show": (["bw-h"], [("--scale", "0"), ("--png", DIR), ("--png", "w.gif"), ("--variant", "9"),

@@ -28,6 +28,11 @@ from mtrlx.cli.base import (
 )
 from mtrlx.errors import DataError
 
+#: as ``mtrlx.cli.models.DIRECTED_OPT`` (not imported from there: the command modules register in app's order)
+DIRECTED_OPT = typer.Option(
+    "auto", "--directed", help="With --train-missing: the directed collection round before training, auto (where the "
+    "data's own rule says they are thin), off or always (mtrlx.models.directed).")
+
 OPTION_HELP = "Any other agent option, KEY=VALUE (repeatable; `mtrlx agents list` names the agents)."
 
 
@@ -44,7 +49,8 @@ def _agent_options(option: list[str] | None, **given: Any) -> dict[str, Any]:
     return opts
 
 
-def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str, Any], train_missing: bool = False) -> Any:
+def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str, Any], train_missing: bool = False,
+                directed: str = "auto") -> Any:
     """The registry agent (its option checks and model loading run here); with ``train_missing``
     the models it lacks are collected and trained with the defaults first (``ensure_models``)."""
     from mtrlx.evaluate.runner import make_agent
@@ -58,7 +64,7 @@ def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str,
             raise
         from mtrlx.cli.models import ensure_models
 
-        made = ensure_models(runs, w, seed)
+        made = ensure_models(runs, w, seed, directed)
         if not made:  # nothing was missing: the fault is another one (stale or damaged model)
             raise
         return make_agent(w, agent, runs=runs, seed=seed, options=options)
@@ -93,6 +99,7 @@ def evaluate_cmd(
     record: int = typer.Option(0, "--record", help="Also write GIFs of the first N episodes (replayed one at a time)."),
     train_missing: bool = typer.Option(
         False, "--train-missing", help="Collect and train the models a model agent lacks (default settings) first."),
+    directed: str = DIRECTED_OPT,
     threads: int | None = THREADS_OPT,
     explain: bool = typer.Option(False, "--explain", help="Print the full legend of the intervals under the summary."),
 ) -> None:
@@ -100,6 +107,9 @@ def evaluate_cmd(
     from mtrlx.evaluate.runner import episodes_path, evaluate, summarize, summary_table, write_csv
     from mtrlx.registry import get_world
 
+    from mtrlx.models.directed import check_mode
+
+    check_mode("--directed", directed)
     chk.seed("--seed", seed)
     chk.at_least("--episodes", episodes, 1)
     chk.probability("--epsilon", epsilon)
@@ -124,7 +134,7 @@ def evaluate_cmd(
     path = out or episodes_path(Path("results"), w.name, label, seed)
     chk.out_file("--out", path)
     with torch_threads(n):
-        ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing)
+        ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing, directed=directed)
         with LazyProgress(f"evaluate {agent} on {w.name}", episodes) as bar:
             df = evaluate(w, agent, episodes=episodes, seed=seed, runs=runs, batch_size=batch_size, options=opts,
                           progress=bar.advance, agent=ag)

@@ -8,6 +8,7 @@ Every per-world command defaults to ``bw-h`` (the paper's harder world, the one 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,11 @@ from mtrlx.cli.base import (
     wrote,
 )
 from mtrlx.data.collect import CollectConfig
+
+#: ``--directed``: the directed round where the data alone say they are thin (mtrlx.models.directed).
+DIRECTED_OPT = typer.Option(
+    "auto", "--directed", help="Directed collection round before training: auto (where the data's own rule says "
+    "they are thin: some state rests on cells no sample confirms), off, or always (mtrlx.models.directed).")
 
 # The numbers in the help below are the configs' defaults; tests/test_cli_flags.py checks they agree.
 
@@ -120,13 +126,23 @@ def _fit_rbm(runs: Path, w: Any, seed: int, cfg: Any) -> tuple[dict[str, Any], P
         f"{cal['informative']} informative / {cal['uninformative']} uninformative codes, "
         f"state frequencies {[round(f, 3) for f in cal['state_frequencies']]}, {hist['seconds']:.1f}s",
         highlight=False, soft_wrap=True)
-    thin_data_hint(runs, w, seed, hist["state_count"])
+    from mtrlx.models.checkpoint import json_path
+
+    ran = bool((json.loads(json_path(path).read_text()).get("directed") or {}).get("ran"))
+    thin_data_hint(runs, w, seed, hist["state_count"], ran)
     return hist, path
 
 
-def thin_data_hint(runs: Path, w: Any, seed: int, state_count: dict[str, Any]) -> None:
+def directed_line(record: dict[str, Any] | None) -> None:
+    """One line where the directed round ran (what and why)."""
+    if record and record.get("ran") and "episodes" in record:
+        console.print(f"directed round: {record['episodes']} episodes appended to the dataset ({record['reason']}; "
+                      f"{record.get('round_cpu_s', 0):.1f}s)", highlight=False, soft_wrap=True)
+
+
+def thin_data_hint(runs: Path, w: Any, seed: int, state_count: dict[str, Any], ran: bool = False) -> None:
     """Where the data leave some state's cells unconfirmed (``state_count.unconfirmed_cells``), say
-    so and name the directed round that gathers them."""
+    so and name the directed round that gathers them (a further one, where one already ran)."""
     thin = [n for n in state_count.get("unconfirmed_cells", []) if n]
     if not thin:
         return
@@ -135,7 +151,8 @@ def thin_data_hint(runs: Path, w: Any, seed: int, state_count: dict[str, Any]) -
     console.print(
         f"rbm: {len(thin)} of {state_count['states_found']} states rest on guesses at {sum(thin)} cells where they "
         "differ from another state (no sample that fits that state alone saw them: the data are thin there); a "
-        f"directed round gathers them: `{command('collect', w, seed, runs, '--explore 1000')}`, then train-vae",
+        f"{'further ' if ran else ''}directed round gathers them: "
+        f"`{command('collect', w, seed, runs, '--explore 1000')}`, then train-vae",
         highlight=False, soft_wrap=True)
 
 
@@ -160,13 +177,17 @@ def train_vae_cmd(
     latent_dim: int | None = typer.Option(None, "--latent-dim", help="Latent dimension (default: 2). Not given: the number of states the data show where that is more than 2."),
     recon_sigma: float | None = typer.Option(None, "--recon-sigma", help="Reconstruction sigma (default: 0.1)."),
     rbm: bool = typer.Option(True, "--rbm/--no-rbm", help="Then fit the RBM to the new VAE (as `train-rbm` does)."),
+    directed: str = DIRECTED_OPT,
     threads: int | None = THREADS_OPT,
 ) -> None:
-    """Train the masked VAE on RUNS/<world>/dataset_seed<k>.npz, then fit the RBM to its codes
-    (the sampler needs both); writes vae_seed<k>.pt, vae_tuned_seed<k>.pt, rbm_seed<k>.pt (+ .json)."""
+    """Train the masked VAE on RUNS/<world>/dataset_seed<k>.npz (first appending the directed round
+    where the data are thin, --directed), then fit the RBM to its codes (the sampler needs both);
+    writes vae_seed<k>.pt, vae_tuned_seed<k>.pt, rbm_seed<k>.pt (+ .json)."""
+    from mtrlx.models.directed import check_mode, ensure_directed
     from mtrlx.models.train import train_vae_for
     from mtrlx.registry import get_world
 
+    check_mode("--directed", directed)
     chk.seed("--seed", seed)
     for flag, v in (("--epochs", epochs), ("--batch-size", batch_size), ("--latent-dim", latent_dim)):
         chk.at_least(flag, v, 1)
@@ -179,8 +200,10 @@ def train_vae_cmd(
         cfg = _vae_config(epochs=epochs, lr=lr, batch_size=batch_size, latent_dim=latent_dim, recon_sigma=recon_sigma,
                           latent_from_states=None if latent_dim is None else False)
         rcfg = _rbm_config() if rbm else None
+        record, _ = ensure_directed(runs, w, seed, directed)
+        directed_line(record)
         with LazyProgress(f"train-vae {w.name} seed {seed}", cfg.epochs) as bar:
-            _, hist, _ = train_vae_for(runs, w, seed, cfg, epoch_progress(bar, "loss"))
+            _, hist, _ = train_vae_for(runs, w, seed, cfg, epoch_progress(bar, "loss"), directed=record)
         console.print(f"vae: final loss {hist['loss'][-1]:.2f} in {hist['seconds']:.1f}s", highlight=False)
         if rcfg is not None:
             _fit_rbm(runs, w, seed, rcfg)
@@ -228,17 +251,17 @@ def train_rbm_cmd(
     wrote([p for p in _model_files(runs, w.name, seed, True) if "vae_seed" not in p.name])
 
 
-def ensure_models(runs: Path, world: Any, seed: int) -> list[Path]:
+def ensure_models(runs: Path, world: Any, seed: int, directed: str = "auto") -> list[Path]:
     """``mtrlx.models.ensure.ensure_models`` with the command line's progress bars."""
-    import json
-
     from mtrlx.models.checkpoint import json_path, rbm_path
     from mtrlx.models.ensure import ensure_models as ensure
 
-    made = ensure(runs, world, seed, bar=LazyProgress)
+    made = ensure(runs, world, seed, bar=LazyProgress, directed=directed)
     rp = rbm_path(runs, world.name, seed)
     if rp in made:
-        thin_data_hint(runs, world, seed, json.loads(json_path(rp).read_text())["history"]["state_count"])
+        meta = json.loads(json_path(rp).read_text())
+        directed_line(meta.get("directed"))
+        thin_data_hint(runs, world, seed, meta["history"]["state_count"], bool((meta.get("directed") or {}).get("ran")))
     return made
 
 
@@ -253,21 +276,24 @@ def model_quality_cmd(
     runs: Path = RUNS_OPT,
     train: bool = typer.Option(True, "--train/--no-train", help="Collect and train missing models with the defaults."),
     out: Path = typer.Option(Path("results/models/quality.csv"), "--out", help="CSV to merge the rows into."),
+    directed: str = DIRECTED_OPT,
     threads: int | None = THREADS_OPT,
 ) -> None:
     """Measure decoded-map accuracy and informed/uninformed posteriors of trained models."""
     from rich.table import Table
 
+    from mtrlx.models.directed import check_mode
     from mtrlx.models.quality import quality_rows, write_quality_csv
     from mtrlx.registry import get_world
 
+    check_mode("--directed", directed)
     chk.seeds("--seeds", seeds)
     chk.out_dir("--runs", runs)
     chk.out_file("--out", out, (".csv",))
     n = chk.threads_from_env(threads)
     w = get_world(world)
     with torch_threads(n):
-        rows = quality_rows(runs, w, list(seeds), train=train)
+        rows = quality_rows(runs, w, list(seeds), train=train, directed=directed)
     write_quality_csv(rows, out)
     cols = ["world", "seed", "posterior", "states_found", "n_variants", "variants_scored", "map_acc_min", "goal_acc_min", "marker_acc_min", "informed_right",
             "uninformed_pure", "uninformed_shares", "start_pure", "start_shares", "vae_seconds", "rbm_seconds"]

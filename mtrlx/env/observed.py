@@ -25,6 +25,14 @@ _ORDER = np.argsort(_KEYS)
 _WALL_R = np.float32(PALETTE[WALL, 0] / 255.0)  # grey's red channel: no other palette colour has it
 
 
+def codes_at(image: np.ndarray, b: np.ndarray, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Palette codes of the observed cells ``(b, r, c)`` (episode, row, column index arrays) of
+    ``image (B, 3, H, W)``: ``seen_codes`` for a few cells, without decoding the whole batch."""
+    rgb = np.round(np.asarray(image, dtype=np.float32)[b, :, r, c] * 255).astype(np.int64)  # (n, 3)
+    key = (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
+    return _ORDER[np.clip(np.searchsorted(_KEYS[_ORDER], key), 0, len(_KEYS) - 1)].astype(np.int8)
+
+
 def seen_codes(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """``(B, H, W)`` int8 palette codes of the seen cells of observations ``image (B, 3, H, W)`` (floats
     in [0, 1], exact palette colours) and ``mask (B, H, W)``; -1 where unseen."""
@@ -64,4 +72,4 @@ class KnownMoves:
         return stay
 
 
-__all__ = ["KnownMoves", "seen_codes"]
+__all__ = ["KnownMoves", "codes_at", "seen_codes"]

@@ -151,7 +151,8 @@ def plan(exp: Experiment, mode: str = "reproduce", steps: Mapping[str, StepFn] |
             if train or plugins:
                 chain.append(P.task("collect", w, k, None, ds, {
                     "world": w, "world_digest": digest, "episodes": n_collect,
-                    "persistence": CollectConfig.persistence, "seed": k}, source=wname))
+                    "persistence": CollectConfig.persistence, "seed": k, "directed": exp.collect_directed},
+                    source=wname))
             recipes = {m: recipe_path(P.runs, w, m, k) for m in plugins}
             for m in plugins:  # the stamp covers the model's name and config
                 chain.append(P.task("train-model", w, k, None, recipes[m], {

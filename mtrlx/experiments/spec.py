@@ -13,6 +13,7 @@ An experiment file (read with the standard library's ``tomllib``) holds::
     runs = "runs"                     # datasets and models
     results = "results"               # episode CSVs, figures, tables
     [collect]  episodes = 2000        # random episodes collected per seed
+               directed = "auto"      # the directed round where the data are thin (auto | off | always)
     [vae]      epochs = 40            # any VAEConfig field
     [rbm]      epochs = 60            # any RBMConfig field
 
@@ -83,6 +84,7 @@ class Experiment:
     seed: int = 0
     episodes: int = 500
     collect_episodes: int | None = None
+    collect_directed: str = "auto"
     vae: dict[str, Any] = field(default_factory=dict)
     rbm: dict[str, Any] = field(default_factory=dict)
     batch_size: int | None = None
@@ -124,6 +126,11 @@ class Experiment:
                 isinstance(self.collect_episodes, bool) or not isinstance(self.collect_episodes, int)
                 or not 1 <= self.collect_episodes <= 10_000_000):
             raise MtrlxError(f"{where}collect.episodes: must be an integer >= 1, got {self.collect_episodes!r}")
+        from mtrlx.models.directed import DIRECTED_MODES
+
+        if self.collect_directed not in DIRECTED_MODES:
+            raise MtrlxError(f"{where}collect.directed: must be one of {', '.join(DIRECTED_MODES)}, "
+                             f"got {self.collect_directed!r}")
         if not self.worlds:
             raise MtrlxError(f"{where}worlds: no worlds given")
         if not self.agents:
@@ -269,11 +276,13 @@ def from_dict(data: Mapping[str, Any], source: str = "") -> Experiment:
         if key in data and not isinstance(data[key], dict):
             raise MtrlxError(f"{where}{key}: must be a table, got {data[key]!r}")
     collect = dict(data.get("collect", {}))
-    extra = sorted(set(collect) - {"episodes"})
+    extra = sorted(set(collect) - {"episodes", "directed"})
     if extra:
-        raise MtrlxError(f"{where}collect.{extra[0]}: unknown key (known: episodes)")
+        raise MtrlxError(f"{where}collect.{extra[0]}: unknown key (known: episodes, directed)")
     if "episodes" in collect:
         kw["collect_episodes"] = collect["episodes"]
+    if "directed" in collect:
+        kw["collect_directed"] = collect["directed"]
     kw["vae"], kw["rbm"] = dict(data.get("vae", {})), dict(data.get("rbm", {}))
     eps = data.get("epsilon")
     if eps is not None and (isinstance(eps, bool) or not isinstance(eps, (int, float)) or not 0 <= eps <= 1):

@@ -23,11 +23,15 @@ def _world(task: Task) -> Any:
 
 
 def step_collect(task: Task, config: Experiment) -> dict[str, Any]:
-    from mtrlx.data.collect import collect, save_dataset
+    """The random round, then the directed round where the data are thin (``mtrlx.models.directed``;
+    ``[collect] directed``)."""
+    from mtrlx.data.collect import save_dataset
+    from mtrlx.models.directed import collect_for_training
 
-    ds = collect(_world(task), int(task.config["episodes"]), int(task.seed or 0))
+    ds = collect_for_training(_world(task), int(task.config["episodes"]), int(task.seed or 0),
+                              directed=str(task.config.get("directed", "auto")))
     save_dataset(ds, task.output)
-    return {"episodes": len(ds), "mean_length": float(ds.lengths.mean())}
+    return {"episodes": len(ds), "mean_length": float(ds.lengths.mean()), "directed": ds.meta.get("directed")}
 
 
 def step_train_vae(task: Task, config: Experiment) -> dict[str, Any]:

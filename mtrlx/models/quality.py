@@ -177,7 +177,7 @@ def training_times(runs: Path, world: World, seed: int) -> dict[str, float]:
 
 def quality_rows(
     runs: Path, world: World, seeds: list[int], *, posteriors: tuple[str, ...] = QUALITY_POSTERIORS,
-    train: bool = True, episodes: int = 1000,
+    train: bool = True, episodes: int = 1000, directed: str = "auto",
 ) -> list[dict[str, Any]]:
     """Measure every seed (training missing models when ``train``) under each posterior, on
     ``episodes`` held-out random maps."""
@@ -188,7 +188,7 @@ def quality_rows(
     V = world.n_variants
     for seed in seeds:
         if train:
-            ensure_models(runs, world, seed)
+            ensure_models(runs, world, seed, directed=directed)
             times = training_times(runs, world, seed)
         else:
             times = {}

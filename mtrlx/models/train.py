@@ -157,10 +157,16 @@ def _check_dataset(ds: Dataset, world: World, path: Path) -> None:
 
 def train_vae_for(
     runs: Path, world: World, seed: int, config: VAEConfig | None = None, progress: ProgressFn | None = None,
+    *, directed: dict[str, Any] | None = None,
 ) -> tuple[MaskedConvVAE, dict[str, Any], Path]:
-    """Train the VAE on ``runs/<world>/dataset_seed<k>.npz`` and write ``vae_seed<k>.pt/.json``."""
+    """Train the VAE on ``runs/<world>/dataset_seed<k>.npz`` and write ``vae_seed<k>.pt/.json``; the JSON's
+    ``directed`` records whether the directed round ran and why (``directed``, else the dataset's
+    own record, ``mtrlx.models.directed``; None: collected without the rule)."""
     dpath = dataset_path(runs, world.name, seed)
     ds = load_dataset(dpath, world)
+    if directed is None:
+        rec = ds.meta.get("directed")
+        directed = dict(rec) if isinstance(rec, dict) else None
     _check_dataset(ds, world, dpath)
     cfg = config or VAEConfig()
     found = count_states(ds, informative_mask(ds.images, ds.masks)) if cfg.latent_from_states else None
@@ -170,7 +176,7 @@ def train_vae_for(
     out = vae_path(runs, world.name, seed)
     save_vae(model, out, history=hist, extra={
         "world": world.name, "world_digest": world_digest(world), "seed": seed, "dataset": str(dpath),
-        "dataset_sha256": sha256(dpath), "samples": len(ds),
+        "dataset_sha256": sha256(dpath), "samples": len(ds), "directed": directed,
     })
     return model, hist, out
 
@@ -211,7 +217,8 @@ def train_rbm_for(
     save_rbm(rbm, out, config=cfg_used, history=hist, extra={
         "world": world.name, "world_digest": world_digest(world), "seed": seed, "vae": str(vp),
         "vae_sha256": vmeta["sha256"],
-        "dataset_sha256": sha256(dpath), "states_found": hist["states_found"], **extra,
+        "dataset_sha256": sha256(dpath), "states_found": hist["states_found"], "directed": vmeta.get("directed"),
+        **extra,
     })
     return rbm, hist, out
 
