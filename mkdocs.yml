@@ -50,6 +50,7 @@ nav:
   - Models and plugins: models.md
   - Experiments and clusters: experiments.md
   - Statistics: statistics.md
+  - Robustness: robustness.md
   - Results: results.md
   - API reference:
       - api/mtrlx.md

@@ -38,8 +38,13 @@ from mtrlx.worlds.world import World
 
 #: Values of option ``directed`` (default first).
 DIRECTED_MODES: tuple[str, ...] = ("auto", "off", "always")
-#: Fewer samples than this that fit a state alone make the data thin for it (module docstring).
-MIN_CONFIRMING = 50
+#: Fewer samples than this that fit a state alone would make the data thin for it. 0: not part of
+#: the default rule. Measured (docs/robustness.md): at 50 it flags both hand-made corridors on
+#: every seed (8-16 such samples per state) and no registered or 28 x 28 generated dataset
+#: (fewest 46 at 16 variants, already flagged; 117+ at 8), but the round it buys did not turn the
+#: corridor's wrong models right (their fault is the decoder, not the data) and the two-wide
+#: corridor's models were right without it; so it is recorded (``confirming_samples``), not acted on.
+MIN_CONFIRMING = 0
 #: Directed episodes appended where the rule fires (what ``collect --explore`` suggests, and what
 #: fixed the wrong models of ``results/scaling/directed.md``).
 DIRECTED_EPISODES = 1000
@@ -64,17 +69,19 @@ def confirming_samples(ds: Dataset, info: np.ndarray, found: StateCount) -> list
     return [int((alone & fits[:, k]).sum()) for k in range(T.shape[0])]
 
 
-def thin_reason(found: StateCount, confirming: list[int] | None = None) -> str | None:
+def thin_reason(found: StateCount, confirming: list[int] | None = None, min_confirming: int = MIN_CONFIRMING,
+                ) -> str | None:
     """Why the data are thin (one line), or None. Thin: some state found has decisive cells that no
-    sample fitting it alone saw (``state_count.unconfirmed_cells``), or fewer than
-    ``MIN_CONFIRMING`` samples fit it alone (``confirming_samples``)."""
+    sample fitting it alone saw (``state_count.unconfirmed_cells``), or (where ``min_confirming`` > 0)
+    fewer than ``min_confirming`` samples fit it alone (``confirming_samples``; off by default, see
+    ``MIN_CONFIRMING``)."""
     thin = [n for n in found.unconfirmed if n]
     if thin:
         return (f"{len(thin)} of {found.n_states} states rest on guesses at {sum(thin)} cells where they differ "
                 "from another state (state_count.unconfirmed_cells)")
-    few = [n for n in (confirming or []) if n < MIN_CONFIRMING]
+    few = [n for n in (confirming or []) if n < min_confirming]
     if few:
-        return (f"{len(few)} of {found.n_states} states are shown by fewer than {MIN_CONFIRMING} samples that fit "
+        return (f"{len(few)} of {found.n_states} states are shown by fewer than {min_confirming} samples that fit "
                 f"them alone (fewest {min(few)})")
     return None
 
@@ -82,7 +89,8 @@ def thin_reason(found: StateCount, confirming: list[int] | None = None) -> str |
 def decide(ds: Dataset, mode: str) -> tuple[bool, dict[str, Any]]:
     """Whether the round runs on ``ds`` under ``mode``, with the record that says why."""
     check_mode("directed", mode)
-    rec: dict[str, Any] = {"mode": mode, "rule": f"unconfirmed_cells > 0 or confirming_samples < {MIN_CONFIRMING}"}
+    rule = "unconfirmed_cells > 0" + (f" or confirming_samples < {MIN_CONFIRMING}" if MIN_CONFIRMING else "")
+    rec: dict[str, Any] = {"mode": mode, "rule": rule}
     if mode == "off":
         return False, {**rec, "ran": False, "reason": "turned off (directed = off)"}
     t = time.process_time()
