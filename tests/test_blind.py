@@ -11,8 +11,9 @@ cheat is no guard.
 - ``guard_walkers``: the random collector and the directed walker, on two worlds that differ only in
   walls no episode of the first has seen (view of side 1: a neighbour may be unseen), give the
   same episodes wherever the first world's episode never saw those cells.
-- ``guard_data``: the state count, train-vae / train-rbm and the directed round give the same
-  outputs on a dataset whose stored variants, outcomes and ``n_variants`` are poisoned.
+- ``guard_data``: the state count, the default pipeline's thin-data rule, train-vae / train-rbm and
+  the directed round give the same outputs on a dataset whose stored variants, outcomes and
+  ``n_variants`` are poisoned.
 - ``guard_aggregate``: runs that score alike within each world give a stratified bootstrap no
   spread (a pooled bootstrap mixes the worlds and spreads).
 """
@@ -38,7 +39,7 @@ from mtrlx.data import directed as directed_mod
 from mtrlx.data.collect import Dataset, collect, dataset_path, save_dataset
 from mtrlx.env import BatchedGridEnv
 from mtrlx.env.observed import KnownMoves
-from mtrlx.models import state_count, train
+from mtrlx.models import directed, state_count, train
 from mtrlx.models.rbm import RBMConfig
 from mtrlx.models.state_maps import informative_mask
 from mtrlx.models.vae import VAEConfig
@@ -261,12 +262,18 @@ def _train_and_explore(runs: Path, world: World, ds: Dataset, seed: int) -> tupl
     return {"state_dicts": dicts, "state_count": hist["state_count"]}, both
 
 
+def _no_cpu(record: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in record.items() if not k.endswith("cpu_s")}
+
+
 def guard_data(world: World, ds: Dataset, tmp: Path, seed: int = 0) -> None:
     bad = poisoned(ds)
     info = informative_mask(ds.images, ds.masks)
     a, b = state_count.count_states(ds, info), state_count.count_states(bad, info)
     assert a.summary() == b.summary() and np.array_equal(a.maps, b.maps), "state count read the stored labels"
     assert np.array_equal(a.assign, b.assign) and np.array_equal(a.weights, b.weights)
+    ra, rb = (directed.decide(x, "auto") for x in (ds, bad))
+    assert ra[0] == rb[0] and _no_cpu(ra[1]) == _no_cpu(rb[1]), "the directed round's rule read the stored labels"
     clean, ours = _train_and_explore(tmp / "clean", world, ds, seed)
     dirty, theirs = _train_and_explore(tmp / "poisoned", world, bad, seed)
     assert clean["state_count"] == dirty["state_count"], "train-rbm's state count read the stored labels"
