@@ -7,6 +7,9 @@ see the marker *and* the goal, and some state of the model is a guess. The data 
 state that no sample fitting it alone saw (``train-rbm`` reports it). Measured against the models'
 own quality on 60 random datasets (``results/scaling/thin_data.md``): it flags every wrong model
 (7 of 7) and 11 of 53 right ones, and none of the registered worlds' datasets (BW-E, BW-H included).
+With two states it cannot fire (a sample that saw a decisive cell in one state's colour fits that
+state alone); the wrong models of the hand-made two-variant corridors (docs/robustness.md) are the
+decoder's fault, which more data did not fix.
 
 ``thin_reason`` is that rule, read only from the data (never the variant files, their number or
 the labels stored beside the samples). ``collect_for_training`` is the default pipeline's
@@ -39,11 +42,12 @@ from mtrlx.worlds.world import World
 #: Values of option ``directed`` (default first).
 DIRECTED_MODES: tuple[str, ...] = ("auto", "off", "always")
 #: Fewer samples than this that fit a state alone would make the data thin for it. 0: not part of
-#: the default rule. Measured (docs/robustness.md): at 50 it flags both hand-made corridors on
-#: every seed (8-16 such samples per state) and no registered or 28 x 28 generated dataset
-#: (fewest 46 at 16 variants, already flagged; 117+ at 8), but the round it buys did not turn the
-#: corridor's wrong models right (their fault is the decoder, not the data) and the two-wide
-#: corridor's models were right without it; so it is recorded (``confirming_samples``), not acted on.
+#: the default rule. Measured (docs/robustness.md): at 50 it flags both hand-made corridors
+#: (tests/worlds) on every seed (8-16 such samples per state) and no registered or 28 x 28
+#: generated dataset (fewest 151 / 117 at 8 variants; 46 at 16, already flagged), but the round it
+#: buys turned no wrong corridor model right (4 of 6 right before and after: their fault is the
+#: decoder, not the data) and one right two-wide corridor model wrong (3 of 4); so it is recorded
+#: (``confirming_samples``), not acted on.
 MIN_CONFIRMING = 0
 #: Directed episodes appended where the rule fires (what ``collect --explore`` suggests, and what
 #: fixed the wrong models of ``results/scaling/directed.md``).
