@@ -105,9 +105,8 @@ def evaluate_cmd(
 ) -> None:
     """Run an agent for many episodes; write the per-episode CSV and print a summary."""
     from mtrlx.evaluate.runner import episodes_path, evaluate, summarize, summary_table, write_csv
-    from mtrlx.registry import get_world
-
     from mtrlx.models.directed import check_mode
+    from mtrlx.registry import get_world
 
     check_mode("--directed", directed)
     chk.seed("--seed", seed)

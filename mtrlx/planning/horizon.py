@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from mtrlx.errors import MtrlxError
-from mtrlx.worlds.distance import UNREACHED, bfs_distance, bfs_distance_near
 from mtrlx.worlds.cells import BLUE, RED, WALL
+from mtrlx.worlds.distance import UNREACHED, bfs_distance, bfs_distance_near
 
 #: The paper's sweeps (kept here so that this module needs nothing of ``valueiter``).
 PAPER_ITERS = 40
