@@ -3,6 +3,8 @@ checked by hand and against the ``rliable`` library itself where it imports."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -15,7 +17,10 @@ def _rliable():  # type: ignore[no-untyped-def]
         from rliable import library as rly
         from rliable import metrics
     except Exception as e:  # noqa: BLE001
-        pytest.skip(f"rliable does not import here ({type(e).__name__}): install it with arch >= 8")
+        msg = f"rliable does not import here ({type(e).__name__}): install it with arch >= 8"
+        if os.environ.get("MTRLX_REQUIRE_RLIABLE"):  # CI sets it (.ci/run): the cross-check must run there
+            pytest.fail(msg)
+        pytest.skip(msg)
     return rly, metrics
 
 
