@@ -28,6 +28,11 @@ from mtrlx.cli.base import (
 )
 from mtrlx.errors import DataError
 
+#: as ``mtrlx.cli.models.DIRECTED_OPT`` (not imported from there: the command modules register in app's order)
+DIRECTED_OPT = typer.Option(
+    "auto", "--directed", help="With --train-missing: the directed collection round before training, auto (where the "
+    "data's own rule says they are thin), off or always (mtrlx.models.directed).")
+
 OPTION_HELP = "Any other agent option, KEY=VALUE (repeatable; `mtrlx agents list` names the agents)."
 
 
@@ -45,7 +50,7 @@ def _agent_options(option: list[str] | None, **given: Any) -> dict[str, Any]:
 
 
 def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str, Any], train_missing: bool = False,
-                made: list[Path] | None = None) -> Any:
+                made: list[Path] | None = None, directed: str = "auto") -> Any:
     """The registry agent (its option checks and model loading run here); with ``train_missing``
     the models it lacks are collected and trained with the defaults first (``ensure_models``), and
     the files that wrote are appended to ``made`` (the command's last line names them too)."""
@@ -60,7 +65,7 @@ def build_agent(w: Any, agent: str, *, runs: Path, seed: int, options: dict[str,
             raise
         from mtrlx.cli.models import ensure_models
 
-        new = ensure_models(runs, w, seed)
+        new = ensure_models(runs, w, seed, directed)
         if not new:  # nothing was missing: the fault is another one (stale or damaged model)
             raise
         if made is not None:
@@ -97,13 +102,16 @@ def evaluate_cmd(
     record: int = typer.Option(0, "--record", help="Also write GIFs of the first N episodes (replayed one at a time)."),
     train_missing: bool = typer.Option(
         False, "--train-missing", help="Collect and train the models a model agent lacks (default settings) first."),
+    directed: str = DIRECTED_OPT,
     threads: int | None = THREADS_OPT,
     explain: bool = typer.Option(False, "--explain", help="Print the full legend of the intervals under the summary."),
 ) -> None:
     """Run an agent for many episodes; write the per-episode CSV and print a summary."""
     from mtrlx.evaluate.runner import episodes_path, evaluate, summarize, summary_table, write_csv
+    from mtrlx.models.directed import check_mode
     from mtrlx.registry import get_world
 
+    check_mode("--directed", directed)
     chk.seed("--seed", seed)
     chk.at_least("--episodes", episodes, 1)
     chk.probability("--epsilon", epsilon)
@@ -129,7 +137,8 @@ def evaluate_cmd(
     chk.out_file("--out", path)
     with torch_threads(n):
         trained: list[Path] = []
-        ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing, made=trained)
+        ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing, made=trained,
+                         directed=directed)
         with LazyProgress(f"evaluate {agent} on {w.name}", episodes) as bar:
             df = evaluate(w, agent, episodes=episodes, seed=seed, runs=runs, batch_size=batch_size, options=opts,
                           progress=bar.advance, agent=ag)
