@@ -55,6 +55,7 @@ from mtrlx.learned.features import N_CATS
 from mtrlx.learned.gru import replay
 from mtrlx.learned.rl2 import NO_ACTION
 from mtrlx.learned.rl2_env import RL2_BONUSES, RL2Env
+from mtrlx.learned.varibad_buffer import Episodes
 from mtrlx.learned.varibad_net import VariBADNet, gaussian_kl, params_of, reward_class
 from mtrlx.worlds.world import World
 
@@ -127,52 +128,6 @@ class VariBADConfig:
         return cfg
 
 
-class _Episodes:
-    """The episodes in flight (one row per env, ``max_steps`` long) and a ring buffer of finished ones."""
-
-    FIELDS = ("window", "pos", "present", "prev_action", "bumped", "action", "rclass")
-
-    def __init__(self, num_envs: int, max_steps: int, k: int, cells: int, capacity: int) -> None:
-        def arrays(n: int) -> dict[str, np.ndarray]:
-            return {"window": np.zeros((n, max_steps, k), np.int8), "pos": np.zeros((n, max_steps, 2), np.int16),
-                    "present": np.zeros((n, max_steps, N_CATS), bool),
-                    "prev_action": np.zeros((n, max_steps), np.int8), "bumped": np.zeros((n, max_steps), bool),
-                    "action": np.zeros((n, max_steps), np.int8), "rclass": np.zeros((n, max_steps), np.int8)}
-
-        self.cur = arrays(num_envs)
-        self.ring = arrays(capacity)
-        self.ring_len = np.zeros(capacity, np.int64)
-        self.ring_map = np.zeros((capacity, cells), np.int8)
-        self.filled = 0
-        self.head = 0
-
-    def finish(self, envs: np.ndarray, lengths: np.ndarray, final_seen: np.ndarray) -> None:
-        cap = len(self.ring_len)
-        for e, L, seen in zip(envs.tolist(), lengths.tolist(), final_seen, strict=True):
-            s = self.head
-            for f in self.FIELDS:
-                self.ring[f][s, :L] = self.cur[f][e, :L]
-            self.ring_len[s] = L
-            self.ring_map[s] = seen
-            self.head = (s + 1) % cap
-            self.filled = min(self.filled + 1, cap)
-
-    def state(self) -> dict[str, np.ndarray]:
-        out = {f"cur_{f}": v for f, v in self.cur.items()}
-        out.update({f"ring_{f}": v for f, v in self.ring.items()})
-        out["ring_len"], out["ring_map"] = self.ring_len, self.ring_map
-        out["counters"] = np.array([self.filled, self.head], np.int64)
-        return out
-
-    def load(self, arrays: dict[str, np.ndarray]) -> None:
-        for f in self.FIELDS:
-            self.cur[f][...] = arrays[f"cur_{f}"]
-            self.ring[f][...] = arrays[f"ring_{f}"]
-        self.ring_len[...] = arrays["ring_len"]
-        self.ring_map[...] = arrays["ring_map"]
-        self.filled, self.head = (int(x) for x in arrays["counters"])
-
-
 class VariBADTrainer:
     """One run's network, optimizers, env, trajectory buffer and random state (module docstring)."""
 
@@ -199,7 +154,7 @@ class VariBADTrainer:
         self.updates = 0
         self.steps_per_update = B * T
         k = cfg.crop * cfg.crop
-        self.episodes = _Episodes(B, world.max_steps, k, H * W, cfg.vae_buffer)
+        self.episodes = Episodes(B, world.max_steps, k, H * W, cfg.vae_buffer)
         self._buf = {
             "window": torch.zeros(T, B, k, dtype=torch.int64), "pos": torch.zeros(T, B, 2, dtype=torch.int64),
             "present": torch.zeros(T, B, N_CATS, dtype=torch.bool), "belief": torch.zeros(T, B, 2 * cfg.latent),
