@@ -37,7 +37,8 @@ def test_code8_reads_three_bits_naming_the_blue_goal() -> None:
 
 def test_the_other_kinds_load() -> None:
     got = {p.name: load_world(p) for p in sorted(WORLDS.iterdir()) if p.is_dir()}
-    assert {k: v.n_variants for k, v in got.items()} == {
-        "code16": 16, "code8": 8, "code8-skew": 8, "corridor": 4, "goals12": 12, "rooms": 4}
+    made = {"code16": 16, "code8": 8, "code8-skew": 8, "corridor": 4, "goals12": 12, "rooms": 4}
+    # benchmarks/handmade_worlds.py's worlds (others beside them are other tests' hand-made worlds)
+    assert {k: got[k].n_variants for k in made if k in got} == made
     assert np.allclose(got["code8-skew"].weights, [0.30, 0.20, 0.15, 0.10, 0.10, 0.05, 0.05, 0.05])
     assert got["corridor"].max_steps == 400
