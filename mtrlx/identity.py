@@ -3,6 +3,8 @@
 - :func:`world_digest`: SHA-256 of everything in a world that changes episodes (variant cells,
   weights, start, view window, variant names, step limit). Stored in every model's JSON; a model
   used with a world whose digest differs is refused (the world's files changed since training).
+- :func:`train_digest`: the same of the world's train variants (``World.train_world``): what a model
+  or policy was trained on; equal to ``world_digest`` where the world has no split.
 - :func:`world_ref`: the world as the command line should name it: its registered name when that
   name finds this very world, else its folder path (a world given by path is not a known name).
 - :func:`command`: ``mtrlx <cmd> --world W --seed K [--runs R]`` with ``W`` from :func:`world_ref`,
@@ -33,7 +35,19 @@ def world_digest(world: Any) -> str:
         h.update(str(a.shape).encode())
         h.update(np.ascontiguousarray(a).tobytes())
     h.update(json.dumps([list(world.variant_names), int(world.max_steps)]).encode())
+    test = tuple(getattr(world, "test", ()))
+    if test:  # only with a split, so that every digest of a world without one is what it was
+        h.update(json.dumps({"test": list(test)}).encode())
     return h.hexdigest()
+
+
+def train_digest(world: Any) -> str:
+    """The identity of what learning sees of ``world``: ``world_digest`` of its ``train_world()``
+    (the train variants, their renormalised weights). Equal to ``world_digest(world)`` for a world
+    without a split. Stored with every model and policy; one trained on other train variants is
+    refused."""
+    tw = world.train_world() if hasattr(world, "train_world") else world
+    return world_digest(tw)
 
 
 def world_ref(world: Any) -> str:
@@ -69,4 +83,4 @@ def command(cmd: str, world: Any, seed: int | None = None, runs: Path | str | No
     return " ".join(parts)
 
 
-__all__ = ["command", "world_digest", "world_ref"]
+__all__ = ["command", "train_digest", "world_digest", "world_ref"]

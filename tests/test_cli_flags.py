@@ -40,7 +40,8 @@ CASES: dict[str, tuple[list[str], list[tuple[str, ...]]]] = {
         ("--episodes", "0"), ("--episodes", "-5"), ("--epsilon", "1.5"), ("--persist", "0"), ("--samples", "0"),
         ("--alpha", "-1"), ("--batch-size", "0"), ("--record", "-1"), ("--out", DIR), ("--out", UNDER_FILE),
         ("--out", "episodes.txt"), ("--out", IMPOSSIBLE + ".csv"), ("--runs", FILE), ("--agent", "no-such-agent"), ("--option", "no-equals"),
-        ("--option", "no_such_option=1"), ("--world", "no-such-world")]),
+        ("--option", "no_such_option=1"), ("--world", "no-such-world"), ("--split", "none"),
+        ("--split", "test")]),  # bw-h holds nothing out: --split test is refused in one line
     "render": (["--agent", "random", "--world", "bw-h"], COMMON + THREADS + [
         ("--episode", "-1"), ("--scale", "0"), ("--out", DIR), ("--out", "episode.bmp"), ("--out", UNDER_FILE),
         ("--runs", FILE), ("--agent", "no-such-agent")]),

@@ -36,7 +36,14 @@ import pandas as pd
 from mtrlx.analysis.claims import claims_frame, claims_markdown, decide
 from mtrlx.analysis.markdown import render_markdown
 from mtrlx.errors import DataError
-from mtrlx.evaluate.episodes import code_stamps, code_warning, episode_files, read_episode_csv, read_episodes
+from mtrlx.evaluate.episodes import (
+    by_split,
+    code_stamps,
+    code_warning,
+    episode_files,
+    read_episode_csv,
+    read_episodes,
+)
 from mtrlx.evaluate.runner import METRICS, seed_means, summarize
 from mtrlx.io_utils import atomic_write_text
 
@@ -86,7 +93,7 @@ def report(
     """
     out = Path(out_dir)
     paths = [Path(p) for p in files] if files is not None else episode_files(episodes_dir)
-    df = read_episodes(paths)  # with the spec columns
+    df = by_split(read_episodes(paths))  # with the spec columns; a held-out split as a world of its own
     summary = summarize(df)
     t_reward, t_length = tables(summary)
     claims = decide(seed_means(df), summary)

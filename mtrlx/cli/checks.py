@@ -24,6 +24,13 @@ def at_least(flag: str, value: int | float | None, low: int | float) -> None:
         raise MtrlxError(f"{flag} must be >= {low}, got {value}")
 
 
+def one_of(flag: str, value: str | None, allowed: Iterable[str]) -> None:
+    """One of the named values (``None``: not given)."""
+    allowed = tuple(allowed)
+    if value is not None and value not in allowed:
+        raise MtrlxError(f"{flag} must be one of {', '.join(allowed)}, got {value!r}")
+
+
 def seed(flag: str, value: int | None) -> None:
     """Seeds are non-negative (numpy's seeding refuses negative ones); 0 is the default."""
     at_least(flag, value, 0)

@@ -95,6 +95,7 @@ def evaluate_cmd(
         False, "--train-missing", help="Collect and train the models a model agent lacks (default settings) first."),
     threads: int | None = THREADS_OPT,
     explain: bool = typer.Option(False, "--explain", help="Print the full legend of the intervals under the summary."),
+    split: str = typer.Option("all", "--split", help="Variants the episodes draw from: all, train or test (world.toml test)."),
 ) -> None:
     """Run an agent for many episodes; write the per-episode CSV and print a summary."""
     from mtrlx.evaluate.runner import episodes_path, evaluate, summarize, summary_table, write_csv
@@ -112,22 +113,24 @@ def evaluate_cmd(
     if train_missing:
         chk.out_dir("--runs", runs)
     chk.out_file("--out", out, (".csv",))
+    chk.one_of("--split", split, ("all", "train", "test"))
     n = chk.threads_from_env(threads)
     opts = _agent_options(option, epsilon=epsilon, persist=persist, samples=samples, alpha=alpha,
                           bonus_mode=bonus_mode, bonus_cells=bonus_cells)
     w = get_world(world)
+    w.split_weights(split)  # --split test on a world without a split: one line, before any work
     # Named like reproduce's files: options that differ from the agent's defaults are part of the
     # name (mtrl0[posterior=likelihood]), so a variant never overwrites the default run's CSV.
     from mtrlx.experiments.agents import AgentSpec, resolve
 
     label = resolve(AgentSpec.make(agent, opts)).label
-    path = out or episodes_path(Path("results"), w.name, label, seed)
+    path = out or episodes_path(Path("results"), w.name, label, seed, split)
     chk.out_file("--out", path)
     with torch_threads(n):
         ag = build_agent(w, agent, runs=runs, seed=seed, options=opts, train_missing=train_missing)
         with LazyProgress(f"evaluate {agent} on {w.name}", episodes) as bar:
             df = evaluate(w, agent, episodes=episodes, seed=seed, runs=runs, batch_size=batch_size, options=opts,
-                          progress=bar.advance, agent=ag)
+                          progress=bar.advance, agent=ag, split=split)
         write_csv(df, path)
         written = [path]
         if record > 0:  # mtrlx.analysis.render: same env seeds; agent draws match the CSV only with --batch-size 1

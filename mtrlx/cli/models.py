@@ -81,7 +81,8 @@ def collect_cmd(
     with LazyProgress(f"collect {w.name}", episodes) as bar:
         ds = collect(w, episodes, seed, persistence=persistence, max_steps=max_steps, progress=bar.advance)
     save_dataset(ds, path)
-    counts = {name: int((ds.variants == v).sum()) for v, name in enumerate(w.variant_names)}
+    # the dataset's indices are the train variants' (World.train_world): held-out ones never appear
+    counts = {name: int((ds.variants == v).sum()) for v, name in enumerate(w.train_world().variant_names)}
     wrote([path], f"({len(ds)} episodes, mean length {ds.lengths.mean():.1f}, variants {counts})")
 
 

@@ -8,7 +8,10 @@ A dataset file (``runs/<world>/dataset_seed<k>.npz``, written atomically, loaded
 - ``variants`` int64 ``(N,)``: the episode's variant index;
 - ``lengths``  int64 ``(N,)``: steps taken;
 - ``outcomes`` int8  ``(N,)``: 1 success, -1 failure, 0 timeout;
-- ``meta``     a JSON string: world, seed, episodes, collector, format version, provenance.
+- ``meta``     a JSON string: world, seed, episodes, collector, format version, provenance, and
+  ``variant_names``, the variants it drew from: on a world with a split (``world.toml`` ``test``)
+  only the train variants (``World.train_world``; ``variants`` indexes them), with ``held_out`` and
+  ``train_digest``.
 """
 
 from __future__ import annotations
@@ -97,9 +100,10 @@ class Dataset:
 
 
 def walk_world(world: World | str, max_steps: int | None, episodes: int) -> World:
-    """The world with a collection walk's length as its ``max_steps`` (``walk_steps`` unless given),
-    after checking it and ``episodes``; shared by the random and the directed collectors."""
-    w = resolve_world(world)
+    """The world's train variants (``World.train_world``: a collector never sees a held-out variant)
+    with a collection walk's length as its ``max_steps`` (``walk_steps`` unless given), after
+    checking it and ``episodes``; shared by the random and the directed collectors."""
+    w = resolve_world(world).train_world()
     steps = walk_steps(w) if max_steps is None else max_steps
     if steps != w.max_steps:
         from dataclasses import replace
@@ -170,9 +174,22 @@ def collect(
                                        persistence=persistence, max_steps=max_steps)),
         "collector": f"random walk (persistence={persistence}; grid- and wall-leaving actions excluded)",
         "walk_steps": int(w.max_steps),
+        **split_meta(world),
         "provenance": provenance(),
     }
     return Dataset(out_img, out_mask, out_var, out_len, out_outc, meta)
+
+
+def split_meta(world: World | str) -> dict[str, object]:
+    """What a dataset records of the world's split: the held-out stems and the train set's digest
+    (``variant_names`` is already the train variants it drew from). Empty without a split, so the
+    datasets of worlds without one are what they were."""
+    from mtrlx.identity import train_digest
+
+    w = resolve_world(world)
+    if not w.has_split:
+        return {}
+    return {"held_out": list(w.test), "train_digest": train_digest(w)}
 
 
 def dataset_path(runs: Path, world: str, seed: int) -> Path:
@@ -227,6 +244,7 @@ def load_dataset(path: Path, world: World | None = None) -> Dataset:
             or arrays["lengths"].shape != (n,) or arrays["outcomes"].shape != (n,)):
         raise DataError(f"{path}: inconsistent array shapes {img.shape} / {msk.shape} / {n}")
     if world is not None:
+        world = world.train_world()  # the indices of ``variants`` are the train variants'
         # Same-sized worlds (bw-e, bw-h, quad) would pass the shape check below.
         if meta.get("world") != world.name:
             raise DataError(f"{path}: collected on world {meta.get('world')!r}, not on world {world.name}")
@@ -235,6 +253,11 @@ def load_dataset(path: Path, world: World | None = None) -> Dataset:
                             f"{world.shape[0]}x{world.shape[1]}")
         if n and int(arrays["variants"].max()) >= world.n_variants:
             raise DataError(f"{path}: variant index out of range for world {world.name}")
+        names = meta.get("variant_names")
+        if isinstance(names, list) and names != list(world.variant_names):
+            raise DataError(f"{path}: drawn from the variants {', '.join(map(str, names))}, but world "
+                            f"{world.name} trains on {', '.join(world.variant_names)} (recollect with "
+                            f"`mtrlx collect`)")
     return Dataset(img, msk, arrays["variants"], arrays["lengths"], arrays["outcomes"], meta)
 
 
@@ -246,6 +269,7 @@ def coverage(ds: Dataset, world: World) -> dict[str, dict[str, float]]:
     """
     from mtrlx.worlds.world import MARKERS
 
+    world = world.train_world()  # the dataset's variant indices are the train variants'
     diff = world.distinguishing_mask()
     out: dict[str, dict[str, float]] = {}
     labels = label_blocks(diff)
@@ -273,6 +297,7 @@ def coverage_summary(ds: Dataset, world: World) -> dict[str, float]:
     """
     from mtrlx.worlds.world import BLUE, MARKERS, RED
 
+    world = world.train_world()
     seen = np.asarray(ds.masks) > 0
     v = np.asarray(world.variants)
     marker = np.isin(v, MARKERS).any(0)

@@ -74,12 +74,20 @@ class BatchedGridEnv:
     With ``copy_obs=False`` the observation arrays are read-only views of the env's own buffers,
     valid until the next ``step``/``reset`` (copying a (B, 3, H, W) image is most of a step's cost);
     the default returns fresh arrays that callers may keep.
+
+    ``split`` (``all``, ``train``, ``test``; ``World.split_weights``): the variants a drawn episode
+    comes from, by the world's weights renormalised over them; ``all`` draws exactly as before splits.
+    Variant indices stay the world's own. Learners never come here with a split: they get
+    ``World.train_world()``, which holds no held-out variant at all.
     """
 
     def __init__(
-        self, world: World | str, batch_size: int, *, max_steps: int | None = None, copy_obs: bool = True
+        self, world: World | str, batch_size: int, *, max_steps: int | None = None, copy_obs: bool = True,
+        split: str = "all",
     ) -> None:
         self.world = resolve_world(world)
+        self.split = split
+        self.draw_weights = self.world.split_weights(split)
         if batch_size < 1:
             raise MtrlxError(f"batch_size must be >= 1, got {batch_size}")
         self.batch_size = batch_size
@@ -129,7 +137,7 @@ class BatchedGridEnv:
                 raise MtrlxError(f"got {len(seeds)} seeds for a batch of {B}")
         self.rngs = [seeding.np_random(s)[0] for s in seeds]
         if variants is None:
-            w = self.world.weights
+            w = self.draw_weights
             self.variant = np.array([rng.choice(len(w), p=w) for rng in self.rngs], dtype=np.int64)
         else:
             v = np.asarray(variants, dtype=np.int64).reshape(-1)

@@ -35,7 +35,9 @@ INT_COLUMNS = ("seed", "episode", "variant", "steps")
 FLOAT_COLUMNS = ("final_reward", "return")
 OUTCOMES = ("success", "failure", "timeout")
 #: Columns every evaluate CSV may carry that are not agent options.
-NON_OPTION_COLUMNS = frozenset(REQUIRED_COLUMNS) | {"variant_name"}
+NON_OPTION_COLUMNS = frozenset(REQUIRED_COLUMNS) | {"variant_name", "split"}
+#: Values of the ``split`` column (present only on worlds with a held-out set).
+SPLIT_VALUES = ("train", "test")
 #: Columns the report adds to what it read (never options).
 SPEC_COLUMNS = ("spec", "spec_options")
 
@@ -137,6 +139,11 @@ def read_episode_csv(path: str | Path) -> pd.DataFrame:
             out[col] = df[col]
     if "variant_name" in df.columns:
         out["variant_name"] = df["variant_name"]
+    if "split" in df.columns:  # only on worlds with a held-out set (World.test)
+        bad = np.flatnonzero(~df["split"].isin(SPLIT_VALUES).to_numpy())
+        if bad.size:
+            fail(int(bad[0]), f"split must be train or test, got {df['split'].iloc[int(bad[0])]!r}")
+        out["split"] = df["split"]
     out["_line"] = lines
     out["_file"] = str(path)
     return out.reset_index(drop=True)
@@ -155,13 +162,16 @@ def episode_files(episodes_dir: str | Path) -> list[Path]:
 
 def read_episodes(files: Iterable[str | Path]) -> pd.DataFrame:
     """Concatenate checked episode CSVs, with their agent specs (``with_specs``); an episode of one
-    (world, spec, seed) present twice is refused, naming both places."""
+    (world, spec, seed) present twice is refused, naming both places (with a ``split`` column, of one
+    (world, spec, seed, split): a ``--split train`` and a ``--split test`` run of one seed go together)."""
     frames = [read_episode_csv(p) for p in files]
     if not frames:
         raise DataError("no episode CSV files given")
     # Specs first: runs of one agent with different options may share seeds and episode numbers.
     df = with_specs(pd.concat(frames, ignore_index=True, sort=False))
-    key = ["world", "spec", "seed", "episode"]
+    key = ["world", "spec", "seed", "episode"] + (["split"] if "split" in df.columns else [])
+    dup = df.duplicated(key, keep=False) if "split" not in df.columns else \
+        df.assign(split=df["split"].fillna("")).duplicated(key, keep=False)
     dup = df.duplicated(key, keep=False)
     if dup.any():
         rows = df[dup].sort_values(key + ["_file", "_line"])
@@ -172,6 +182,19 @@ def read_episodes(files: Iterable[str | Path]) -> pd.DataFrame:
         )
     return df
 
+
+
+def by_split(df: pd.DataFrame) -> pd.DataFrame:
+    """Episodes of worlds with a held-out set (a ``split`` column) as worlds of their own, ``<world>
+    [train]`` and ``<world> [test]``, so that every table, summary row, score and claim is per split;
+    the column is then dropped (idempotent). A frame without the column is returned as it is: the
+    tables of worlds without a split are what they were."""
+    if "split" not in df.columns:
+        return df
+    d = df.copy()
+    has = d["split"].notna() & (d["split"].astype(str) != "")
+    d.loc[has, "world"] = d.loc[has, "world"].astype(str) + " [" + d.loc[has, "split"].astype(str) + "]"
+    return d.drop(columns="split")
 
 
 # ----------------------------------------------------------------------------- agent specs

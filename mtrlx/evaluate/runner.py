@@ -88,6 +88,7 @@ def evaluate(
     options: Mapping[str, Any] | None = None,
     progress: Callable[[int], None] | None = None,
     agent: Any = None,
+    split: str = "all",
 ) -> pd.DataFrame:
     """Run ``episodes`` episodes of ``agent_name`` on ``world``; one row per episode.
 
@@ -96,9 +97,13 @@ def evaluate(
     ``mtrlx.agents.base.RECORDS``; the reader keeps them out of the agent's spec). ``progress`` is called
     with the number of episodes that have just finished. ``agent``: one already built by
     ``make_agent`` with the same name, runs, seed and options (the CLI builds it first, so that its
-    faults come before any progress bar); ``options`` are then not used again.
+    faults come before any progress bar); ``options`` are then not used again. ``split`` (``all``,
+    ``train``, ``test``): the variants the episodes draw from (``World.split_weights``); on a world
+    with a split a column ``split`` after ``variant_name`` says which each episode's variant is in
+    (absent without a split, so those CSVs are what they were).
     """
     w = resolve_world(world)
+    w.split_weights(split)  # an unknown split, or test on a world without one: refused before any work
     if episodes < 1:
         raise MtrlxError(f"episodes must be >= 1, got {episodes}")
     if batch_size < 1:
@@ -112,7 +117,7 @@ def evaluate(
     records: list[dict[str, np.ndarray]] = []  # per batch: the agent's record columns
     for first in range(0, episodes, batch_size):
         n = min(batch_size, episodes - first)
-        env = BatchedGridEnv(w, n, copy_obs=False)  # agents only read obs during act()
+        env = BatchedGridEnv(w, n, copy_obs=False, split=split)  # agents only read obs during act()
         obs, info = env.reset(seed=[episode_seed(seed, first + i) for i in range(n)])
         agent.reset(n, agent_rng(seed, first))
         while not env.done.all():
@@ -127,6 +132,7 @@ def evaluate(
                 "episode": np.arange(first, first + n),
                 "variant": env.variant.copy(),
                 "variant_name": np.array([w.variant_names[v] for v in env.variant]),
+                **({"split": w.split_of(env.variant)} if w.has_split else {}),
                 "steps": env.t.copy(),
                 "outcome": outcome,
                 "final_reward": env.final_reward.copy(),
@@ -150,9 +156,11 @@ def evaluate(
     return df
 
 
-def episodes_path(results_dir: Path, world: str, agent: str, seed: int) -> Path:
-    """``<results_dir>/episodes/<world>__<agent>__seed<k>.csv``."""
-    return Path(results_dir) / "episodes" / f"{world}__{agent}__seed{seed}.csv"
+def episodes_path(results_dir: Path, world: str, agent: str, seed: int, split: str = "all") -> Path:
+    """``<results_dir>/episodes/<world>__<agent>__seed<k>.csv`` (``..._<split>.csv`` for ``--split
+    train|test``)."""
+    tail = "" if split == "all" else f"_{split}"
+    return Path(results_dir) / "episodes" / f"{world}__{agent}__seed{seed}{tail}.csv"
 
 
 def write_csv(df: pd.DataFrame, path: Path) -> None:
@@ -198,6 +206,7 @@ def world_max_steps(world: str) -> float:
     when the name no longer finds a world (a CSV of a world since removed)."""
     from mtrlx.registry import get_world
 
+    world = world.split(" [", 1)[0]  # "<world> [test]" (by_split) is that world's episodes
     try:
         return float(get_world(world).max_steps)
     except Exception:  # any fault of the lookup leaves the upper bound open, never a wrong one
@@ -219,9 +228,9 @@ def _metric_frame(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def _specs(df: pd.DataFrame) -> pd.DataFrame:
-    from mtrlx.evaluate.episodes import with_specs
+    from mtrlx.evaluate.episodes import by_split, with_specs
 
-    return df if "spec" in df.columns else with_specs(df)
+    return by_split(df if "spec" in df.columns else with_specs(df))
 
 
 def seed_means(df: pd.DataFrame) -> pd.DataFrame:

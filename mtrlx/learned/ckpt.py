@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mtrlx.errors import MtrlxError
-from mtrlx.identity import world_digest
+from mtrlx.identity import train_digest
 from mtrlx.io_utils import atomic_path, read_bounded
 
 #: Largest policy or checkpoint file read (one of the default sizes is ~2 MiB); the variable raises it.
@@ -67,11 +67,13 @@ def read_zip(path: Path, names: tuple[str, str] = ("recipe.json", "policy.pt"),
 
 
 def check_recipe_world(path: Path, recipe: dict[str, Any], world: Any, algo: str) -> None:
-    """A policy is refused (one line) when its world's content changed since training."""
+    """A policy is refused (one line) when its world's content changed since training, or when it was
+    trained on other train variants (another split): the recipe's digest is that of the world it
+    trained on, ``World.train_world()``."""
     digest = recipe.get("world_digest")
-    if digest is not None and digest != world_digest(world):
+    if digest is not None and digest != train_digest(world):
         raise MtrlxError(f"{path}: trained on a different {recipe.get('world')!r} (world digest {str(digest)[:12]}, "
-                         f"now {world_digest(world)[:12]}): the world changed; retrain: mtrlx train-policy "
-                         f"--algo {algo} --world {world.name}")
+                         f"now {train_digest(world)[:12]}): the world or its train variants changed; retrain: "
+                         f"mtrlx train-policy --algo {algo} --world {world.name}")
     if tuple(recipe.get("shape", ())) != tuple(world.shape):
         raise MtrlxError(f"{path}: policy was trained on a {recipe.get('shape')} world, {world.name} is {list(world.shape)}")

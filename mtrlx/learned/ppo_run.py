@@ -41,9 +41,9 @@ class PPOTrainer:
         cfg.check()
         if cfg.algo != "ppo":
             raise MtrlxError(f"PPOTrainer trains ppo, got {cfg.algo!r}")
-        self.world, self.cfg = world, cfg
+        self.world, self.cfg = world.train_world(), cfg  # never a held-out variant
         torch.manual_seed(cfg.seed)
-        self.venv = GridVecEnv(world, cfg.num_envs, layout=cfg.layout, crop=cfg.crop, bonus=cfg.bonus,
+        self.venv = GridVecEnv(self.world, cfg.num_envs, layout=cfg.layout, crop=cfg.crop, bonus=cfg.bonus,
                                beta=cfg.beta, seed=cfg.seed)
         self.model: Any = PPO("MlpPolicy", self.venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
                               n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate, gamma=cfg.gamma,

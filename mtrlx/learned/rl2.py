@@ -189,7 +189,7 @@ class RL2Trainer:
 
     def __init__(self, world: World, cfg: RL2Config) -> None:
         cfg.check()
-        self.world, self.cfg = world, cfg
+        self.world, self.cfg = world.train_world(), cfg  # never a held-out variant
         H, W = world.shape
         torch.manual_seed(cfg.seed)
         self.net = RL2Net(H, W, cfg.crop, cfg.hidden)
@@ -336,7 +336,7 @@ def policy_recipe(world: World, cfg: RL2Config, steps: int, train_seconds: float
 def train_rl2(world: World, cfg: RL2Config, out: Path) -> dict[str, Any]:
     """Train ``cfg.steps`` (rounded up to whole updates) and write the policy file ``out``."""
     torch.set_num_threads(1)  # small batches: more threads only contend on a shared machine
-    tr = RL2Trainer(world, cfg)
+    tr = RL2Trainer(world.train_world(), cfg)  # never a held-out variant
     t0 = time.perf_counter()
     while tr.steps < cfg.steps:
         tr.update()

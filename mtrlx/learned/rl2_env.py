@@ -75,7 +75,7 @@ class RL2Env:
             raise MtrlxError(f"rl2 bonus must be one of {', '.join(RL2_BONUSES)}, got {bonus!r}")
         if crop < 1 or crop % 2 == 0:
             raise MtrlxError(f"crop must be a positive odd number, got {crop}")
-        self.world = resolve_world(world)
+        self.world = resolve_world(world).train_world()  # training only: never a held-out variant
         if crop < self.world.view_size:
             # the incremental presence flags need every newly seen cell inside the crop window
             raise MtrlxError(f"crop ({crop}) must be at least the world's view size ({self.world.view_size})")

@@ -38,7 +38,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from mtrlx.errors import MtrlxError
-from mtrlx.identity import world_digest
+from mtrlx.identity import train_digest
 from mtrlx.io_utils import atomic_write_json, atomic_write_text, provenance, read_bounded
 from mtrlx.learned.ckpt import read_zip, write_zip
 from mtrlx.worlds.world import World
@@ -136,6 +136,7 @@ def read_experiment(path: Path, algo: str) -> tuple[RunConfig, dict[str, Any]]:
 def make_trainer(world: World, algo: str, hyper: dict[str, Any], seed: int, where: str) -> Trainer:
     """The trainer for ``algo`` with the file's hyper-parameters (``steps`` and ``seed`` are the run's)."""
     hyper = {k: v for k, v in hyper.items() if k not in ("steps", "seed", "algo")}
+    world = world.train_world()  # a trainer never sees a held-out variant
     if algo == "rl2":
         from mtrlx.learned.rl2 import RL2Config, RL2Trainer
 
@@ -230,7 +231,7 @@ def run_to_end(world: World, algo: str, seed: int, run: RunConfig, hyper: dict[s
         echo(f"{p['dir']}: already finished ({done.get('reason')} at {done.get('steps'):,} steps)")
         return dict(done)
     trainer = make_trainer(world, algo, hyper, seed, where)
-    identity = {"algo": algo, "seed": seed, "world": world.name, "world_digest": world_digest(world),
+    identity = {"algo": algo, "seed": seed, "world": world.name, "world_digest": train_digest(world),
                 "run": asdict(run), "hyper": _config_of(trainer)}
     secs = cpu = 0.0
     keep: int | None = None

@@ -110,7 +110,7 @@ def train_policy(
     import torch
 
     cfg.check()
-    w = resolve_world(world)
+    w = resolve_world(world).train_world()  # a policy never trains on a held-out variant
     # One thread: the batches are small, and on a shared machine more threads only contend.
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)

@@ -53,7 +53,7 @@ class GridVecEnv(VecEnv):
     ) -> None:
         if bonus not in BONUSES:
             raise MtrlxError(f"bonus must be one of {', '.join(BONUSES)}, got {bonus!r}")
-        self.world = resolve_world(world)
+        self.world = resolve_world(world).train_world()  # training only: never a held-out variant
         self.env = BatchedGridEnv(self.world, num_envs, max_steps=max_steps, copy_obs=False)
         H, W = self.world.shape
         self.spec = FeatureSpec(H, W, layout, crop)

@@ -21,7 +21,7 @@ from typing import Any
 import torch
 
 from mtrlx.errors import DataError
-from mtrlx.identity import world_digest
+from mtrlx.identity import train_digest
 from mtrlx.io_utils import atomic_path, atomic_write_json, check_stored, file_sha256, provenance
 from mtrlx.models.rbm import GaussianBernoulliRBM, RBMConfig
 from mtrlx.models.vae import MaskedConvVAE, VAEConfig
@@ -91,10 +91,17 @@ def _read(path: Path, kind: str, make_cmd: str) -> tuple[dict[str, Any], dict[st
 
 
 def check_world(meta: dict[str, Any], world: Any, path: Path, make_cmd: str) -> None:
-    """Refuse a model trained on another version of ``world`` (its stored ``world_digest`` differs).
+    """Refuse a model trained on another version of ``world`` (its stored ``world_digest``, the digest
+    of the world it was trained on, i.e. of ``world.train_world()``, differs), naming the train
+    variants when those are what differ (a model trained on one split, used on another).
     Models written before digests were stored carry none and are accepted."""
     want = meta.get("world_digest")
-    if want is not None and want != world_digest(world):
+    if want is not None and want != train_digest(world):
+        had = meta.get("train_variants")
+        now = list(world.train_world().variant_names) if hasattr(world, "train_world") else None
+        if isinstance(had, list) and now is not None and had != now:
+            raise DataError(f"{path}: trained on the train variants {', '.join(map(str, had))} but world "
+                            f"{world.name} trains on {', '.join(now)} (another split); retrain with `{make_cmd}`")
         raise DataError(f"{path}: trained on a different {meta.get('world', world.name)!r} world (its files "
                         f"changed since); retrain with `{make_cmd}`")
 

@@ -149,7 +149,7 @@ def train_model(
     from mtrlx.env import resolve_world
 
     plugin = get_model(name)
-    w = resolve_world(world)
+    w = resolve_world(world).train_world()  # a model plugin never sees a held-out variant
     dpath = dataset_path(runs, w.name, seed)
     if not dpath.exists():
         raise DataError(f"{dpath}: dataset not found (run `mtrlx collect --world {w.name} --seed {seed}`"

@@ -57,7 +57,7 @@ class PosteriorSampler:
 
     def __init__(
         self, vae: MaskedConvVAE, rbm: GaussianBernoulliRBM, *, posterior: str = "likelihood",
-        cell_noise: float = 1e-3,
+        cell_noise: float = 1e-3, compose: bool = True,
     ) -> None:
         if posterior not in POSTERIORS:
             raise MtrlxError(f"posterior must be one of {', '.join(POSTERIORS)}, got {posterior!r}")
@@ -74,6 +74,12 @@ class PosteriorSampler:
         self._states = rbm.states()  # (S, n)
         self._maps: np.ndarray | None = None
         self._cells: np.ndarray | None = None
+        #: ``likelihood`` only: the hypotheses of every combination of the states' factors
+        #: (``mtrlx.models.factors``); where that adds none, the hidden states as they are.
+        self.compose = bool(compose) and posterior == "likelihood"
+        self._ext: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._ext_done = False
+        self.factoring: object | None = None
 
     @classmethod
     def load(cls, runs: Path, world_name: str | World, seed: int, *, posterior: str = "likelihood",
@@ -126,9 +132,8 @@ class PosteriorSampler:
             )
         return torch.from_numpy(np.ascontiguousarray(img)), torch.from_numpy(msk.astype(np.float32))
 
-    def state_maps(self) -> np.ndarray:
-        """``(S, 3, H, W)`` float32 decoded MAP latents ``b + W h`` of every hidden state
-        (``rbm.states()`` order), decoded by this sampler's VAE; cached."""
+    def _decoded(self) -> tuple[np.ndarray, np.ndarray]:
+        """The hidden states' own decoded maps and cells (``rbm.states()`` order)."""
         if self._maps is None:
             z = torch.from_numpy(self.rbm.state_means().astype(np.float32))
             with torch.no_grad():
@@ -136,19 +141,53 @@ class PosteriorSampler:
             cells = rgb_to_cells(self._maps)
             cells[cells == START] = EMPTY
             self._cells = cells
-        return self._maps
+        assert self._cells is not None
+        return self._maps, self._cells
+
+    def composed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(maps (S', 3, H, W), cells (S', H, W), log_prior (S',))`` of the composed hypotheses
+        (``mtrlx.models.factors.product_hypotheses``: the supported states' decoded maps first, then
+        each combination no sample showed, drawn in palette colours), or None where composing adds
+        nothing (then every method here is exactly the hidden states'). Cached."""
+        if not self._ext_done:
+            from mtrlx.models.factors import product_hypotheses
+            from mtrlx.worlds.world import PALETTE_F
+
+            self._ext_done = True
+            if self.compose:
+                maps, cells = self._decoded()
+                lp = np.asarray(self.rbm.log_prior.numpy(), dtype=np.float64)
+                prior = np.exp(lp - lp.max())
+                new_cells, new_prior, fac = product_hypotheses(cells, prior / prior.sum())
+                self.factoring = fac
+                if new_cells is not cells:
+                    n = len(fac.support)
+                    drawn = PALETTE_F[new_cells[n:]].transpose(0, 3, 1, 2).astype(np.float32)
+                    ext_maps = np.concatenate([maps[fac.support], drawn])
+                    self._ext = (ext_maps, np.asarray(new_cells), np.log(new_prior))
+        return self._ext
+
+    def state_maps(self) -> np.ndarray:
+        """``(S, 3, H, W)`` float32 maps of the hypotheses: the decoded MAP latents ``b + W h`` of
+        every hidden state (``rbm.states()`` order), decoded by this sampler's VAE, or the composed
+        hypotheses where they add combinations (``composed``); cached."""
+        ext = self.composed()
+        return ext[0] if ext is not None else self._decoded()[0]
 
     def state_cells(self) -> np.ndarray:
-        """``(S, H, W)`` palette codes of the decoded state maps (start counted as empty)."""
-        self.state_maps()
-        assert self._cells is not None
-        return self._cells
+        """``(S, H, W)`` palette codes of ``state_maps`` (start counted as empty)."""
+        ext = self.composed()
+        return ext[1] if ext is not None else self._decoded()[1]
 
     def state_log_prior(self) -> np.ndarray:
-        """``(S,)`` log prior over the hidden states that this posterior uses: the RBM's own
-        mixture weights ``p(h)`` for ``"alg1"``, ``rbm.log_prior`` for ``"likelihood"``."""
+        """``(S,)`` log prior over the hypotheses that this posterior uses: the RBM's own mixture
+        weights ``p(h)`` for ``"alg1"``, ``rbm.log_prior`` for ``"likelihood"`` (the product of the
+        factors' marginals for composed hypotheses)."""
         if self.posterior == "alg1":
             return self.rbm.state_log_prior()
+        ext = self.composed()
+        if ext is not None:
+            return ext[2]
         return np.asarray(self.rbm.log_prior.numpy(), dtype=np.float64)
 
     def hypotheses(self) -> tuple[np.ndarray, np.ndarray]:
@@ -181,7 +220,7 @@ class PosteriorSampler:
         obs[obs == START] = EMPTY
         cells = self.state_cells()
         mism = ((obs[:, None] != cells[None]) & msk[:, None]).sum((2, 3))  # (B, S)
-        logp = self.rbm.log_prior.numpy()[None] + mism * math.log(self.cell_noise)
+        logp = self.state_log_prior()[None] + mism * math.log(self.cell_noise)
         logp -= logp.max(1, keepdims=True)
         p = np.exp(logp)
         return np.asarray(p / p.sum(1, keepdims=True))
@@ -190,6 +229,8 @@ class PosteriorSampler:
         """``(B, n_hidden)`` marginal ``p(h_j = 1 | x)`` under the chosen posterior."""
         if self.posterior == "alg1":
             return self.rbm.hidden_probs(self.encode(images, masks))
+        if self.composed() is not None:  # a categorical posterior over the composed hypotheses
+            return self.state_probs(images, masks)
         return np.asarray(self.state_probs(images, masks) @ self._states)
 
     def sample_states(self, images: np.ndarray, masks: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:

@@ -150,6 +150,14 @@ def fit_rbm_to_dataset(
     return rbm, hist
 
 
+def _split_extra(world: World) -> dict[str, Any]:
+    """What a model's JSON records of the split it was trained on (nothing without one): the train
+    variants' names, so that ``checkpoint.check_world`` can say a model belongs to another split."""
+    if not world.has_split:
+        return {}
+    return {"train_variants": list(world.train_world().variant_names), "held_out": list(world.test)}
+
+
 def _check_dataset(ds: Dataset, world: World, path: Path) -> None:
     if len(ds) < 2:
         raise DataError(f"{path}: only {len(ds)} samples; collect more episodes")
@@ -158,7 +166,10 @@ def _check_dataset(ds: Dataset, world: World, path: Path) -> None:
 def train_vae_for(
     runs: Path, world: World, seed: int, config: VAEConfig | None = None, progress: ProgressFn | None = None,
 ) -> tuple[MaskedConvVAE, dict[str, Any], Path]:
-    """Train the VAE on ``runs/<world>/dataset_seed<k>.npz`` and write ``vae_seed<k>.pt/.json``."""
+    """Train the VAE on ``runs/<world>/dataset_seed<k>.npz`` and write ``vae_seed<k>.pt/.json``.
+    Only the world's train variants exist for it (``World.train_world``)."""
+    split = _split_extra(world)
+    world = world.train_world()
     dpath = dataset_path(runs, world.name, seed)
     ds = load_dataset(dpath, world)
     _check_dataset(ds, world, dpath)
@@ -170,7 +181,7 @@ def train_vae_for(
     out = vae_path(runs, world.name, seed)
     save_vae(model, out, history=hist, extra={
         "world": world.name, "world_digest": world_digest(world), "seed": seed, "dataset": str(dpath),
-        "dataset_sha256": sha256(dpath), "samples": len(ds),
+        "dataset_sha256": sha256(dpath), "samples": len(ds), **split,
     })
     return model, hist, out
 
@@ -181,7 +192,10 @@ def train_rbm_for(
 ) -> tuple[GaussianBernoulliRBM, dict[str, Any], Path]:
     """Encode the dataset with ``vae_seed<k>.pt`` and fit ``rbm_seed<k>.pt/.json``; with
     ``tune_decoder`` the VAE's decoder is fitted to the RBM's state means and ``vae_seed<k>.pt``
-    is written beside it as ``vae_tuned_seed<k>.pt`` (see ``tune_decoder_to_states``)."""
+    is written beside it as ``vae_tuned_seed<k>.pt`` (see ``tune_decoder_to_states``). Only the
+    world's train variants exist for it (``World.train_world``)."""
+    split = _split_extra(world)
+    world = world.train_world()
     dpath = dataset_path(runs, world.name, seed)
     vp = vae_path(runs, world.name, seed)
     make = command("train-vae", world, seed, runs)
@@ -211,7 +225,7 @@ def train_rbm_for(
     save_rbm(rbm, out, config=cfg_used, history=hist, extra={
         "world": world.name, "world_digest": world_digest(world), "seed": seed, "vae": str(vp),
         "vae_sha256": vmeta["sha256"],
-        "dataset_sha256": sha256(dpath), "states_found": hist["states_found"], **extra,
+        "dataset_sha256": sha256(dpath), "states_found": hist["states_found"], **extra, **split,
     })
     return rbm, hist, out
 

@@ -18,7 +18,8 @@ from mtrlx.errors import WorldError
 from mtrlx.worlds.cells import _CHAR_TO_CODE, _RGB_KEY, CHARS, PALETTE
 
 # "generated": the parameters of a generated world (mtrlx.worlds.generate), kept for provenance only.
-WORLD_TOML_KEYS = {"description", "weights", "max_steps", "view_size", "generated"}
+# "test": the variant stems held out from everything that learns (docs/generalisation.md).
+WORLD_TOML_KEYS = {"description", "weights", "max_steps", "view_size", "generated", "test"}
 VARIANT_SUFFIXES = (".txt", ".png")
 
 
@@ -136,6 +137,29 @@ def read_world_toml(path: Path) -> dict:
     if unknown:
         raise WorldError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(sorted(WORLD_TOML_KEYS))})")
     return data
+
+
+#: The values of ``evaluate --split``.
+SPLITS = ("all", "train", "test")
+
+
+def check_test_split(raw: object, stems: tuple[str, ...] | list[str], where: str) -> tuple[str, ...]:
+    """``world.toml``'s ``test`` as a tuple of stems, or a one-line WorldError naming ``where``:
+    a list of distinct known variant stems that leaves at least one variant to train on."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, (list, tuple)) or not all(isinstance(x, str) for x in raw):
+        raise WorldError(f"{where}: test must be a list of variant stems, e.g. test = [\"{stems[0]}\"]")
+    seen: set[str] = set()
+    for x in raw:
+        if x not in stems:
+            raise WorldError(f"{where}: test names unknown variant {x!r} (variants: {', '.join(stems)})")
+        if x in seen:
+            raise WorldError(f"{where}: test names variant {x!r} twice")
+        seen.add(x)
+    if len(seen) >= len(stems):
+        raise WorldError(f"{where}: test holds out all {len(stems)} variants; leave at least one to train on")
+    return tuple(x for x in stems if x in seen)  # file order: the same split however it is written
 
 
 def variant_files(folder: Path) -> list[Path]:

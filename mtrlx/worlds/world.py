@@ -41,6 +41,8 @@ from mtrlx.worlds.cells import (
 )
 from mtrlx.worlds.files import (
     PNG_SIGNATURE,
+    SPLITS,
+    check_test_split,
     WORLD_TOML_KEYS,
     parse_ascii,
     parse_png,
@@ -54,8 +56,8 @@ from mtrlx.worlds.visibility import informative_cells
 
 __all__ = [
     "BLUE", "CELL_NAMES", "CHARS", "CYAN", "DEFAULT_MAX_STEPS", "DEFAULT_VIEW_SIZE", "EMPTY", "GREEN",
-    "MAGENTA", "MARKERS", "PALETTE", "PALETTE_F", "PNG_SIGNATURE", "RED", "START", "WALL",
-    "WORLD_TOML_KEYS", "YELLOW", "World", "_CHAR_TO_CODE", "_RGB_KEY", "cells_to_rgb", "export_world",
+    "MAGENTA", "MARKERS", "PALETTE", "PALETTE_F", "PNG_SIGNATURE", "RED", "SPLITS", "START", "WALL",
+    "WORLD_TOML_KEYS", "YELLOW", "World", "_CHAR_TO_CODE", "_RGB_KEY", "cells_to_rgb", "check_test_split", "export_world",
     "indistinguishable_pair", "load_world", "parse_ascii", "parse_png", "png_header_size",
     "read_variant_bytes", "rgb_to_cells", "variant_files", "view_offsets", "write_png",
 ]
@@ -96,6 +98,8 @@ class World:
     path: Path | None = None
     #: The file each variant came from (``a_green.txt``), for messages; empty for a world made in code.
     files: tuple[str, ...] = ()
+    #: Stems of the variants held out from everything that learns (``world.toml`` ``test``); empty: no split.
+    test: tuple[str, ...] = ()
     offsets: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -114,6 +118,7 @@ class World:
         if np.asarray(self.weights).shape != (self.n_variants,):
             raise WorldError(f"{where}: {np.asarray(self.weights).size} weights for {self.n_variants} variants")
         limits.check_weights(where, [float(x) for x in np.asarray(self.weights)])
+        object.__setattr__(self, "test", check_test_split(self.test, self.variant_names, where))
         object.__setattr__(self, "offsets", view_offsets(self.view_size))
         self.variants.setflags(write=False)
         pair = indistinguishable_pair(self.variants, self.start, self.view_size)
@@ -151,6 +156,63 @@ class World:
 
     def to_ascii(self, variant: int) -> str:
         return "\n".join("".join(CHARS[c] for c in row) for row in self.variants[variant]) + "\n"
+
+    # ------------------------------------------------------------------ the train/test split
+    @property
+    def has_split(self) -> bool:
+        return bool(self.test)
+
+    @property
+    def test_indices(self) -> np.ndarray:
+        """Indices (file order) of the held-out variants; empty without a split."""
+        held = set(self.test)
+        return np.array([i for i, n in enumerate(self.variant_names) if n in held], dtype=np.int64)
+
+    @property
+    def train_indices(self) -> np.ndarray:
+        """Indices (file order) of the variants that learning may see: every variant without a split."""
+        held = set(self.test)
+        return np.array([i for i, n in enumerate(self.variant_names) if n not in held], dtype=np.int64)
+
+    def split_of(self, variants: np.ndarray) -> np.ndarray:
+        """``"train"`` / ``"test"`` per variant index."""
+        is_test = np.isin(np.asarray(variants, dtype=np.int64), self.test_indices)
+        return np.where(is_test, "test", "train")
+
+    def split_weights(self, split: str) -> np.ndarray:
+        """The weights an episode of ``split`` (``all``, ``train``, ``test``) draws its variant by: the
+        world's weights restricted to those variants and renormalised (``all``, and ``train`` without a
+        split, return the world's own array, so their draws are bit-identical to before splits)."""
+        if split not in SPLITS:
+            raise WorldError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
+        if split == "all" or not self.test:
+            if split == "test":
+                raise WorldError(f"world {self.name}: no test split (world.toml has no test = [...])")
+            return self.weights
+        keep = self.test_indices if split == "test" else self.train_indices
+        w = np.zeros_like(np.asarray(self.weights, dtype=np.float64))
+        w[keep] = np.asarray(self.weights, dtype=np.float64)[keep]
+        if w.sum() <= 0:
+            raise WorldError(f"world {self.name}: the {split} variants all have weight 0")
+        return w / w.sum()
+
+    def train_world(self) -> World:
+        """The world that learning sees: only the train variants, the world's weights renormalised over
+        them, no split (so ``train_world()`` of it is itself). The same object without a split: every
+        digest, dataset and model of a world without a split is what it was. Name and path stay, so
+        the runs folder and the commands in hints are the world's own."""
+        if not self.test:
+            return self
+        keep = self.train_indices
+        w = np.asarray(self.weights, dtype=np.float64)[keep]
+        if w.sum() <= 0:
+            raise WorldError(f"{self.path or self.name}: the train variants all have weight 0")
+        return World(
+            name=self.name, variants=np.ascontiguousarray(self.variants[keep]),
+            variant_names=tuple(self.variant_names[i] for i in keep), weights=w / w.sum(), start=self.start,
+            max_steps=self.max_steps, view_size=self.view_size, description=self.description, path=self.path,
+            files=tuple(self.files[i] for i in keep) if len(self.files) == self.n_variants else (),
+        )
 
     def distinguishing_mask(self) -> np.ndarray:
         """``(H, W)`` bool: cells whose content differs between at least two variants."""
@@ -257,6 +319,7 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
         description=desc,
         path=folder.resolve(),
         files=tuple(p.name for p in files),
+        test=check_test_split(meta.get("test"), [p.stem for p in files], str(toml_path)),
     )
 
 
@@ -318,5 +381,7 @@ def export_world(world: World, dest: Path, fmt: str = "png") -> list[Path]:
             f"max_steps = {int(world.max_steps)}",
             f"view_size = {int(world.view_size)}",
         ]
+        if world.test:
+            lines.append(f"test = [{', '.join(json.dumps(t) for t in world.test)}]")
         atomic_write_text(dest / "world.toml", "\n".join(lines) + "\n")
     return out

@@ -1,0 +1,196 @@
+"""Compositional hypotheses: the model's decoded state maps split into independent factors, and
+every combination of the factors' values assembled, seen together in the data or not.
+
+Why: the likelihood posterior's hypotheses are the decoded maps of the hidden states the data
+showed, so a combination of factors that no training sample showed (a variant held out by
+``world.toml`` ``test``) has no hypothesis at all, and every agent on it falls back. The paper's
+binary RBM could in principle represent it: its ``2^n`` hidden states have latent means
+``b + W h``, additive in the units, so each unit adds its own part and unseen combinations of
+units exist. This module makes that combination explicit, in cell space, from the state maps
+alone (never the variant files):
+
+1. **Support.** The states the data use: prior >= ``SUPPORT`` (the fitted mixing weights put a
+   state no sample chose at the ``1e-6`` floor; one sample in 10,000 is above this); identical maps
+   merged.
+2. **Cell groups.** The variable cells (where supported maps differ), grouped by the partition of
+   the states their values induce: cells whose values are functions of each other across the
+   states (a goal's nine cells, the marker's site) form one group.
+3. **Candidate factors.** Binary partitions of the states read off the groups: a two-valued group
+   is one; a group of m > 2 values gives each value against the rest (the marker's site cells show
+   green / yellow / empty: "empty" against the rest is the marker's *site*, the colours come from
+   the goals).
+4. **Factors.** The fewest candidates that (a) tell every supported state apart and (b) vary
+   independently: every pair of factors shows all four value pairs among the states (the
+   product-structure test; a pair of factors always seen together is one factor as far as the data
+   can say). Among sets of that size, the one whose groups depend on the fewest factors in total
+   (each group's *parents*: the smallest set of factors its value is a function of).
+5. **Hypotheses.** Every combination ``c`` of factor values whose every group can be drawn: for
+   each group, some supported state agrees with ``c`` on the group's parents (so a group that
+   depends on two factors needs that pair of values seen together: the pairwise coverage that
+   ``worlds generate --factors`` keeps). Its map takes each group's cells from such a state.
+   The combinations the data showed come out as the state maps themselves.
+6. **Prior.** The product of the factors' marginals under the states' prior, ``p(c) = prod_k
+   q_k^c_k (1 - q_k)^(1 - c_k)``, ``q_k`` = the prior mass of the states with factor k on:
+   independent factors, each as often as the data showed it, so a combination the data are silent
+   on gets the mass its parts have, never zero.
+
+When the rule adds nothing (one factor, as on BW-E / BW-H; all combinations seen; no product
+structure) the hypotheses are returned unchanged, the same arrays: the reproduction's agents plan
+on exactly what they did before. numpy only.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Prior below which a state counts as unused by the data (``_mixing_weights`` floors them at 1e-6).
+SUPPORT = 1e-4
+#: Most factors searched for (2^6 = 64 combinations), and most candidate sets tried.
+MAX_FACTORS = 6
+MAX_SUBSETS = 50_000
+
+
+@dataclass(frozen=True)
+class Factoring:
+    """What ``factor_states`` found: ``factors (S, K) bool`` over the supported states ``support``
+    (indices into the input), each group's cells ``groups (G, H, W) bool`` and ``parents`` (factor
+    indices per group). ``reason`` says why nothing was added, when so."""
+
+    support: np.ndarray
+    factors: np.ndarray
+    groups: np.ndarray
+    parents: tuple[tuple[int, ...], ...]
+    reason: str = ""
+    extra: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n_factors(self) -> int:
+        return int(self.factors.shape[1])
+
+
+def _canonical(col: np.ndarray) -> tuple[int, ...]:
+    """A column's values relabelled by first occurrence: equal for columns that induce one partition."""
+    _, first, inv = np.unique(col, return_index=True, return_inverse=True)
+    order = np.argsort(np.argsort(first))
+    return tuple(order[inv].tolist())
+
+
+def _function_of(labels: np.ndarray, keys: np.ndarray) -> bool:
+    """Whether ``labels (S,)`` is a function of the rows of ``keys (S, k)``."""
+    if keys.shape[1] == 0:
+        return bool((labels == labels[0]).all())
+    _, inv = np.unique(keys, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    for g in np.unique(inv):
+        if len(np.unique(labels[inv == g])) > 1:
+            return False
+    return True
+
+
+def _parents(labels: np.ndarray, F: np.ndarray) -> tuple[int, ...]:
+    """The smallest set of factor columns of ``F`` that ``labels`` is a function of (first found)."""
+    K = F.shape[1]
+    for r in range(K + 1):
+        for sub in itertools.combinations(range(K), r):
+            if _function_of(labels, F[:, list(sub)]):
+                return sub
+    return tuple(range(K))
+
+
+def factor_states(cells: np.ndarray, prior: np.ndarray) -> Factoring:
+    """Split the supported state maps into independent binary factors (module docstring, steps 1-4)."""
+    c = np.asarray(cells)
+    p = np.asarray(prior, dtype=np.float64)
+    support = np.flatnonzero(p >= SUPPORT * p.sum())
+    # identical maps are one state
+    _, first = np.unique(c[support].reshape(len(support), -1), axis=0, return_index=True)
+    support = support[np.sort(first)]
+    S = len(support)
+    empty = Factoring(support, np.zeros((S, 0), bool), np.zeros((0,) + c.shape[1:], bool), ())
+    if S < 3:
+        return Factoring(**{**empty.__dict__, "reason": f"{S} supported state(s): no second factor"})
+    sc = c[support].reshape(S, -1)
+    var = np.flatnonzero((sc != sc[:1]).any(0))
+    by_part: dict[tuple[int, ...], list[int]] = {}
+    for j in var.tolist():
+        by_part.setdefault(_canonical(sc[:, j]), []).append(j)
+    parts = [np.array(k, dtype=np.int64) for k in by_part]
+    cands: list[np.ndarray] = []
+    known: set[bytes] = set()
+    for lab in parts:
+        vals = np.unique(lab)
+        splits = [lab == vals[1]] if len(vals) == 2 else [lab == v for v in vals]
+        for f in splits:
+            f = f if not f[0] else ~f  # state 0 off: one key per partition
+            if f.any() and (~f).any() and f.tobytes() not in known:
+                known.add(f.tobytes())
+                cands.append(f)
+    best: tuple[int, tuple[int, ...]] | None = None
+    for K in range(2, min(MAX_FACTORS, len(cands)) + 1):
+        if 2**K < S:
+            continue
+        tried = 0
+        for sub in itertools.combinations(range(len(cands)), K):
+            tried += 1
+            if tried > MAX_SUBSETS:
+                break
+            F = np.stack([cands[i] for i in sub], axis=1)
+            if len(np.unique(F, axis=0)) < S:
+                continue  # does not tell the states apart
+            if not all(len({(a, b) for a, b in zip(F[:, i], F[:, j], strict=True)}) == 4
+                       for i, j in itertools.combinations(range(K), 2)):
+                continue  # two factors never seen varying apart
+            cost = sum(len(_parents(lab, F)) for lab in parts)
+            if best is None or cost < best[0]:
+                best = (cost, sub)
+        if best is not None:
+            break
+    if best is None:
+        return Factoring(**{**empty.__dict__, "reason": "no set of independent binary factors explains the states"})
+    F = np.stack([cands[i] for i in best[1]], axis=1)
+    groups = np.zeros((len(parts),) + c.shape[1:], dtype=bool)
+    flat = groups.reshape(len(parts), -1)
+    for g, key in enumerate(by_part):
+        flat[g, by_part[key]] = True
+    return Factoring(support, F, groups, tuple(_parents(lab, F) for lab in parts))
+
+
+def product_hypotheses(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray, np.ndarray, Factoring]:
+    """``(cells', prior', factoring)``: the hypotheses of every drawable combination of the factors
+    (module docstring, steps 5-6), the combinations the data showed first, in their order; or the
+    inputs themselves (the same arrays) where that adds no combination."""
+    c = np.asarray(cells)
+    fac = factor_states(c, prior)
+    if fac.n_factors == 0:
+        return cells, prior, fac
+    p = np.asarray(prior, dtype=np.float64)
+    F, sup = fac.factors, fac.support
+    w = p[sup] / p[sup].sum()
+    q = (w[:, None] * F).sum(0)  # marginal of each factor being on
+    seen_codes = {tuple(r) for r in F.astype(int).tolist()}
+    combos = [tuple(r) for r in F.astype(int).tolist()]  # the data's own first, in their order
+    combos += [cb for cb in itertools.product((0, 1), repeat=fac.n_factors) if cb not in seen_codes]
+    maps, logp = [], []
+    for cb in combos:
+        m = c[sup[0]].copy()
+        ok = True
+        for g, par in enumerate(fac.parents):
+            match = np.flatnonzero((F[:, list(par)] == np.array(cb, dtype=bool)[list(par)]).all(1)) if par else np.arange(len(sup))
+            if not match.size:
+                ok = False  # this group's parents were never seen with these values: not drawable
+                break
+            m[fac.groups[g]] = c[sup[match[0]]][fac.groups[g]]
+        if ok:
+            maps.append(m)
+            logp.append(float(sum(np.log(q[k] if b else 1.0 - q[k]) for k, b in enumerate(cb))))
+    if len(maps) <= len(sup):
+        return cells, prior, Factoring(**{**fac.__dict__, "reason": "every drawable combination is in the data"})
+    lp = np.array(logp)
+    out = np.exp(lp - lp.max())
+    return np.stack(maps).astype(c.dtype), out / out.sum(), fac
+
+
+__all__ = ["SUPPORT", "Factoring", "factor_states", "product_hypotheses"]
