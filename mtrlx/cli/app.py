@@ -127,12 +127,28 @@ def worlds_generate(
     max_steps: int | None = typer.Option(None, "--max-steps", help="Episode limit (default: 200 x (H + W) / 56)."),
     seed: int = SEED_OPT,
     force: bool = typer.Option(False, "--force", help="Replace the world files already in --out."),
+    factors: int | None = typer.Option(None, "--factors", help="A compositional family of K independent binary factors, 2^K variants (2..4); default size 28 x 40."),
+    test: int = typer.Option(0, "--test", help="With --factors: combinations held out (world.toml test), every pair of factor values kept in training."),
 ) -> None:
-    """Generate a world of the marker-goals family (mtrlx.worlds.generate): checked, reproducible, any size."""
+    """Generate a world of the marker-goals family (mtrlx.worlds.generate) or, with --factors, a
+    compositional family (mtrlx.worlds.compose): checked, reproducible."""
     from mtrlx.worlds.generate import FamilyParams, generate_world
 
     chk.seed("--seed", seed)
     chk.out_dir("--out", out)
+    if factors is not None:
+        from mtrlx.agents.floors import generate_compositional
+        from mtrlx.worlds.compose import ComposeParams
+
+        cp = ComposeParams(height=height or (size if size != 28 else 28), width=width or (size if size != 28 else 40),
+                           factors=factors, test=test, seed=seed)
+        files, eff = generate_compositional(cp, out, force=force)
+        console.print(f"wrote {out}: {cp.height}x{cp.width}, {2**factors} variants ({test} held out), "
+                      f"{len(files)} files; bayes floors (epsilon 0) {min(eff['floors'].values())}.."
+                      f"{max(eff['floors'].values())} steps, every factor changes some floor")
+        return
+    if test:
+        raise MtrlxError("--test needs --factors (held-out combinations of a compositional family)")
     p = FamilyParams(height=height or size, width=width or size, variants=variants, marker=marker, walls=walls,
                      goal_size=goal_size, goals=goals, max_steps=max_steps, seed=seed)
     files = generate_world(p, out, force=force)
