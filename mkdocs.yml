@@ -51,6 +51,7 @@ nav:
   - Experiments and clusters: experiments.md
   - Statistics: statistics.md
   - Results: results.md
+  - Generalisation: generalisation.md
   - API reference:
       - api/mtrlx.md
       - api/worlds.md

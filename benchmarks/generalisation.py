@@ -1,0 +1,227 @@
+"""The generalisation table: every agent on the train and the held-out (test) variants of
+compositional worlds, models and policies trained on the train variants only.
+
+    nice -n 10 python benchmarks/generalisation.py run --runs /tmp/gen     # resumable, CSVs per run
+    python benchmarks/generalisation.py report --runs /tmp/gen            # results/generalisation/
+
+Worlds: two generated families (``mtrlx worlds generate --factors 3 --test 2 --seed 1`` and
+``--factors 4 --test 3 --seed 1``, 28 x 40, written to ``RUNS/worlds``) and the hand-made
+``tests/worlds/comp3`` (28 x 40) and ``comp3b`` (24 x 36). Per world and model seed (11, 12, 13):
+the default pipeline (``ensure_models``: 2000 random walks on the train variants, ``train-vae``,
+``train-rbm``), then each agent on ``--episodes`` episodes of ``--split train`` and of ``--split
+test`` (evaluation seed = the model seed, so every agent of a seed meets the same episodes and
+``x bayes`` is paired). ``mtrl-bayes [states only]`` is ``mtrl-bayes`` on the model's hidden states
+without composing (``PosteriorSampler(compose=False)``), the ablation of ``mtrlx.models.factors``.
+PPO and RL² (``train-policy`` defaults but ``--steps``) train on the train variants of the
+generated K = 3 world and of comp3. Each run's guard: the dataset holds no held-out variant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+OUT = ROOT / "results" / "generalisation"
+SEEDS = (11, 12, 13)
+MODEL_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info", "mtrl-bayes", "mtrl-bayes [states only]")
+LEARNED = ("ppo", "rl2")
+REFERENCE = ("bayes", "oracle")
+LEARNED_WORLDS = ("gen-k3", "comp3")
+
+
+def worlds(runs: Path) -> dict[str, Path]:
+    from mtrlx.agents.floors import generate_compositional
+    from mtrlx.worlds.compose import ComposeParams
+
+    out = {}
+    for name, k, n in (("gen-k3", 3, 2), ("gen-k4", 4, 3)):
+        d = runs / "worlds" / name
+        if not (d / "world.toml").exists():
+            generate_compositional(ComposeParams(height=28, width=40, factors=k, test=n, seed=1), d)
+        out[name] = d
+    for name in ("comp3", "comp3b"):
+        out[name] = ROOT / "tests" / "worlds" / name
+    return out
+
+
+def _agent(world: Any, label: str, runs: Path, seed: int) -> Any:
+    from mtrlx.evaluate.runner import make_agent
+
+    if label == "mtrl-bayes [states only]":
+        from mtrlx.agents.mtrl_bayes import MTRLBayesAgent
+        from mtrlx.models.sampler import PosteriorSampler
+
+        return MTRLBayesAgent(world, sampler=PosteriorSampler.load(runs, world, seed, compose=False), runs=runs, seed=seed)
+    return make_agent(world, label, runs=runs, seed=seed, options={})
+
+
+def run(runs: Path, episodes: int, steps: int, only: list[str] | None) -> None:
+    from mtrlx.data.collect import dataset_path, load_dataset
+    from mtrlx.evaluate.runner import evaluate, write_csv
+    from mtrlx.models.ensure import ensure_models
+    from mtrlx.worlds.world import load_world
+
+    for name, folder in worlds(runs).items():
+        if only and name not in only:
+            continue
+        w = load_world(folder, name=name)
+        for seed in SEEDS:
+            t0 = time.time()
+            ensure_models(runs, w, seed)
+            ds = load_dataset(dataset_path(runs, name, seed), w)
+            assert not set(ds.meta["variant_names"]) & set(w.test), "training data hold a test variant"
+            assert len(ds.meta["variant_names"]) == w.n_variants - len(w.test)
+            labels = list(REFERENCE) + list(MODEL_AGENTS)
+            if name in LEARNED_WORLDS:
+                labels += _train_learned(runs, w, seed, steps)
+            for label in labels:
+                for split in ("train", "test"):
+                    p = runs / "episodes" / f"{name}__{label.replace(' ', '_')}__seed{seed}_{split}.csv"
+                    if p.exists():
+                        continue
+                    df = evaluate(w, label.split(" ")[0], episodes=episodes, seed=seed, runs=runs, split=split,
+                                  agent=_agent(w, label, runs, seed))
+                    df.insert(1, "label", label)
+                    p.parent.mkdir(parents=True, exist_ok=True)
+                    write_csv(df, p)
+            print(f"{name} seed {seed}: {time.time() - t0:.0f} s", flush=True)
+
+
+def _train_learned(runs: Path, w: Any, seed: int, steps: int) -> list[str]:
+    from mtrlx.learned.rl2 import RL2Config, train_rl2
+    from mtrlx.learned.train import TrainConfig, policy_path, train_policy
+
+    for algo in LEARNED:
+        p = policy_path(runs, w.name, algo, seed)
+        if p.exists():
+            continue
+        if algo == "rl2":
+            train_rl2(w, RL2Config(steps=steps, seed=seed), p)
+        else:
+            train_policy(w, TrainConfig(algo="ppo", steps=steps, seed=seed), p)
+    return list(LEARNED)
+
+
+def table(runs: Path) -> pd.DataFrame:
+    from mtrlx.evaluate.stats import mean_interval
+
+    files = sorted((runs / "episodes").glob("*.csv"))
+    df = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
+    df["ok"] = (df["outcome"] == "success").astype(float)
+    if "fallback" not in df.columns:
+        df["fallback"] = np.nan
+    per = df.groupby(["world", "label", "split", "seed"]).agg(
+        success=("ok", "mean"), length=("steps", "mean"), fallback=("fallback", "mean"),
+        episodes=("ok", "size")).reset_index()
+    ref = per[per["label"] == "bayes"].set_index(["world", "split", "seed"])["length"]
+    per["x_bayes"] = per["length"].to_numpy() / ref.loc[list(zip(per["world"], per["split"], per["seed"],
+                                                                 strict=True))].to_numpy()
+    rows = []
+    for (world, label, split), g in per.groupby(["world", "label", "split"], sort=False):
+        row: dict[str, Any] = {"world": world, "agent": label, "split": split, "seeds": len(g),
+                               "episodes": int(g["episodes"].sum())}
+        for m in ("success", "length", "x_bayes", "fallback"):
+            x = g[m].to_numpy(float)
+            if np.isnan(x).all():
+                row[m] = row[f"{m}_lo"] = row[f"{m}_hi"] = np.nan
+                continue
+            mean, lo, hi = mean_interval(x)
+            row[m], row[f"{m}_lo"], row[f"{m}_hi"] = float(mean), float(lo), float(hi)
+        rows.append(row)
+    t = pd.DataFrame(rows)
+    order = {a: i for i, a in enumerate(REFERENCE + MODEL_AGENTS + LEARNED)}
+    t = t.sort_values(["world", "agent", "split"], key=lambda s: s.map(order) if s.name == "agent" else s,
+                      kind="stable").reset_index(drop=True)
+    verdict = []
+    for _, r in t.iterrows():
+        if r["split"] != "test" or r["agent"] in REFERENCE:
+            verdict.append("")
+            continue
+        ok = r["success"] >= 0.95 and r["x_bayes"] <= 1.10
+        verdict.append("generalises" if ok else
+                       f"does not generalise (test success {r['success']:.2f}, x{r['x_bayes']:.2f} bayes)")
+    t["verdict"] = verdict
+    return t.round(4)
+
+
+def markdown(t: pd.DataFrame) -> str:
+    def cell(r: pd.Series, m: str, nd: int) -> str:
+        if pd.isna(r[m]):
+            return "–"
+        return f"{r[m]:.{nd}f} [{r[f'{m}_lo']:.{nd}f}, {r[f'{m}_hi']:.{nd}f}]"
+
+    out = ["| world | agent | split | success | mean length | x bayes | fallback | verdict |",
+           "|---|---|---|---|---|---|---|---|"]
+    for _, r in t.iterrows():
+        out.append(f"| {r['world']} | {r['agent']} | {r['split']} | {cell(r, 'success', 3)} | {cell(r, 'length', 1)} "
+                   f"| {cell(r, 'x_bayes', 3)} | {cell(r, 'fallback', 3)} | {r['verdict']} |")
+    return "\n".join(out) + "\n"
+
+
+def figure(t: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ws = list(dict.fromkeys(t["world"]))
+    fig, axes = plt.subplots(len(ws), 1, figsize=(9, 2.6 * len(ws)), squeeze=False)
+    for ax, w in zip(axes[:, 0], ws, strict=True):
+        g = t[(t["world"] == w) & (t["agent"] != "bayes")]
+        agents = list(dict.fromkeys(g["agent"]))
+        x = np.arange(len(agents))
+        for j, (split, colour) in enumerate((("train", "#4c72b0"), ("test", "#dd8452"))):
+            s = g[g["split"] == split].set_index("agent").reindex(agents)
+            val = s["success"].to_numpy(float)
+            err = np.abs(np.vstack([val - s["success_lo"], s["success_hi"] - val]))
+            ax.bar(x + (j - 0.5) * 0.38, val, 0.38, yerr=np.nan_to_num(err), color=colour, label=split, capsize=2)
+        ax.set_xticks(x, agents, rotation=15, fontsize=8)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("success")
+        ax.set_title(f"{w}: success on train and held-out variants (3 model seeds, 95% interval)", fontsize=9)
+        ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    from mtrlx.io_utils import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def report(runs: Path) -> None:
+    from mtrlx.io_utils import atomic_write_text
+
+    t = table(runs)
+    OUT.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(OUT / "table.csv", t.to_csv(index=False))
+    atomic_write_text(OUT / "table.md", markdown(t))
+    figure(t, OUT / "generalisation.png")
+    print(markdown(t))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("what", choices=("run", "report"))
+    ap.add_argument("--runs", type=Path, default=Path("runs/generalisation"))
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--steps", type=int, default=500_000, help="PPO / RL2 env steps")
+    ap.add_argument("--worlds", nargs="*", default=None)
+    a = ap.parse_args()
+    if a.what == "run":
+        run(a.runs, a.episodes, a.steps, a.worlds)
+    else:
+        report(a.runs)
+
+
+if __name__ == "__main__":
+    main()
