@@ -12,8 +12,10 @@ the default pipeline (``ensure_models``: 2000 random walks on the train variants
 test`` (evaluation seed = the model seed, so every agent of a seed meets the same episodes and
 ``x bayes`` is paired). ``mtrl-bayes [states only]`` is ``mtrl-bayes`` on the model's hidden states
 without composing (``PosteriorSampler(compose=False)``), the ablation of ``mtrlx.models.factors``.
-PPO and RL² (``train-policy`` defaults but ``--steps``) train on the train variants of the
-generated K = 3 world and of comp3. Each run's guard: the dataset holds no held-out variant.
+PPO and RL² (``train-policy`` defaults but ``--steps``, 500k) train on the train variants of the
+generated K = 3 world (one world: each run took ~5 minutes of the loaded 2-core machine).
+``--episodes`` (100) per split for the planning and learned agents, ``--sample-episodes`` (40; the
+first seed of gen-k3, gen-k4: 100) for the agents that sample maps and replan by value iteration. Each run's guard: the dataset holds no held-out variant.
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ SEEDS = (11, 12, 13)
 MODEL_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info", "mtrl-bayes", "mtrl-bayes [states only]")
 LEARNED = ("ppo", "rl2")
 REFERENCE = ("bayes", "oracle")
-LEARNED_WORLDS = ("gen-k3", "comp3")
+LEARNED_WORLDS = ("gen-k3",)
+#: Agents that sample maps and run value iteration at every replan: fewer episodes (CPU).
+SAMPLING = ("mtrl0", "mtrl-alpha", "mtrl-info")
 
 
 def worlds(runs: Path) -> dict[str, Path]:
@@ -65,7 +69,7 @@ def _agent(world: Any, label: str, runs: Path, seed: int) -> Any:
     return make_agent(world, label, runs=runs, seed=seed, options={})
 
 
-def run(runs: Path, episodes: int, steps: int, only: list[str] | None) -> None:
+def run(runs: Path, episodes: int, sample_episodes: int, steps: int, only: list[str] | None) -> None:
     from mtrlx.data.collect import dataset_path, load_dataset
     from mtrlx.evaluate.runner import evaluate, write_csv
     from mtrlx.models.ensure import ensure_models
@@ -89,7 +93,8 @@ def run(runs: Path, episodes: int, steps: int, only: list[str] | None) -> None:
                     p = runs / "episodes" / f"{name}__{label.replace(' ', '_')}__seed{seed}_{split}.csv"
                     if p.exists():
                         continue
-                    df = evaluate(w, label.split(" ")[0], episodes=episodes, seed=seed, runs=runs, split=split,
+                    n = sample_episodes if label in SAMPLING else episodes
+                    df = evaluate(w, label.split(" ")[0], episodes=n, seed=seed, runs=runs, split=split,
                                   agent=_agent(w, label, runs, seed))
                     df.insert(1, "label", label)
                     p.parent.mkdir(parents=True, exist_ok=True)
@@ -214,11 +219,12 @@ def main() -> None:
     ap.add_argument("what", choices=("run", "report"))
     ap.add_argument("--runs", type=Path, default=Path("runs/generalisation"))
     ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--sample-episodes", type=int, default=40, help="episodes of mtrl0, mtrl-alpha, mtrl-info")
     ap.add_argument("--steps", type=int, default=500_000, help="PPO / RL2 env steps")
     ap.add_argument("--worlds", nargs="*", default=None)
     a = ap.parse_args()
     if a.what == "run":
-        run(a.runs, a.episodes, a.steps, a.worlds)
+        run(a.runs, a.episodes, a.sample_episodes, a.steps, a.worlds)
     else:
         report(a.runs)
 

@@ -98,6 +98,9 @@ def measure(
     The held-out walks are the agent's own episode length (``world.max_steps``), whatever the
     training collector's walk rule (``collect.walk_steps``)."""
     name = posterior if posterior is not None else str(sampler.posterior)
+    # On a world with held-out variants the scores are on the train variants: the held-out walks are
+    # fresh episodes, not fresh variants (the dataset's indices are the train world's).
+    world = world.train_world()
     rng = np.random.default_rng(20_000 + seed)
     ds = collect(world, episodes, 10_000 + seed, max_steps=world.max_steps)
     img, msk = ds.float_images(), ds.masks
