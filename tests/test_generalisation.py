@@ -80,6 +80,11 @@ def test_env_draws_from_the_split_and_all_is_unchanged() -> None:
     assert set(drawn["all"].tolist()) == set(range(8))
     default = BatchedGridEnv(w, 300).reset(seed=seeds)[1]["variant"]
     assert np.array_equal(default, drawn["all"])
+    from mtrlx.env import GridWorldEnv
+
+    for split in ("train", "test"):  # the single env draws as the batched core does
+        one = GridWorldEnv(w, split=split)
+        assert [one.reset(seed=s)[1]["variant"] for s in seeds[:40]] == drawn[split][:40].tolist()
 
 
 # ----------------------------------------------------------------------------- nothing that learns sees a test variant

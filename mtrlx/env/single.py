@@ -18,7 +18,9 @@ class GridWorldEnv(gym.Env):
     """One episode of a world, gymnasium style.
 
     ``GridWorldEnv("bw-h")`` or ``gymnasium.make("mtrlx/BW-H-v0")``; ``options={"variant": i}`` in
-    ``reset`` forces a variant instead of drawing one by the world's weights.
+    ``reset`` forces a variant instead of drawing one by the world's weights. ``split`` (``all``,
+    ``train``, ``test``; ``World.split_weights``) restricts the drawn variants, as in
+    ``BatchedGridEnv``: an agent trained on ``split="train"`` never meets a held-out variant.
 
     The rules are those of ``BatchedGridEnv`` (tests check that the two give identical trajectories),
     but one episode is stepped with Python scalars and an incrementally revealed image: the numpy
@@ -28,10 +30,12 @@ class GridWorldEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
 
     def __init__(
-        self, world: World | str = "bw-h", *, render_mode: str | None = None, max_steps: int | None = None
+        self, world: World | str = "bw-h", *, render_mode: str | None = None, max_steps: int | None = None,
+        split: str = "all",
     ) -> None:
         super().__init__()
         self.world = resolve_world(world)
+        self._draw = self.world.split_weights(split)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise MtrlxError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -79,7 +83,7 @@ class GridWorldEnv(gym.Env):
                 raise MtrlxError(f"variant must be in [0, {self.world.n_variants}), got {variant}")
         else:
             # The same draw as BatchedGridEnv.reset makes from the same seed.
-            w = self.world.weights
+            w = self._draw
             variant = int(self.np_random.choice(len(w), p=w))
         self._variant = variant
         self._r, self._c = self.world.start
