@@ -21,7 +21,6 @@ first seed of gen-k3, gen-k4: 100) for the agents that sample maps and replan by
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path

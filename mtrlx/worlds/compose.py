@@ -30,6 +30,8 @@ from __future__ import annotations
 import itertools
 import json
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -94,10 +96,10 @@ class Composed:
     names: tuple[str, ...]
     test: tuple[str, ...]
     start: tuple[int, int]
-    layout: dict[str, object]
+    layout: dict[str, Any]
     layout_seed: int
 
-    def toml(self, effects: dict[str, object] | None = None) -> str:
+    def toml(self, effects: dict[str, dict[str, Any]] | None = None) -> str:
         p = self.params
         used = ", ".join(FACTORS[: p.factors])
         desc = (f"Generated compositional family (seed {p.seed}): {p.height}x{p.width}, {p.factors} independent "
@@ -113,7 +115,7 @@ class Composed:
         return "\n".join(lines) + "\n"
 
 
-def _inline(d: dict) -> str:
+def _inline(d: dict[str, Any]) -> str:
     """A flat dict of numbers, booleans and lists of numbers as a TOML inline table (keys sorted)."""
     return "{ " + ", ".join(f"{k} = {json.dumps(d[k])}" for k in sorted(d)) + " }"
 
@@ -167,10 +169,9 @@ def compose(params: ComposeParams, layout_seed: int | None = None) -> Composed:
                     params.seed if layout_seed is None else layout_seed)
 
 
-def write_composed(comp: Composed, out, *, force: bool = False, effects: dict[str, object] | None = None) -> list:
+def write_composed(comp: Composed, out: str | Path, *, force: bool = False,
+                   effects: dict[str, dict[str, Any]] | None = None) -> list[Path]:
     """Write the folder (a ``.txt`` per variant, ``world.toml``), refusing one that holds world files."""
-    from pathlib import Path
-
     from mtrlx.io_utils import atomic_write_text
 
     out = Path(out)

@@ -42,8 +42,8 @@ from mtrlx.worlds.cells import (
 from mtrlx.worlds.files import (
     PNG_SIGNATURE,
     SPLITS,
-    check_test_split,
     WORLD_TOML_KEYS,
+    check_test_split,
     parse_ascii,
     parse_png,
     png_header_size,
