@@ -117,7 +117,7 @@ def _train_learned(runs: Path, w: Any, seed: int, steps: int) -> list[str]:
 
 
 def table(runs: Path) -> pd.DataFrame:
-    from mtrlx.evaluate.stats import mean_interval
+    from mtrlx.evaluate.stats import clip_interval, mean_interval
 
     files = sorted((runs / "episodes").glob("*.csv"))
     df = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
@@ -140,6 +140,8 @@ def table(runs: Path) -> pd.DataFrame:
                 row[m] = row[f"{m}_lo"] = row[f"{m}_hi"] = np.nan
                 continue
             mean, lo, hi = mean_interval(x)
+            bounds = (0.0, 1.0) if m in ("success", "fallback") else (0.0, np.inf)
+            lo, hi = clip_interval(float(lo), float(hi), bounds)
             row[m], row[f"{m}_lo"], row[f"{m}_hi"] = float(mean), float(lo), float(hi)
         rows.append(row)
     t = pd.DataFrame(rows)
@@ -156,6 +158,32 @@ def table(runs: Path) -> pd.DataFrame:
                        f"does not generalise (test success {r['success']:.2f}, x{r['x_bayes']:.2f} bayes)")
     t["verdict"] = verdict
     return t.round(4)
+
+
+def composition(runs: Path) -> pd.DataFrame:
+    """Per world and model seed: the model's hidden states, the composed hypotheses, the factors
+    found, and how many held-out variants' maps are among the hypotheses, cell for cell."""
+    from mtrlx.models.sampler import PosteriorSampler
+    from mtrlx.worlds.world import load_world
+
+    rows = []
+    for name, folder in worlds(runs).items():
+        w = load_world(folder, name=name)
+        truth = np.stack([w.cells(v) for v in range(w.n_variants)])
+        for seed in SEEDS:
+            try:
+                s = PosteriorSampler.load(runs, w, seed)
+            except Exception:  # not trained (yet)
+                continue
+            cells, _ = s.hypotheses()
+            fac = s.factoring
+            found = [n for v, n in enumerate(w.variant_names) if (cells == truth[v]).all((1, 2)).any()]
+            rows.append({"world": name, "seed": seed, "states": len(s._decoded()[1]), "hypotheses": len(cells),
+                         "factors": getattr(fac, "n_factors", 0), "why_not": getattr(fac, "reason", ""),
+                         "train_maps_exact": sum(n not in w.test for n in found),
+                         "train_variants": w.n_variants - len(w.test),
+                         "held_out_maps_exact": sum(n in w.test for n in found), "held_out": len(w.test)})
+    return pd.DataFrame(rows)
 
 
 def markdown(t: pd.DataFrame) -> str:
@@ -206,9 +234,15 @@ def report(runs: Path) -> None:
     from mtrlx.io_utils import atomic_write_text
 
     t = table(runs)
+    c = composition(runs)
     OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / "table.csv", t.to_csv(index=False))
-    atomic_write_text(OUT / "table.md", markdown(t))
+    atomic_write_text(OUT / "composition.csv", c.to_csv(index=False))
+    cm = ["| world | seed | hidden states | hypotheses | factors | train maps exact | held-out maps exact | nothing composed because |",
+          "|---|---|---|---|---|---|---|---|"]
+    cm += [f"| {r.world} | {r.seed} | {r.states} | {r.hypotheses} | {r.factors} | {r.train_maps_exact} of "
+           f"{r.train_variants} | {r.held_out_maps_exact} of {r.held_out} | {r.why_not} |" for r in c.itertuples()]
+    atomic_write_text(OUT / "table.md", markdown(t) + "\n" + "\n".join(cm) + "\n")
     figure(t, OUT / "generalisation.png")
     print(markdown(t))
 

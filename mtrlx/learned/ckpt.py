@@ -73,7 +73,7 @@ def check_recipe_world(path: Path, recipe: dict[str, Any], world: Any, algo: str
     digest = recipe.get("world_digest")
     if digest is not None and digest != train_digest(world):
         raise MtrlxError(f"{path}: trained on a different {recipe.get('world')!r} (world digest {str(digest)[:12]}, "
-                         f"now {train_digest(world)[:12]}): the world or its train variants changed; retrain: "
+                         f"now {train_digest(world)[:12]}): the world changed (its files or its train variants); retrain: "
                          f"mtrlx train-policy --algo {algo} --world {world.name}")
     if tuple(recipe.get("shape", ())) != tuple(world.shape):
         raise MtrlxError(f"{path}: policy was trained on a {recipe.get('shape')} world, {world.name} is {list(world.shape)}")

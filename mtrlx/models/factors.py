@@ -33,6 +33,15 @@ alone (never the variant files):
    q_k^c_k (1 - q_k)^(1 - c_k)``, ``q_k`` = the prior mass of the states with factor k on:
    independent factors, each as often as the data showed it, so a combination the data are silent
    on gets the mass its parts have, never zero.
+7. **A wrong state does not veto the structure.** Where no product structure explains every
+   supported state and there are at least 6 of them with some pair of candidates seen varying
+   independently, up to 2 states are set aside: the set drawing the most combinations (then the
+   fewest parents in total, then the fewest set aside) wins, and the states set aside stay
+   hypotheses of their own with their own prior share. Measured on a 16-variant family (model seed
+   11 of ``gen-k4``): two of the model's 13 states were chimeras, each drawing the wall segment of
+   one side from another variant (those cells are seen together in few samples); with them every
+   product failed and every held-out episode fell back; set aside, the 16 variants' maps are all
+   among the 18 hypotheses, cell for cell.
 
 When the rule adds nothing (one factor, as on BW-E / BW-H; all combinations seen; no product
 structure) the hypotheses are returned unchanged, the same arrays: the reproduction's agents plan
@@ -42,12 +51,15 @@ on exactly what they did before. numpy only.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 #: Prior below which a state counts as unused by the data (``_mixing_weights`` floors them at 1e-6).
 SUPPORT = 1e-4
+#: Step 7: at most this many states set aside as outliers, tried only with at least this many states.
+MAX_OUTLIERS = 2
+MIN_FOR_OUTLIERS = 6
 #: Most factors searched for (2^6 = 64 combinations), and most candidate sets tried.
 MAX_FACTORS = 6
 MAX_SUBSETS = 50_000
@@ -64,7 +76,10 @@ class Factoring:
     groups: np.ndarray
     parents: tuple[tuple[int, ...], ...]
     reason: str = ""
-    extra: dict[str, float] = field(default_factory=dict)
+    #: States (indices into the input) set aside by step 7, kept as hypotheses of their own.
+    outliers: tuple[int, ...] = ()
+    #: Pairs of candidate factors seen varying independently (0: no sign of a product structure).
+    independent_pairs: int = 0
 
     @property
     def n_factors(self) -> int:
@@ -100,14 +115,29 @@ def _parents(labels: np.ndarray, F: np.ndarray) -> tuple[int, ...]:
     return tuple(range(K))
 
 
-def factor_states(cells: np.ndarray, prior: np.ndarray) -> Factoring:
-    """Split the supported state maps into independent binary factors (module docstring, steps 1-4)."""
-    c = np.asarray(cells)
+def _cliques(adj: np.ndarray, k: int, chosen: tuple[int, ...] = (), start: int = 0):  # type: ignore[no-untyped-def]
+    """Every ``k``-subset (increasing) of the nodes of ``adj`` that is a clique."""
+    if len(chosen) == k:
+        yield chosen
+        return
+    for i in range(start, len(adj)):
+        if all(adj[i, j] for j in chosen):
+            yield from _cliques(adj, k, chosen + (i,), i + 1)
+
+
+def _supported(cells: np.ndarray, prior: np.ndarray) -> np.ndarray:
+    """Indices of the states the data use (prior >= ``SUPPORT``), identical maps once."""
     p = np.asarray(prior, dtype=np.float64)
     support = np.flatnonzero(p >= SUPPORT * p.sum())
-    # identical maps are one state
-    _, first = np.unique(c[support].reshape(len(support), -1), axis=0, return_index=True)
-    support = support[np.sort(first)]
+    _, first = np.unique(cells[support].reshape(len(support), -1), axis=0, return_index=True)
+    return support[np.sort(first)]
+
+
+def factor_states(cells: np.ndarray, prior: np.ndarray, support: np.ndarray | None = None) -> Factoring:
+    """Split the supported state maps (or the states ``support``) into independent binary factors
+    (module docstring, steps 1-4)."""
+    c = np.asarray(cells)
+    support = _supported(c, prior) if support is None else np.asarray(support, dtype=np.int64)
     S = len(support)
     empty = Factoring(support, np.zeros((S, 0), bool), np.zeros((0,) + c.shape[1:], bool), ())
     if S < 3:
@@ -128,45 +158,38 @@ def factor_states(cells: np.ndarray, prior: np.ndarray) -> Factoring:
             if f.any() and (~f).any() and f.tobytes() not in known:
                 known.add(f.tobytes())
                 cands.append(f)
+    # Two candidates can be factors of one product only if all four value pairs occur: the sets
+    # searched are the cliques of that relation (none at all in a family of one-hot goals).
+    C = np.stack(cands) if cands else np.zeros((0, S), dtype=bool)
+    both = [(C[:, None] & C[None]), (C[:, None] & ~C[None]), (~C[:, None] & C[None]), (~C[:, None] & ~C[None])]
+    indep = np.logical_and.reduce([x.any(-1) for x in both])
+    pairs = int(np.triu(indep, 1).sum())
     best: tuple[int, tuple[int, ...]] | None = None
     for K in range(2, min(MAX_FACTORS, len(cands)) + 1):
         if 2**K < S:
             continue
-        tried = 0
-        for sub in itertools.combinations(range(len(cands)), K):
-            tried += 1
-            if tried > MAX_SUBSETS:
-                break
-            F = np.stack([cands[i] for i in sub], axis=1)
+        for sub in itertools.islice(_cliques(indep, K), MAX_SUBSETS):
+            F = C[list(sub)].T
             if len(np.unique(F, axis=0)) < S:
                 continue  # does not tell the states apart
-            if not all(len({(a, b) for a, b in zip(F[:, i], F[:, j], strict=True)}) == 4
-                       for i, j in itertools.combinations(range(K), 2)):
-                continue  # two factors never seen varying apart
             cost = sum(len(_parents(lab, F)) for lab in parts)
             if best is None or cost < best[0]:
                 best = (cost, sub)
         if best is not None:
             break
     if best is None:
-        return Factoring(**{**empty.__dict__, "reason": "no set of independent binary factors explains the states"})
+        return Factoring(**{**empty.__dict__, "independent_pairs": pairs,
+                            "reason": "no set of independent binary factors explains the states"})
     F = np.stack([cands[i] for i in best[1]], axis=1)
     groups = np.zeros((len(parts),) + c.shape[1:], dtype=bool)
     flat = groups.reshape(len(parts), -1)
     for g, key in enumerate(by_part):
         flat[g, by_part[key]] = True
-    return Factoring(support, F, groups, tuple(_parents(lab, F) for lab in parts))
+    return Factoring(support, F, groups, tuple(_parents(lab, F) for lab in parts), independent_pairs=pairs)
 
 
-def product_hypotheses(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray, np.ndarray, Factoring]:
-    """``(cells', prior', factoring)``: the hypotheses of every drawable combination of the factors
-    (module docstring, steps 5-6), the combinations the data showed first, in their order; or the
-    inputs themselves (the same arrays) where that adds no combination."""
-    c = np.asarray(cells)
-    fac = factor_states(c, prior)
-    if fac.n_factors == 0:
-        return cells, prior, fac
-    p = np.asarray(prior, dtype=np.float64)
+def _draw(c: np.ndarray, p: np.ndarray, fac: Factoring) -> tuple[list[np.ndarray], list[float]]:
+    """The maps and log priors of every drawable combination of ``fac``'s factors, the data's first."""
     F, sup = fac.factors, fac.support
     w = p[sup] / p[sup].sum()
     q = (w[:, None] * F).sum(0)  # marginal of each factor being on
@@ -178,7 +201,8 @@ def product_hypotheses(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray
         m = c[sup[0]].copy()
         ok = True
         for g, par in enumerate(fac.parents):
-            match = np.flatnonzero((F[:, list(par)] == np.array(cb, dtype=bool)[list(par)]).all(1)) if par else np.arange(len(sup))
+            key = np.array(cb, dtype=bool)[list(par)]
+            match = np.flatnonzero((F[:, list(par)] == key).all(1)) if par else np.arange(len(sup))
             if not match.size:
                 ok = False  # this group's parents were never seen with these values: not drawable
                 break
@@ -186,11 +210,49 @@ def product_hypotheses(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray
         if ok:
             maps.append(m)
             logp.append(float(sum(np.log(q[k] if b else 1.0 - q[k]) for k, b in enumerate(cb))))
-    if len(maps) <= len(sup):
-        return cells, prior, Factoring(**{**fac.__dict__, "reason": "every drawable combination is in the data"})
-    lp = np.array(logp)
-    out = np.exp(lp - lp.max())
-    return np.stack(maps).astype(c.dtype), out / out.sum(), fac
+    return maps, logp
+
+
+def product_hypotheses(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray, np.ndarray, Factoring]:
+    """``(cells', prior', factoring)``: the hypotheses of every drawable combination of the factors
+    (module docstring, steps 5-7), the combinations the data showed first, in their order; or the
+    inputs themselves (the same arrays) where that adds no combination."""
+    c = np.asarray(cells)
+    p = np.asarray(prior, dtype=np.float64)
+    support = _supported(c, p)
+    fac = factor_states(c, p, support)
+    maps, logp = _draw(c, p, fac) if fac.n_factors else ([], [])
+    out_fac, left = fac, np.zeros(0, dtype=np.int64)
+    if len(maps) <= len(support) and len(support) >= MIN_FOR_OUTLIERS and fac.independent_pairs:
+        # Step 7: states (up to MAX_OUTLIERS) whose removal leaves a product structure that draws
+        # more combinations; the removed states stay hypotheses of their own.
+        # Among the sets tried: the most combinations drawn, then the groups' fewest parents in
+        # total (a state that is a chimera of two factors' values splits their cells into groups of
+        # their own with more parents), then the fewest states set aside.
+        best: tuple[tuple[int, int, int], Factoring, list[np.ndarray], list[float], np.ndarray] | None = None
+        for r in range(1, MAX_OUTLIERS + 1):
+            for drop in itertools.combinations(range(len(support)), r):
+                keep = np.delete(support, list(drop))
+                f = factor_states(c, p, keep)
+                if not f.n_factors:
+                    continue
+                m, lp = _draw(c, p, f)
+                key = (len(m), -sum(len(x) for x in f.parents), -r)
+                if len(m) > len(keep) and (best is None or key > best[0]):
+                    best = (key, f, m, lp, support[list(drop)])
+        if best is not None:
+            _, out_fac, maps, logp, left = best
+    if len(maps) <= len(out_fac.support):
+        reason = fac.reason or "every drawable combination is in the data"
+        return cells, prior, Factoring(**{**fac.__dict__, "reason": reason})
+    logs = np.array(logp)
+    comp = np.exp(logs - logs.max())
+    mass = p[left].sum() / p[support].sum()  # the removed states keep their own share
+    comp = comp / comp.sum() * (1.0 - mass)
+    extra = p[left] / p[support].sum()
+    allm = np.concatenate([np.stack(maps), c[left]]) if len(left) else np.stack(maps)
+    allp = np.concatenate([comp, extra])
+    return allm.astype(c.dtype), allp / allp.sum(), Factoring(**{**out_fac.__dict__, "outliers": tuple(left.tolist())})
 
 
 __all__ = ["SUPPORT", "Factoring", "factor_states", "product_hypotheses"]
