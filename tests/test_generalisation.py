@@ -291,3 +291,18 @@ def test_hand_made_worlds_every_factor_changes_a_floor() -> None:
         assert eff["matters"] == [True, True, True] and all(eff["success"]), (name, eff)
     with pytest.raises(MtrlxError):
         load_world(HERE / "comp3").split_weights("nope")
+
+
+def test_a_chimeric_state_is_set_aside_not_trusted() -> None:
+    from mtrlx.models.factors import product_hypotheses
+
+    w = load_world(HERE / "comp3")
+    tw = w.train_world()
+    cells = _all_cells(tw)
+    chimera = cells[0].copy()  # gnl with the right doorway open as well: no variant has two doorways
+    chimera[18, 24:27] = EMPTY
+    withc = np.concatenate([cells, chimera[None]])
+    out, p, fac = product_hypotheses(withc, np.full(7, 1 / 7))
+    truth = _all_cells(w)
+    assert all((out == truth[v]).all((1, 2)).any() for v in range(w.n_variants))  # every variant, held out too
+    assert fac.outliers == (6,) and (out[-1] == chimera).all() and np.isclose(p[-1], 1 / 7)
