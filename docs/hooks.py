@@ -1,7 +1,7 @@
 """MkDocs hook: put the README and the committed figures into the site without copying them into ``docs/``.
 
 The README (the project's front page) becomes the page ``readme.md``, so the site's pages link to
-its sections and the build checks those anchors. The pages link to ``results/figures/<name>.png`` (and ``results/scaling/``, ``results/ablations/
+its sections and the build checks those anchors. The pages link to ``results/figures/<name>.png`` (and ``results/scaling/``, ``results/generalisation/``, ``results/ablations/
 figures/``) as if those folders were inside ``docs/``; this hook adds every PNG and GIF of them to
 the build under the same path, so ``mkdocs build --strict`` checks those links like any other and
 the images always are the ones the experiments wrote.
@@ -14,7 +14,7 @@ from pathlib import Path
 from mkdocs.structure.files import File, Files
 
 ROOT = Path(__file__).resolve().parent.parent
-FIGURES = ("results/figures", "results/scaling", "results/ablations/figures")
+FIGURES = ("results/figures", "results/scaling", "results/ablations/figures", "results/generalisation")
 
 
 def on_files(files: Files, config) -> Files:

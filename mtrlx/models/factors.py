@@ -37,7 +37,9 @@ alone (never the variant files):
    supported state and there are at least 6 of them with some pair of candidates seen varying
    independently, up to 2 states are set aside: the set drawing the most combinations (then the
    fewest parents in total, then the fewest set aside) wins, and the states set aside stay
-   hypotheses of their own with their own prior share. Measured on a 16-variant family (model seed
+   hypotheses of their own with their own prior share, as far as the planners' limit
+   (``MTRLX_MAX_VARIANTS`` hypotheses) leaves room; a product of more combinations than that is
+   not formed. Measured on a 16-variant family (model seed
    11 of ``gen-k4``): two of the model's 13 states were chimeras, each drawing the wall segment of
    one side from another variant (those cells are seen together in few samples); with them every
    product failed and every held-out episode fell back; set aside, the 16 variants' maps are all
@@ -245,6 +247,13 @@ def product_hypotheses(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray
     if len(maps) <= len(out_fac.support):
         reason = fac.reason or "every drawable combination is in the data"
         return cells, prior, Factoring(**{**fac.__dict__, "reason": reason})
+    from mtrlx.limits import max_variants
+
+    cap = max_variants()  # what the belief planners take (MTRLX_MAX_VARIANTS)
+    if len(maps) > cap:
+        return cells, prior, Factoring(**{**fac.__dict__, "reason": f"{len(maps)} combinations, over the "
+                                          f"planners' {cap} hypotheses (MTRLX_MAX_VARIANTS)"})
+    left = left[: cap - len(maps)]  # set-aside states as room allows: the composed set first
     logs = np.array(logp)
     comp = np.exp(logs - logs.max())
     mass = p[left].sum() / p[support].sum()  # the removed states keep their own share
