@@ -207,26 +207,32 @@ def figure(t: pd.DataFrame, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     ws = list(dict.fromkeys(t["world"]))
-    fig, axes = plt.subplots(len(ws), 1, figsize=(9, 2.6 * len(ws)), squeeze=False)
-    for ax, w in zip(axes[:, 0], ws, strict=True):
+    fig, axes = plt.subplots(len(ws), 2, figsize=(13, 2.7 * len(ws)), squeeze=False)
+    for row, w in zip(axes, ws, strict=True):
         g = t[(t["world"] == w) & (t["agent"] != "bayes")]
         agents = list(dict.fromkeys(g["agent"]))
         x = np.arange(len(agents))
-        for j, (split, colour) in enumerate((("train", "#4c72b0"), ("test", "#dd8452"))):
-            s = g[g["split"] == split].set_index("agent").reindex(agents)
-            val = s["success"].to_numpy(float)
-            err = np.abs(np.vstack([val - s["success_lo"], s["success_hi"] - val]))
-            ax.bar(x + (j - 0.5) * 0.38, val, 0.38, yerr=np.nan_to_num(err), color=colour, label=split, capsize=2)
-        ax.set_xticks(x, agents, rotation=15, fontsize=8)
-        ax.set_ylim(0, 1.05)
-        ax.set_ylabel("success")
-        ax.set_title(f"{w}: success on train and held-out variants (3 model seeds, 95% interval)", fontsize=9)
-        ax.legend(fontsize=7, loc="lower left")
+        for ax, m, top in ((row[0], "success", 1.05), (row[1], "x_bayes", None)):
+            for j, (split, colour) in enumerate((("train", "#4c72b0"), ("test", "#dd8452"))):
+                s = g[g["split"] == split].set_index("agent").reindex(agents)
+                val = s[m].to_numpy(float)
+                err = np.abs(np.vstack([val - s[f"{m}_lo"].to_numpy(float), s[f"{m}_hi"].to_numpy(float) - val]))
+                ax.bar(x + (j - 0.5) * 0.38, val, 0.38, yerr=np.nan_to_num(err), color=colour, label=split, capsize=2)
+            ax.set_xticks(x, [a.replace(" [", "\n[") for a in agents], fontsize=7)
+            if top:
+                ax.set_ylim(0, top)
+            else:
+                ax.axhline(1.0, color="k", lw=0.8)
+                ax.set_ylim(0, min(4.5, float(np.nanmax(g[m])) * 1.15))
+            ax.set_ylabel("success" if m == "success" else "mean length / bayes")
+            ax.set_title(f"{w}: {'success' if m == 'success' else 'length x bayes (paired)'}, train vs held-out "
+                         "variants, 3 model seeds", fontsize=8)
+            ax.legend(fontsize=7)
     fig.tight_layout()
     from mtrlx.io_utils import atomic_path
 
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
 
 
