@@ -68,7 +68,8 @@ def _agent(world: Any, label: str, runs: Path, seed: int) -> Any:
     return make_agent(world, label, runs=runs, seed=seed, options={})
 
 
-def run(runs: Path, episodes: int, sample_episodes: int, steps: int, only: list[str] | None) -> None:
+def run(runs: Path, episodes: int, sample_episodes: int, steps: int, only: list[str] | None,
+        seeds: tuple[int, ...] = SEEDS) -> None:
     from mtrlx.data.collect import dataset_path, load_dataset
     from mtrlx.evaluate.runner import evaluate, write_csv
     from mtrlx.models.ensure import ensure_models
@@ -78,7 +79,7 @@ def run(runs: Path, episodes: int, sample_episodes: int, steps: int, only: list[
         if only and name not in only:
             continue
         w = load_world(folder, name=name)
-        for seed in SEEDS:
+        for seed in seeds:
             t0 = time.time()
             ensure_models(runs, w, seed)
             ds = load_dataset(dataset_path(runs, name, seed), w)
@@ -261,9 +262,10 @@ def main() -> None:
     ap.add_argument("--sample-episodes", type=int, default=40, help="episodes of mtrl0, mtrl-alpha, mtrl-info")
     ap.add_argument("--steps", type=int, default=500_000, help="PPO / RL2 env steps")
     ap.add_argument("--worlds", nargs="*", default=None)
+    ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS), help="a subset, to split the work")
     a = ap.parse_args()
     if a.what == "run":
-        run(a.runs, a.episodes, a.sample_episodes, a.steps, a.worlds)
+        run(a.runs, a.episodes, a.sample_episodes, a.steps, a.worlds, tuple(a.seeds))
     else:
         report(a.runs)
 
