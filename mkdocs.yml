@@ -60,6 +60,7 @@ nav:
   - VariBAD: varibad.md
   - Right off the generator: robustness.md
   - Worlds beyond the paper: scale.md
+  - Generalisation: generalisation.md
   - API reference:
       - api/mtrlx.md
       - api/worlds.md
