@@ -144,8 +144,9 @@ def test_a_model_of_another_split_is_refused_in_one_line(tmp_path: Path) -> None
     assert "another split" in str(e.value) and "\n" not in str(e.value)
     p = tmp_path / "ds.npz"
     save_dataset(collect(w, 8, 0), p)
-    with pytest.raises(DataError, match="trains on"):
+    with pytest.raises(DataError, match="another split") as e:
         load_dataset(p, other)
+    assert "\n" not in str(e.value)
 
 
 # ----------------------------------------------------------------------------- evaluate and report per split

@@ -40,7 +40,10 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
                          capture_output=True, text=True, check=True).stdout.strip()
     (Path(own) / "_mtrlx_test_deps.pth").write_text("".join(f"{p}\n" for p in _site_dirs()))
     (whl,) = wheels.glob("mtrlx-*.whl")
-    inst = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(whl)], capture_output=True, text=True)
+    # --ignore-installed: the running environment's editable mtrlx is visible through the .pth, and
+    # pip would otherwise call the wheel "already satisfied" and install nothing
+    inst = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--ignore-installed", str(whl)],
+                          capture_output=True, text=True)
     assert inst.returncode == 0, inst.stderr[-2000:]
     return env_dir
 

@@ -259,11 +259,17 @@ def load_dataset(path: Path, world: World | None = None) -> Dataset:
                             f"{world.shape[0]}x{world.shape[1]}")
         # The stored variant labels are not checked against the world here: the trainers never read
         # them (tests/test_blind.py poisons them); the scorers that do check them (``labels``).
-        names = meta.get("variant_names")
-        if isinstance(names, list) and names != list(world.variant_names):
-            raise DataError(f"{path}: drawn from the variants {', '.join(map(str, names))}, but world "
-                            f"{world.name} trains on {', '.join(world.variant_names)} (recollect with "
-                            f"`mtrlx collect`)")
+        # A dataset of another split: its train set's digest differs (what it drew from, never the
+        # labels of what it drew: those are not read here)
+        digest = meta.get("train_digest")
+        if digest is not None:
+            from mtrlx.identity import train_digest
+
+            if digest != train_digest(world):
+                held = meta.get("held_out")
+                raise DataError(f"{path}: collected on another split of world {world.name} (held out then: "
+                                f"{', '.join(map(str, held)) if isinstance(held, list) and held else 'none'}; "
+                                f"now: {', '.join(world.test) or 'none'}); recollect with `mtrlx collect`")
     return Dataset(img, msk, arrays["variants"], arrays["lengths"], arrays["outcomes"], meta)
 
 
