@@ -108,7 +108,6 @@ def test_collectors_and_trainers_never_build_a_test_variant(env_worlds: list, tm
     from mtrlx.agents.explore import directed_collect
     from mtrlx.data.collect import collect
     from mtrlx.learned.rl2 import RL2Config, RL2Trainer
-    from mtrlx.learned.train import TrainConfig, train_policy
 
     w = load_world(HERE / "comp3")
     held = set(w.test)
@@ -126,9 +125,17 @@ def test_collectors_and_trainers_never_build_a_test_variant(env_worlds: list, tm
     assert (seen_cells[m] == truth[m]).all()
     directed_collect(w, _all_cells(w), 16, 0)  # even aimed at every variant's cells
     RL2Trainer(w, RL2Config(steps=1, num_envs=8, n_steps=4, n_minibatches=2, hidden=8)).update()
+    assert env_worlds and all(not (held & set(names)) for names in env_worlds), env_worlds
+
+
+def test_ppo_never_builds_a_test_variant(env_worlds: list, tmp_path: Path) -> None:
+    pytest.importorskip("stable_baselines3", reason="needs the `rl` extra: pip install -e '.[rl]'")
+    from mtrlx.learned.train import TrainConfig, train_policy
+
+    w = load_world(HERE / "comp3")
     train_policy(w, TrainConfig(algo="ppo", steps=64, num_envs=8, n_steps=8, batch_size=32, n_epochs=1),
                  tmp_path / "ppo.zip")
-    assert env_worlds and all(not (held & set(names)) for names in env_worlds), env_worlds
+    assert env_worlds and all(not (set(w.test) & set(names)) for names in env_worlds), env_worlds
 
 
 def test_a_model_of_another_split_is_refused_in_one_line(tmp_path: Path) -> None:
