@@ -18,12 +18,19 @@ from mtrlx.errors import MtrlxError, WorldError
 #: A world's rows and columns, each. 256 is 9 x the paper's 28 and above the 112 x 112 generated
 #: family; the env, the models and value iteration all grow with H x W.
 DEFAULT_MAX_SIDE = 256
-#: Variants per world: what the planners can hold a belief over (the bayes planner enumerates them).
-DEFAULT_MAX_VARIANTS = 16
+#: Variants per world: a family of layouts (``worlds generate --layouts``) needs hundreds. 256 of the
+#: largest world are 16 MiB of cells; loading checks every pair of variants (O(V^2) row compares,
+#: ~0.1 s at 256 x 28 x 28). The belief planners hold at most 62 hypotheses (int64 bitmasks) and
+#: refuse more in one line (``bayes`` on a larger family needs another planner).
+DEFAULT_MAX_VARIANTS = 256
 #: Bytes per cell of the largest world that one variant file may take: a 256 x 256 ASCII variant is
 #: 66 KB, an uncompressed 16-bit RGBA PNG of it 0.5 MB; 16 bytes per cell (1 MiB) leaves room for
 #: metadata chunks and follows MTRLX_MAX_SIDE when that is raised.
 BYTES_PER_CELL = 16
+#: A multi-variant file (``variants.grids``, mtrlx.worlds.grids): one byte per cell plus a newline per
+#: row and a header line per variant, for MTRLX_MAX_VARIANTS variants of the largest side (17 MiB at
+#: the defaults); it follows both limits when they are raised.
+GRIDS_HEADER_BYTES = 128
 #: world.toml and experiment files: a few keys, a description, one weight per variant.
 DEFAULT_MAX_TOML_BYTES = 256 * 1024
 #: An episode CSV: ~100 bytes per episode, so 16 MiB is ~150,000 episodes in one file.
@@ -79,6 +86,13 @@ def max_file_bytes() -> int:
     return _env_int(ENV_FILE_BYTES, max(1 << 20, BYTES_PER_CELL * max_side() ** 2))
 
 
+def max_grids_bytes() -> int:
+    """Cap on a multi-variant ``variants.grids`` file (GRIDS_HEADER_BYTES above): derived from the
+    variant and side limits, so it is raised by raising them (MTRLX_MAX_VARIANTS, MTRLX_MAX_SIDE)."""
+    side = max_side()
+    return max_variants() * (side * (side + 2) + GRIDS_HEADER_BYTES)
+
+
 def max_toml_bytes() -> int:
     return _env_int(ENV_TOML_BYTES, DEFAULT_MAX_TOML_BYTES)
 
@@ -117,6 +131,8 @@ def limits_table() -> list[Limit]:
         Limit("world rows and columns, each", str(DEFAULT_MAX_SIDE), ENV_SIDE),
         Limit("variants per world", str(DEFAULT_MAX_VARIANTS), ENV_VARIANTS),
         Limit("bytes per variant file", f"{BYTES_PER_CELL} x max side^2 (1 MiB)", ENV_FILE_BYTES),
+        Limit("bytes per multi-variant file (variants.grids)", "variants x (side x (side + 2) + 128) (17 MiB)",
+              ENV_VARIANTS),
         Limit("bytes per TOML file", f"{DEFAULT_MAX_TOML_BYTES // 1024} KiB", ENV_TOML_BYTES),
         Limit("bytes per episode CSV", f"{DEFAULT_MAX_CSV_BYTES >> 20} MiB", ENV_CSV_BYTES),
         Limit("max_steps", f"max({MIN_STEPS_BOUND}, {STEPS_PER_CELL} x H x W)", ENV_STEPS),

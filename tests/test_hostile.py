@@ -112,7 +112,7 @@ CASES: dict[str, tuple[Callable[[Path], Path], tuple[str, ...]]] = {
     "png header 100000 x 100000": (case_png_over_pillow_bomb, ("c_huge.png", "100000 x 100000", "MTRLX_MAX_SIDE")),
     "ascii 200,000 rows": (case_ascii_many_rows, ("c_tall.txt", "200000 x 3 cells", "MTRLX_MAX_SIDE")),
     "ascii over the byte cap": (case_ascii_over_cap, ("c_tall.txt", "larger than the limit", "MTRLX_MAX_FILE_BYTES")),
-    "3000 identical variant files": (case_identical_files, ("more than 16 variant files", "MTRLX_MAX_VARIANTS")),
+    "3000 identical variant files": (case_identical_files, ("more than 256 variant files", "MTRLX_MAX_VARIANTS")),
     "view_size = 999": (lambda d: bw_h(d, "view_size = 999\n"), ("world.toml", "view_size = 999", "57")),
     "max_steps = 10^12": (lambda d: bw_h(d, "max_steps = 1000000000000\n"),
                           ("world.toml", "max_steps = 1000000000000", "3136", "MTRLX_MAX_STEPS")),

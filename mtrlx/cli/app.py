@@ -93,15 +93,15 @@ def _variant_indices(w: Any, variant: str | None) -> list[int]:
 @friendly
 def worlds_export(
     name: str = typer.Argument(..., help="World name or folder."),
-    fmt: str = typer.Option("png", "--format", "-f", help="png or txt."),
+    fmt: str = typer.Option("png", "--format", "-f", help="png, txt (a file per variant) or grids (one variants.grids file)."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Destination folder (default: <name>-<format>)."),
 ) -> None:
     """Write a world's variants in another file format (into a folder of its own)."""
     from mtrlx.registry import get_world
     from mtrlx.worlds.world import export_world
 
-    if fmt not in ("png", "txt", "ascii"):
-        raise MtrlxError(f"--format: unknown export format {fmt!r} (known: png, txt)")
+    if fmt not in ("png", "txt", "ascii", "grids"):
+        raise MtrlxError(f"--format: unknown export format {fmt!r} (known: png, txt, grids)")
     chk.out_dir("--out", out)
     w = get_world(name)
     dest = out or Path(f"{w.name}-{fmt}")
@@ -129,6 +129,7 @@ def worlds_generate(
     force: bool = typer.Option(False, "--force", help="Replace the world files already in --out."),
     factors: int | None = typer.Option(None, "--factors", help="A compositional family of K independent binary factors, 2^K variants (2..4); default size 28 x 40."),
     test: int = typer.Option(0, "--test", help="With --factors: combinations held out (world.toml test), every pair of factor values kept in training."),
+    layouts: int | None = typer.Option(None, "--layouts", help="A family of N layouts (mtrlx.worlds.layouts), each its own walls and marker site, one variants.grids file; --test M holds M out."),
 ) -> None:
     """Generate a world of the marker-goals family (mtrlx.worlds.generate) or, with --factors, a
     compositional family (mtrlx.worlds.compose): checked, reproducible."""
@@ -136,6 +137,16 @@ def worlds_generate(
 
     chk.seed("--seed", seed)
     chk.out_dir("--out", out)
+    if layouts is not None:
+        if factors is not None:
+            raise MtrlxError("--layouts and --factors are two families; give one")
+        from mtrlx.worlds.layouts import LayoutParams, generate_layouts, write_family
+
+        lp = LayoutParams(height=height or size, width=width or size, layouts=layouts, test=test, seed=seed)
+        fam = generate_layouts(lp)
+        files = write_family(fam, out, force=force)
+        console.print(f"wrote {out}: {lp.height}x{lp.width}, {layouts} layouts ({test} held out), {len(files)} files")
+        return
     if factors is not None:
         from mtrlx.agents.floors import generate_compositional
         from mtrlx.worlds.compose import ComposeParams

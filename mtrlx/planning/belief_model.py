@@ -99,7 +99,9 @@ class BeliefModel:
             self.index = np.arange(len(cells))
         most = min(HARD_MAX_HYPOTHESES, limits.max_variants() if max_hypotheses is None else max_hypotheses)
         if len(cells) > most:
-            raise MtrlxError(f"belief planner handles at most {most} distinct hypotheses (MTRLX_MAX_VARIANTS), got {len(cells)}")
+            why = ("its beliefs are int64 bitmasks" if most == HARD_MAX_HYPOTHESES
+                   else "MTRLX_MAX_VARIANTS" if max_hypotheses is None else "the caller's bound")
+            raise MtrlxError(f"belief planner handles at most {most} distinct hypotheses ({why}), got {len(cells)}")
         self.cells = cells
         self.prior = prior
         self.offsets = np.asarray(offsets, dtype=np.int64)

@@ -23,15 +23,16 @@ WORLD_TOML_KEYS = {"description", "weights", "max_steps", "view_size", "generate
 VARIANT_SUFFIXES = (".txt", ".png")
 
 
-def parse_ascii(text: str | bytes, source: str) -> np.ndarray:
-    """Parse one ASCII variant into an ``(H, W)`` int8 code array, or raise WorldError."""
+def parse_ascii(text: str | bytes, source: str, first_line: int = 1) -> np.ndarray:
+    """Parse one ASCII variant into an ``(H, W)`` int8 code array, or raise WorldError. ``first_line``:
+    the line number of the text's first row in its file (a block of a ``variants.grids`` file)."""
     if isinstance(text, bytes):
         raw_bytes = text
         try:
             text = raw_bytes.decode("utf-8")
         except UnicodeDecodeError as e:
             # Say where, as line:column like the other text faults (column in bytes of that line).
-            lno = raw_bytes.count(b"\n", 0, e.start) + 1
+            lno = raw_bytes.count(b"\n", 0, e.start) + first_line
             col = e.start - (raw_bytes.rfind(b"\n", 0, e.start) + 1) + 1
             raise WorldError(f"{source}:{lno}:{col}: not UTF-8 text (byte 0x{raw_bytes[e.start]:02x})") from None
     # Split on "\n" only: str.splitlines() also breaks at \f, \x1c, \u2028 ..., which would shift
@@ -44,13 +45,13 @@ def parse_ascii(text: str | bytes, source: str) -> np.ndarray:
         raise WorldError(f"{source}: empty file, expected one line per row")
     width = len(lines[0].rstrip("\r"))
     if width == 0:
-        raise WorldError(f"{source}:1: empty first row")
+        raise WorldError(f"{source}:{first_line}: empty first row")
     limits.check_size(source, len(lines), width)  # before the per-row work
     rows = []
-    for i, raw in enumerate(lines, start=1):
+    for i, raw in enumerate(lines, start=first_line):
         line = raw.rstrip("\r")
         if len(line) != width:
-            raise WorldError(f"{source}:{i}: row has {len(line)} cells, expected {width} (as in row 1)")
+            raise WorldError(f"{source}:{i}: row has {len(line)} cells, expected {width} (as in {'row 1' if first_line == 1 else f'line {first_line}'})")
         codes = np.frombuffer(line.encode("utf-32-le"), dtype=np.uint32)
         bad = np.flatnonzero((codes > 255) | (_CHAR_TO_CODE[np.minimum(codes, 255)] < 0))
         if bad.size:

@@ -52,6 +52,7 @@ from mtrlx.worlds.files import (
     variant_files,
     write_png,
 )
+from mtrlx.worlds.grids import GRIDS_FILE, format_grids, read_grids
 from mtrlx.worlds.visibility import informative_cells
 
 __all__ = [
@@ -247,6 +248,12 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
     if not folder.is_dir():
         raise WorldError(f"{folder}: not a world folder")
     files = variant_files(folder)
+    multi = folder / GRIDS_FILE
+    if multi.exists():  # one multi-variant file instead of a file per variant (mtrlx.worlds.grids)
+        if files:
+            raise WorldError(f"{files[0]}: a world folder holds either {GRIDS_FILE} or variant files, not both")
+        stems_m, cells_m, start_m = read_grids(multi)
+        return _with_meta(folder, name, cells_m, stems_m, start_m, ())
     if not files:
         raise WorldError(f"{folder}: no variant files (*.txt or *.png)")
     stems: dict[str, Path] = {}
@@ -295,12 +302,19 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
         if not (g == BLUE).any():
             raise WorldError(f"{p}: no success cell ('B', blue {_rgb_str(BLUE)})")
     assert start is not None
+    return _with_meta(folder, name, np.stack(grids).astype(np.int8), tuple(p.stem for p in files), start,
+                      tuple(p.name for p in files))
+
+
+def _with_meta(folder: Path, name: str | None, variants: np.ndarray, stems: tuple[str, ...],
+               start: tuple[int, int], files: tuple[str, ...]) -> World:
+    """The World of checked variants and the folder's world.toml (its settings checked here)."""
     meta: dict = {}
     toml_path = folder / "world.toml"
     if toml_path.exists():
         meta = read_world_toml(toml_path)
-    weights = _weights(meta.get("weights"), [p.stem for p in files], toml_path)
-    h, w = shape0
+    weights = _weights(meta.get("weights"), list(stems), toml_path)
+    h, w = variants.shape[1:]
     max_steps = limits.check_max_steps(str(toml_path), meta.get("max_steps", DEFAULT_MAX_STEPS), h, w)
     view = limits.check_view(str(toml_path), meta.get("view_size", DEFAULT_VIEW_SIZE), h, w)
     desc = meta.get("description", "")
@@ -308,19 +322,9 @@ def load_world(path: str | os.PathLike[str], name: str | None = None) -> World:
         raise WorldError(f"{toml_path}: description must be a string")
     if not isinstance(meta.get("generated", {}), dict):
         raise WorldError(f"{toml_path}: generated must be a table ([generated])")
-    return World(
-        name=name or folder.name,
-        variants=np.stack(grids).astype(np.int8),
-        variant_names=tuple(p.stem for p in files),
-        weights=weights,
-        start=start,
-        max_steps=max_steps,
-        view_size=view,
-        description=desc,
-        path=folder.resolve(),
-        files=tuple(p.name for p in files),
-        test=check_test_split(meta.get("test"), [p.stem for p in files], str(toml_path)),
-    )
+    return World(name=name or folder.name, variants=variants, variant_names=stems, weights=weights, start=start,
+                 max_steps=max_steps, view_size=view, description=desc, path=folder.resolve(), files=files,
+                 test=check_test_split(meta.get("test"), list(stems), str(toml_path)))
 
 
 def _rgb_str(code: int) -> str:
@@ -353,16 +357,20 @@ def _weights(raw: object, stems: list[str], toml_path: Path) -> np.ndarray:
     return w / w.sum()
 
 def export_world(world: World, dest: Path, fmt: str = "png") -> list[Path]:
-    """Write every variant of ``world`` into ``dest`` as ``png`` or ``txt``, plus its world.toml."""
+    """Write every variant of ``world`` into ``dest`` as ``png`` or ``txt`` files, or ``grids`` (one
+    ``variants.grids`` file, mtrlx.worlds.grids), plus its world.toml."""
     import json
 
     from mtrlx.io_utils import atomic_write_text
 
-    if fmt not in ("png", "txt", "ascii"):  # before creating anything
-        raise WorldError(f"unknown export format {fmt!r} (known: png, txt)")
+    if fmt not in ("png", "txt", "ascii", "grids"):  # before creating anything
+        raise WorldError(f"unknown export format {fmt!r} (known: png, txt, grids)")
     dest.mkdir(parents=True, exist_ok=True)
     out = []
-    for v, stem in enumerate(world.variant_names):
+    if fmt == "grids":
+        atomic_write_text(dest / GRIDS_FILE, format_grids(world.variants, world.variant_names))
+        out.append(dest / GRIDS_FILE)
+    for v, stem in enumerate(world.variant_names if fmt != "grids" else ()):
         if fmt == "png":
             p = dest / f"{stem}.png"
             write_png(world.variants[v], p)
