@@ -15,7 +15,14 @@ from mtrlx import limits
 from mtrlx.cli.app import app
 from mtrlx.errors import MtrlxError, WorldError
 from mtrlx.worlds.grids import GRIDS_FILE, format_grids, read_grids
-from mtrlx.worlds.layouts import SITES, LayoutParams, check_layout, generate_layouts, site_corners, write_family
+from mtrlx.worlds.layouts import (
+    SITES,
+    LayoutParams,
+    check_layout,
+    generate_layouts,
+    site_corners,
+    write_family,
+)
 from mtrlx.worlds.world import BLUE, GREEN, RED, START, WALL, YELLOW, export_world, load_world
 
 
