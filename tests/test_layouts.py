@@ -80,9 +80,14 @@ def test_check_layout_refuses_an_unreachable_goal_and_a_late_marker() -> None:
     c[24, :] = WALL  # seals both goals off
     with pytest.raises(WorldError, match="left goal block cannot be reached"):
         check_layout(c, fam.start, 5, source="x")
-    c = fam.variants[0].copy()
+    c = np.where(fam.variants[0] == WALL, 0, fam.variants[0]).astype(np.int8)
+    check_layout(c, fam.start, 5, source="x", max_goal_moves=40)  # open: every goal cell within 37 moves
+    with pytest.raises(WorldError, match="left goal block is 37 moves from the start, more than 35"):
+        check_layout(c, fam.start, 5, source="x", max_goal_moves=35)
     c[np.isin(c, (GREEN, YELLOW))] = 0
-    c[26, 13] = GREEN  # the marker beside the goals: seen only after the goals are
+    c[24, :] = WALL
+    c[24, 3] = 0  # the one way down passes the left goal
+    c[27, 12] = GREEN  # the marker down there: seen only after a goal could be entered
     with pytest.raises(WorldError, match="not before the nearest goal"):
         check_layout(c, fam.start, 5, source="x")
 

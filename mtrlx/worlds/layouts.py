@@ -12,7 +12,10 @@ marker and goals, every variant here draws its own interior walls. What all layo
 
 What each layout draws (from the seed): its marker site and colour, and 1..``max_walls`` full-width
 horizontal walls in the band between the top band and the goals, at least 3 s rows apart, each with
-1 or 2 doorways of width 2 s. Layouts are redrawn until all N differ (an agent can tell every pair
+1 or 2 doorways of width 2 s. A layout whose walls put a goal cell more than ``40 s`` moves from the start
+is redrawn (the paper's 40 value-iteration sweeps must reach both goals from the start: with 62-move
+detours the ``oracle`` at default settings walked at random from the start in 7-16% of episodes).
+Layouts are redrawn until all N differ (an agent can tell every pair
 apart: ``World`` checks it from the cells on every load), and every one is checked
 (``check_layout``): both goal blocks can be entered from the start, and the marker is seen before it
 matters, i.e. some reachable cell shows it nearer the start (in moves) than the nearest goal cell.
@@ -94,6 +97,11 @@ class LayoutParams:
     def walls(self) -> int:
         return self.max_walls if self.max_walls is not None else min(self.wall_room(), max(1, round(2 * self.height / 28)))
 
+    def horizon(self) -> int:
+        """Most moves from the start to either goal: the value-iteration agents' default 40 sweeps
+        (SPEC section 3) reach both goals from the start at 28 x 28 (scaled with the side)."""
+        return round(40 * self.scale)
+
     def max_steps(self) -> int:
         return round(200 * (self.height + self.width) / 56)
 
@@ -169,10 +177,12 @@ def _bfs(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
     return dist
 
 
-def check_layout(cells: np.ndarray, start: tuple[int, int], view_size: int, *, source: str) -> None:
+def check_layout(cells: np.ndarray, start: tuple[int, int], view_size: int, *, source: str,
+                 max_goal_moves: int | None = None) -> None:
     """One layout's contract, as a one-line WorldError naming ``source``: both goal blocks can be
-    entered from the start, and a reachable cell that shows the marker lies nearer the start than
-    every cell next to a goal (the marker is seen before it matters)."""
+    entered from the start (within ``max_goal_moves`` moves, where given), and a reachable cell that
+    shows the marker lies nearer the start than every cell next to a goal (the marker is seen before
+    it matters)."""
     goal = (cells == RED) | (cells == BLUE)
     marker = (cells == GREEN) | (cells == YELLOW)
     free = (cells != WALL) & ~goal
@@ -186,6 +196,12 @@ def check_layout(cells: np.ndarray, start: tuple[int, int], view_size: int, *, s
         block[:, a:b] = goal[:, a:b]
         if not (entry & block).any():
             raise WorldError(f"{source}: the {side} goal block cannot be reached from the start")
+        if max_goal_moves is not None:
+            # its farthest enterable cell: what planning.horizon.goal_reach (the agents' sweeps check) measures
+            moves = int(dist[reach & (dilate_rect(block, 1, 0) | dilate_rect(block, 0, 1))].max()) + 1
+            if moves > max_goal_moves:
+                raise WorldError(f"{source}: a cell of the {side} goal block is {moves} moves from the start, "
+                                 f"more than {max_goal_moves}")
     near_goal = reach & (dilate_rect(goal, 1, 0) | dilate_rect(goal, 0, 1))
     d_goal = int(dist[near_goal].min()) if near_goal.any() else inf
     # cells from which the marker is in view: the view of the marker, dilated back (the view is symmetric)
@@ -227,7 +243,7 @@ def generate_layouts(params: LayoutParams) -> Family:
             if key in keys:
                 continue
             try:
-                check_layout(c, start, 5, source=f"layout {i}")
+                check_layout(c, start, 5, source=f"layout {i}", max_goal_moves=p.horizon())
             except WorldError:
                 continue
             break
