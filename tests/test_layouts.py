@@ -195,3 +195,15 @@ def test_sites_are_out_of_view_from_the_start() -> None:
     for (r, c, m), name in zip(site_corners(p), SITES, strict=True):
         rows, cols = np.arange(r, r + m), np.arange(c, c + m)
         assert np.abs(cols - start[1]).min() > 2 or np.abs(rows - start[0]).min() > 2, name
+
+
+def test_collect_on_a_layout_family_draws_train_layouts_only(tmp_path: Path) -> None:
+    from mtrlx.data.collect import collect
+
+    fam = generate_layouts(LayoutParams(layouts=24, test=6, seed=11))
+    write_family(fam, tmp_path / "w")
+    w = load_world(tmp_path / "w")
+    ds = collect(w, 60, seed=0, max_steps=30)
+    names = ds.meta["variant_names"]
+    assert set(names) == set(w.variant_names) - set(w.test) and len(names) == 18
+    assert len(set(ds.variants.tolist())) > 12 and int(ds.variants.max()) < 18  # indices into the train layouts
