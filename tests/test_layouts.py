@@ -169,6 +169,8 @@ def test_huge_or_crowded_grids_refused_before_decoding(runner: CliRunner, tmp_pa
     # 300 headers: refused by their count, before a block is parsed (every block here is broken)
     d = _grids(tmp_path, "".join(f"> v{i}\n?\n" for i in range(300)))
     _one_line(runner.invoke(app, ["worlds", "show", str(d)]), GRIDS_FILE, "300, more than the limit of 256")
+    d = _grids(tmp_path, "> a\nS.B\n" + "\n" * 70_000)  # blank lines: refused by their count, before splitting
+    _one_line(runner.invoke(app, ["worlds", "show", str(d)]), GRIDS_FILE, "70002 lines, more than 66048")
     # a block taller than MTRLX_MAX_SIDE: refused by its row count
     monkeypatch.setenv("MTRLX_MAX_SIDE", "40")
     d = _grids(tmp_path, "> a\n" + "S.B\n" + "...\n" * 60)

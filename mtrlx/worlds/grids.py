@@ -15,8 +15,8 @@ section 5. Blank lines between blocks are ignored. Variants keep the file's orde
 first block). A folder holds either this file or ``*.txt`` / ``*.png`` variant files, not both.
 
 Refused in one line naming the file and the line (and column), each before the work it guards: a
-file over ``limits.max_grids_bytes()`` by its size alone; more than MTRLX_MAX_VARIANTS headers by a
-byte count of them; a block over MTRLX_MAX_SIDE by its row count and first row's width (in
+file over ``limits.max_grids_bytes()`` by its size alone; more than MTRLX_MAX_VARIANTS headers, or
+more lines than that many variants of MTRLX_MAX_SIDE rows can take, by a byte count of them; a block over MTRLX_MAX_SIDE by its row count and first row's width (in
 ``parse_ascii``) before its cells are decoded. Then, per block, as for variant files: a size
 different from the first block's, not exactly one start, a start elsewhere than the first block's,
 no success cell, a name used twice or not a stem.
@@ -60,6 +60,11 @@ def read_grids(path: Path) -> tuple[tuple[str, ...], np.ndarray, tuple[int, int]
                        error=WorldError)
     heads = raw.count(b"\n>") + raw.startswith(b">")
     limits.check_variant_count(str(path), heads)  # before any block is decoded
+    most_lines = limits.max_variants() * (limits.max_side() + 2)  # a header, the rows, a blank line each
+    n_lines = raw.count(b"\n")
+    if n_lines > most_lines:
+        raise WorldError(f"{path}: {n_lines} lines, more than {most_lines} (MTRLX_MAX_VARIANTS variants of "
+                         f"MTRLX_MAX_SIDE rows, a header and a blank line each)")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
