@@ -45,7 +45,7 @@ def test_layouts_keep_the_family_contract_cell_by_cell() -> None:
     assert (v[:, 2, 14] == START).all() and (v == START).sum() == 24  # one start, shared
     corners = site_corners(p)
     walls = v == WALL
-    assert len({w.tobytes() for w in walls}) > 12  # the layouts really differ in their walls
+    assert len({w.tobytes() for w in walls}) == 12  # twelve wall patterns, each in both colours
     for i in range(24):
         c = v[i]
         green = fam.colours[i] == 0
@@ -209,3 +209,16 @@ def test_collect_on_a_layout_family_draws_train_layouts_only(tmp_path: Path) -> 
     names = ds.meta["variant_names"]
     assert set(names) == set(w.variant_names) - set(w.test) and len(names) == 18
     assert len(set(ds.variants.tolist())) > 12 and int(ds.variants.max()) < 18  # indices into the train layouts
+
+
+def test_paired_layouts_share_walls_and_site_and_are_held_out_together() -> None:
+    fam = generate_layouts(LayoutParams(layouts=24, test=6, seed=11))
+    walls = fam.variants == WALL
+    for i in range(0, 24, 2):
+        assert np.array_equal(walls[i], walls[i + 1]) and fam.sites[i] == fam.sites[i + 1]
+        assert {fam.colours[i], fam.colours[i + 1]} == {0, 1}
+    held = [fam.names.index(n) for n in fam.test]
+    assert {i // 2 for i in held} == {i // 2 for i in held[::2]} and len(held) == 6
+    lone = generate_layouts(LayoutParams(layouts=24, test=6, seed=11, paired=False))
+    assert sum(np.array_equal(w[0], w[1]) for w in zip(lone.variants[::2] == WALL, lone.variants[1::2] == WALL,
+                                                       strict=True)) < 12

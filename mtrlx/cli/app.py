@@ -128,7 +128,7 @@ def worlds_generate(
     seed: int = SEED_OPT,
     force: bool = typer.Option(False, "--force", help="Replace the world files already in --out."),
     factors: int | None = typer.Option(None, "--factors", help="A compositional family of K independent binary factors, 2^K variants (2..4); default size 28 x 40."),
-    test: int = typer.Option(0, "--test", help="With --factors: combinations held out (world.toml test), every pair of factor values kept in training."),
+    test: int = typer.Option(0, "--test", help="With --factors: combinations held out (world.toml test), every pair of factor values kept in training; with --layouts: layouts held out, every marker site in both colours kept in training."),
     layouts: int | None = typer.Option(None, "--layouts", help="A family of N layouts (mtrlx.worlds.layouts), each its own walls and marker site, one variants.grids file; --test M holds M out."),
 ) -> None:
     """Generate a world of the marker-goals family (mtrlx.worlds.generate) or, with --factors, a
@@ -159,7 +159,7 @@ def worlds_generate(
                       f"{max(eff['floors'].values())} steps, every factor changes some floor")
         return
     if test:
-        raise MtrlxError("--test needs --factors (held-out combinations of a compositional family)")
+        raise MtrlxError("--test needs --factors or --layouts (the held-out variants of a family)")
     p = FamilyParams(height=height or size, width=width or size, variants=variants, marker=marker, walls=walls,
                      goal_size=goal_size, goals=goals, max_steps=max_steps, seed=seed)
     files = generate_world(p, out, force=force)

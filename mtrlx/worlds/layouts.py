@@ -20,7 +20,11 @@ apart: ``World`` checks it from the cells on every load), and every one is check
 (``check_layout``): both goal blocks can be entered from the start, and the marker is seen before it
 matters, i.e. some reachable cell shows it nearer the start (in moves) than the nearest goal cell.
 
-Held out: M layouts drawn from the seed such that the train layouts still show every marker site
+Paired (the default): layouts come in twins, the same walls and site in both colours, so the walls
+never say which goal is good and an agent that knows the whole family must still look at the marker
+(unpaired, each layout drawing its own colour, ``bayes`` over the family read the colour off the
+walls: 38.3 moves on the test layouts against the oracle's 38.9, no detour at all). Held out: M
+layouts, whole twins where paired, drawn from the seed such that the train layouts still show every marker site
 with both colours (a model trained on them has seen each site and each colour's goal). The world is
 written as one ``variants.grids`` file (``mtrlx.worlds.grids``) plus ``world.toml`` with
 ``test = [...]`` and the recipe under ``[generated]``. Same parameters and seed, same bytes.
@@ -59,6 +63,9 @@ class LayoutParams:
     test: int = 6
     max_walls: int | None = None  # walls per layout at most; None: 2 per 28 rows
     seed: int = 0
+    #: Layouts in pairs, the same walls and site in both colours (so the walls never name the good
+    #: goal: only the marker does); held out by pairs. False: every layout draws its own colour.
+    paired: bool = True
 
     def validate(self) -> None:
         for name, v in (("height", self.height), ("width", self.width)):
@@ -127,7 +134,8 @@ class Family:
                  f"test = [{', '.join(json.dumps(t) for t in self.test)}]", "",
                  "[generated]", f"family = {json.dumps(FAMILY)}", f"version = {VERSION}", f"seed = {p.seed}",
                  f"height = {p.height}", f"width = {p.width}", f"layouts = {p.layouts}", f"held_out = {p.test}",
-                 f"max_walls = {p.walls()}", f"start = [{self.start[0]}, {self.start[1]}]",
+                 f"max_walls = {p.walls()}", f"paired = {json.dumps(p.paired)}",
+                 f"start = [{self.start[0]}, {self.start[1]}]",
                  f"sites = {json.dumps(list(SITES))}"]
         return "\n".join(lines) + "\n"
 
@@ -232,7 +240,11 @@ def generate_layouts(params: LayoutParams) -> Family:
             site, col = (i // 2 % len(SITES), i % 2) if i < len(SITES) * len(COLOURS) else \
                 (int(rng.integers(len(SITES))), int(rng.integers(len(COLOURS))))
             c = np.full((H, W), EMPTY, dtype=np.int8)
-            c[_draw_walls(p, rng)] = WALL
+            if p.paired and i % 2:  # the walls and site of layout i - 1 in the other colour
+                site, col = sites[-1], 1 - colours[-1]
+                c[grids[-1] == WALL] = WALL
+            else:
+                c[_draw_walls(p, rng)] = WALL
             r0, c0, m = corners[site]
             c[r0:r0 + m, c0:c0 + m] = COLOURS[col][0]
             left, right = (BLUE, RED) if col == 0 else (RED, BLUE)
@@ -268,7 +280,11 @@ def _held_out(p: LayoutParams, sites: list[int], colours: list[int], rng: np.ran
         return []
     pairs = np.array(sites) * len(COLOURS) + np.array(colours)
     for _ in range(TRIES):
-        pick = np.sort(rng.choice(p.layouts, size=p.test, replace=False))
+        if p.paired:  # whole pairs (a held-out layout's twin in the other colour is held out too)
+            twins = rng.choice(p.layouts // 2, size=(p.test + 1) // 2, replace=False)
+            pick = np.sort(np.stack([2 * twins, 2 * twins + 1], axis=1).ravel()[:p.test])
+        else:
+            pick = np.sort(rng.choice(p.layouts, size=p.test, replace=False))
         if len(set(np.delete(pairs, pick).tolist())) == len(SITES) * len(COLOURS):
             return [int(i) for i in pick]
     raise WorldError(f"no {p.test} of {p.layouts} layouts can be held out with every marker site in both colours "
