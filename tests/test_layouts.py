@@ -177,6 +177,16 @@ def test_huge_or_crowded_grids_refused_before_decoding(runner: CliRunner, tmp_pa
     _one_line(runner.invoke(app, ["worlds", "show", str(d)]), GRIDS_FILE, "61 x 3 cells", "MTRLX_MAX_SIDE")
 
 
+def test_cli_exports_a_folder_of_files_as_one_grids_file(runner: CliRunner, tmp_path: Path) -> None:
+    d = _grids(tmp_path, A + B)
+    res = runner.invoke(app, ["worlds", "export", str(d), "--format", "txt", "--out", str(tmp_path / "txt")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "txt" / "a.txt").read_text() == "S.B\n...\n"
+    res = runner.invoke(app, ["worlds", "export", str(tmp_path / "txt"), "--format", "grids", "--out", str(tmp_path / "g")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "g" / GRIDS_FILE).read_text() == A + B
+
+
 def test_grids_and_variant_files_together_refused(runner: CliRunner, tmp_path: Path) -> None:
     d = _grids(tmp_path, A + B)
     (d / "c.txt").write_text("S.B\n.RR\n")
