@@ -214,7 +214,8 @@ def table(curves: pd.DataFrame, points: pd.DataFrame, world: str, max_steps: int
                          "final_success": round(float(r["success"]), 3),
                          "final_length": round(float(r["length"]), 1),
                          "length_x_bayes": round(float(r["length"]) / floor, 3) if floor else "",
-                         "train_wall_s": round(float(r["train_seconds"])) if model else 0,
+                         "train_wall_s": (round(float(r["train_seconds"])) if np.isfinite(float(r["train_seconds"]))
+                                          else "") if model else 0,
                          "train_cpu_s": "", "state": "collect + VAE + RBM (timings.csv)" if model else "reference"})
     cols = list(rows[0]) if rows else []
     md = [f"| {' | '.join(cols)} |", "|" + "---|" * len(cols)]
@@ -342,9 +343,9 @@ def varibad_paragraph(rows: list[dict], worlds: list[str]) -> str:
             reached = [x for x in st if x == x]
             lens = [float(r["final_length"]) for r in g]
             xb = [float(r["length_x_bayes"]) for r in g if r["length_x_bayes"] != ""]
-            desc.append(f"{algo} reached 0.95 success in {len(reached)} of {len(g)} seeds"
+            desc.append(f"{algo} reached 0.95 success in {len(reached)} of {len(g)} seed{'s' * (len(g) > 1)}"
                         + (f" (mean {np.mean(reached):,.0f} env steps)" if reached else "")
-                        + f", mean length {np.mean(lens):.1f} at the evaluation that ended each run"
+                        + f", mean length {np.mean(lens):.1f} at each run's last evaluation"
                         + (f" (x{np.mean(xb):.2f} bayes)" if xb else ""))
         model = [r for r in w if str(r["who"]).split(" ")[0] in MODEL_AGENTS]
         floor = [r for r in w if str(r["who"]).startswith("bayes")]
