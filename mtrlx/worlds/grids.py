@@ -10,8 +10,8 @@ A folder of 256 variant files works, but is 256 files to list, copy and diff; a 
     ...
 
 A line starting with ``>`` opens a variant and names it (its stem: letters, digits, ``_ . -``);
-the lines after it, up to the next ``>`` line, are its rows in the ASCII variant format of SPEC
-section 5. Blank lines between blocks are ignored. Variants keep the file's order (variant A is the
+the lines after it, up to the next ``>`` line, are its rows in the ASCII variant format of a variant
+file (README "Add a world"; docs/worlds.md). Blank lines between blocks are ignored. Variants keep the file's order (variant A is the
 first block). A folder holds either this file or ``*.txt`` / ``*.png`` variant files, not both.
 
 Refused in one line naming the file and the line (and column), each before the work it guards: a

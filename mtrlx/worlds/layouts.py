@@ -106,7 +106,7 @@ class LayoutParams:
 
     def horizon(self) -> int:
         """Most moves from the start to either goal: the value-iteration agents' default 40 sweeps
-        (SPEC section 3) reach both goals from the start at 28 x 28 (scaled with the side)."""
+        (the paper's 40 value-iteration iterations) reach both goals from the start at 28 x 28 (scaled with the side)."""
         return round(40 * self.scale)
 
     def max_steps(self) -> int:
