@@ -68,34 +68,46 @@ class RL2Config:
     crop: int = 9
 
     def check(self) -> None:
-        if self.algo != "rl2":
-            raise MtrlxError(f"RL2Config is for algo rl2, got {self.algo!r}")
-        if self.bonus not in RL2_BONUSES:
-            raise MtrlxError(f"rl2 bonus must be one of {', '.join(RL2_BONUSES)}, got {self.bonus!r}")
-        for k in ("steps", "num_envs", "n_steps", "n_minibatches", "n_epochs", "hidden"):
-            if int(getattr(self, k)) < 1:
-                raise MtrlxError(f"rl2 {k} must be >= 1, got {getattr(self, k)}")
+        check_loop(self, "rl2")
         if self.num_envs % self.n_minibatches:
             raise MtrlxError(f"rl2 num_envs ({self.num_envs}) must be a multiple of n_minibatches ({self.n_minibatches})")
-        for k in ("learning_rate", "beta", "ent_coef", "vf_coef", "max_grad_norm", "clip"):
-            v = float(getattr(self, k))
-            if not (v >= 0 and np.isfinite(v)):
-                raise MtrlxError(f"rl2 {k} must be a finite number >= 0, got {v}")
-        if not (0 <= self.gamma <= 1 and 0 <= self.gae_lambda <= 1):
-            raise MtrlxError("rl2 gamma and gae_lambda must be in [0, 1]")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "rl2") -> RL2Config:
-        names = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - names)
-        if bad:
-            raise MtrlxError(f"{where}: unknown rl2 setting(s) {', '.join(bad)} (known: {', '.join(sorted(names))})")
-        try:
-            cfg = cls(**{k: type(getattr(cls, k))(v) for k, v in d.items()})
-        except (TypeError, ValueError) as e:
-            raise MtrlxError(f"{where}: bad rl2 setting ({e})") from None
-        cfg.check()
+        cfg: RL2Config = config_from_dict(cls, d, where, "rl2")
         return cfg
+
+
+def check_loop(cfg: Any, algo: str, ints: tuple[str, ...] = (), floats: tuple[str, ...] = ()) -> None:
+    """The checks the settings of the project's PPO loops share (``rl2``, ``varibad``), one line each;
+    ``ints`` must be >= 1 and ``floats`` finite and >= 0 besides the shared ones."""
+    if cfg.algo != algo:
+        raise MtrlxError(f"{type(cfg).__name__} is for algo {algo}, got {cfg.algo!r}")
+    if cfg.bonus not in RL2_BONUSES:
+        raise MtrlxError(f"{algo} bonus must be one of {', '.join(RL2_BONUSES)}, got {cfg.bonus!r}")
+    for k in ("steps", "num_envs", "n_steps", "n_minibatches", "n_epochs", "hidden", *ints):
+        if int(getattr(cfg, k)) < 1:
+            raise MtrlxError(f"{algo} {k} must be >= 1, got {getattr(cfg, k)}")
+    for k in ("learning_rate", "beta", "ent_coef", "vf_coef", "max_grad_norm", "clip", *floats):
+        v = float(getattr(cfg, k))
+        if not (v >= 0 and np.isfinite(v)):
+            raise MtrlxError(f"{algo} {k} must be a finite number >= 0, got {v}")
+    if not (0 <= cfg.gamma <= 1 and 0 <= cfg.gae_lambda <= 1):
+        raise MtrlxError(f"{algo} gamma and gae_lambda must be in [0, 1]")
+
+
+def config_from_dict(cls: Any, d: dict[str, Any], where: str, algo: str) -> Any:
+    """``cls(**d)`` with each value cast to its field's type, then checked; unknown names are one line."""
+    names = {f.name for f in fields(cls)}
+    bad = sorted(set(d) - names)
+    if bad:
+        raise MtrlxError(f"{where}: unknown {algo} setting(s) {', '.join(bad)} (known: {', '.join(sorted(names))})")
+    try:
+        cfg = cls(**{k: type(getattr(cls, k))(v) for k, v in d.items()})
+    except (TypeError, ValueError) as e:
+        raise MtrlxError(f"{where}: bad {algo} setting ({e})") from None
+    cfg.check()
+    return cfg
 
 
 def _layer(layer: nn.Linear, std: float) -> nn.Linear:

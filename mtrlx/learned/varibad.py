@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -53,8 +53,8 @@ from mtrlx.io_utils import provenance
 from mtrlx.learned.ckpt import check_recipe_world, read_zip, write_zip
 from mtrlx.learned.features import N_CATS
 from mtrlx.learned.gru import replay
-from mtrlx.learned.rl2 import NO_ACTION
-from mtrlx.learned.rl2_env import RL2_BONUSES, RL2Env
+from mtrlx.learned.rl2 import NO_ACTION, check_loop, config_from_dict
+from mtrlx.learned.rl2_env import RL2Env
 from mtrlx.learned.varibad_buffer import Episodes
 from mtrlx.learned.varibad_net import VariBADNet, gaussian_kl, params_of, reward_class
 from mtrlx.worlds.world import World
@@ -95,36 +95,16 @@ class VariBADConfig:
     decode_map: bool = True
 
     def check(self) -> None:
-        if self.algo != "varibad":
-            raise MtrlxError(f"VariBADConfig is for algo varibad, got {self.algo!r}")
-        if self.bonus not in RL2_BONUSES:
-            raise MtrlxError(f"varibad bonus must be one of {', '.join(RL2_BONUSES)}, got {self.bonus!r}")
-        for k in ("steps", "num_envs", "n_steps", "n_minibatches", "n_epochs", "hidden", "latent", "vae_batch",
-                  "vae_buffer", "elbo_samples"):
-            if int(getattr(self, k)) < 1:
-                raise MtrlxError(f"varibad {k} must be >= 1, got {getattr(self, k)}")
+        check_loop(self, "varibad", ints=("latent", "vae_batch", "vae_buffer", "elbo_samples"),
+                   floats=("vae_lr", "kl_weight"))
         if int(self.vae_updates) < 0:
             raise MtrlxError(f"varibad vae_updates must be >= 0, got {self.vae_updates}")
         if (self.num_envs * self.n_steps) % self.n_minibatches:
             raise MtrlxError(f"varibad num_envs * n_steps must be a multiple of n_minibatches ({self.n_minibatches})")
-        for k in ("learning_rate", "beta", "ent_coef", "vf_coef", "max_grad_norm", "clip", "vae_lr", "kl_weight"):
-            v = float(getattr(self, k))
-            if not (v >= 0 and np.isfinite(v)):
-                raise MtrlxError(f"varibad {k} must be a finite number >= 0, got {v}")
-        if not (0 <= self.gamma <= 1 and 0 <= self.gae_lambda <= 1):
-            raise MtrlxError("varibad gamma and gae_lambda must be in [0, 1]")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "varibad") -> VariBADConfig:
-        names = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - names)
-        if bad:
-            raise MtrlxError(f"{where}: unknown varibad setting(s) {', '.join(bad)} (known: {', '.join(sorted(names))})")
-        try:
-            cfg = cls(**{k: type(getattr(cls, k))(v) for k, v in d.items()})
-        except (TypeError, ValueError) as e:
-            raise MtrlxError(f"{where}: bad varibad setting ({e})") from None
-        cfg.check()
+        cfg: VariBADConfig = config_from_dict(cls, d, where, "varibad")
         return cfg
 
 
