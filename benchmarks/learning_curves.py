@@ -52,6 +52,7 @@ from mtrlx.learned.runs import run_paths
 MODEL_AGENTS = ("mtrl0", "mtrl-alpha", "mtrl-info", "mtrl-bayes")
 REFERENCES = ("bayes", "oracle", "strl")  # no collected data: drawn as lines
 THRESHOLDS = (0.9, 0.95)
+ALGO_COLOURS = {"ppo": "C0", "rl2": "C1", "varibad": "C2", "recurrent-ppo": "C3"}
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -240,7 +241,7 @@ def figure(summary: pd.DataFrame, points: pd.DataFrame, path: Path, curves: pd.D
             top = 1.0 if m == "success" else top_len
             for k, (algo, g) in enumerate(s.groupby("algo")):
                 n = int(g["seeds"].max())
-                colour = f"C{k}"
+                colour = ALGO_COLOURS.get(algo, f"C{k + 4}")  # one colour per algorithm in every panel
                 ax.plot(g["steps"], g[m], marker=".", color=colour,
                         label=f"{algo} + count bonus: mean of {n} seed{'s' * (n > 1)}")
                 if curves is not None:  # each seed, thin
