@@ -112,7 +112,8 @@ def _vb(lik: np.ndarray, a: float, iters: int, tol: float, counts: np.ndarray | 
     return c, fit - kl, it
 
 
-def _ml(lik: np.ndarray, iters: int, tol: float) -> np.ndarray:
+def ml_weights(lik: np.ndarray, iters: int, tol: float) -> np.ndarray:
+    """``(S,)`` maximum-likelihood mixing weights of ``n`` draws with likelihoods ``lik (n, S)`` (EM)."""
     n, S = lik.shape
     pi = np.full(S, 1.0 / S)
     for _ in range(iters):
@@ -149,7 +150,7 @@ def fit_state_prior(
     first = np.array([int(np.flatnonzero(group == g)[0]) for g in range(G)])
     ll = mism[:, first] * np.log(noise)
     lik = np.exp(ll - ll.max(1, keepdims=True)) if n else np.ones((0, G))
-    ml = _ml(lik, iters, tol) if n else np.full(G, 1.0 / G)
+    ml = ml_weights(lik, iters, tol) if n else np.full(G, 1.0 / G)
     # type-II ML of a: the evidence bound maximised over log a (one variational fit per a tried)
     if G < 2:
         a = A_MAX

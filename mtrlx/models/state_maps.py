@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 
 from mtrlx.data.collect import Dataset
-from mtrlx.models.prior import fit_state_prior
+from mtrlx.models.prior import fit_state_prior, ml_weights
 from mtrlx.models.rbm import GaussianBernoulliRBM
 from mtrlx.models.vae import MaskedConvVAE
 from mtrlx.worlds.world import BLUE, EMPTY, MARKERS, PALETTE_F, RED, START, rgb_to_cells
@@ -170,16 +170,7 @@ def _mixing_weights(mism: np.ndarray, *, noise: float = 1e-3, iters: int = 1000,
         return np.full(S, 1.0 / S)
     ll = mism * np.log(noise)
     ll = ll - ll.max(1, keepdims=True)
-    lik = np.exp(ll)  # (n, S), the best state of each sample at 1
-    pi = np.full(S, 1.0 / S)
-    for _ in range(iters):
-        post = lik * pi
-        post /= post.sum(1, keepdims=True)
-        new = post.mean(0)
-        done = float(np.abs(new - pi).max()) < tol
-        pi = new
-        if done:
-            break
+    pi = ml_weights(np.exp(ll), iters, tol)  # (n, S) likelihoods, the best state of each sample at 1
     return (pi + 1e-6) / (1.0 + 1e-6 * S)  # no state at exactly 0: a log prior
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from mtrlx import limits
 from mtrlx.errors import WorldError
-from mtrlx.worlds.world import BLUE, CHARS, EMPTY, GREEN, RED, START, WALL, YELLOW
+from mtrlx.worlds.world import BLUE, EMPTY, GREEN, RED, START, WALL, YELLOW
 
 FACTORS = ("colour", "door", "site", "wall")
 #: Letters of each factor's two values, in stem order.
@@ -172,26 +172,10 @@ def compose(params: ComposeParams, layout_seed: int | None = None) -> Composed:
 def write_composed(comp: Composed, out: str | Path, *, force: bool = False,
                    effects: dict[str, dict[str, Any]] | None = None) -> list[Path]:
     """Write the folder (a ``.txt`` per variant, ``world.toml``), refusing one that holds world files."""
-    from mtrlx.io_utils import atomic_write_text
+    from mtrlx.worlds.files import prepare_world_folder, write_ascii_variants
 
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise WorldError(f"{out}: exists and is not a folder")
-    old = sorted(q for q in out.glob("*") if q.suffix.lower() in (".txt", ".png") or q.name == "world.toml") \
-        if out.is_dir() else []
-    if old and not force:
-        raise WorldError(f"{out}: already holds world files ({old[0].name}); use --force to replace them")
-    out.mkdir(parents=True, exist_ok=True)
-    for q in old:
-        q.unlink()
-    written = []
-    for v, stem in enumerate(comp.names):
-        path = out / f"{stem}.txt"
-        atomic_write_text(path, "\n".join("".join(CHARS[x] for x in row) for row in comp.variants[v]) + "\n")
-        written.append(path)
-    atomic_write_text(out / "world.toml", comp.toml(effects))
-    written.append(out / "world.toml")
-    return written
+    return write_ascii_variants(prepare_world_folder(out, force=force), list(comp.names), comp.variants,
+                                comp.toml(effects))
 
 
 __all__ = ["FACTORS", "ComposeParams", "Composed", "compose", "covers_pairs", "held_out", "write_composed"]

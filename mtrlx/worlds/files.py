@@ -191,3 +191,35 @@ def write_png(cells: np.ndarray, path: Path, *, scale: int = 1) -> None:
         img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
     with atomic_path(path) as tmp:
         Image.fromarray(img, mode="RGB").save(tmp, format="PNG")
+
+
+def prepare_world_folder(out: str | Path, *, force: bool = False, also: tuple[str, ...] = ()) -> Path:
+    """Make ``out`` ready for a written world: refused (one line) when it is a file, or when it holds
+    world files (``*.txt``, ``*.png``, ``world.toml``, any name in ``also``) unless ``force``, and
+    then those are removed first, so no stale variant lingers beside the new ones."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise WorldError(f"{out}: exists and is not a folder")
+    names = ("world.toml", *also)
+    old = sorted(q for q in out.glob("*") if q.suffix.lower() in (".txt", ".png") or q.name in names) \
+        if out.is_dir() else []
+    if old and not force:
+        raise WorldError(f"{out}: already holds world files ({old[0].name}); use --force to replace them")
+    out.mkdir(parents=True, exist_ok=True)
+    for q in old:
+        q.unlink()
+    return out
+
+
+def write_ascii_variants(out: Path, names: list[str], variants: np.ndarray, toml: str) -> list[Path]:
+    """One ``<stem>.txt`` per variant and ``world.toml``, each written atomically; the paths written."""
+    from mtrlx.io_utils import atomic_write_text
+
+    written = []
+    for stem, cells in zip(names, variants, strict=True):
+        path = out / f"{stem}.txt"
+        atomic_write_text(path, "\n".join("".join(CHARS[c] for c in row) for row in cells) + "\n")
+        written.append(path)
+    atomic_write_text(out / "world.toml", toml)
+    written.append(out / "world.toml")
+    return written

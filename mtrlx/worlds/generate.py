@@ -39,7 +39,6 @@ from mtrlx.errors import WorldError
 from mtrlx.worlds.world import (
     BLUE,
     CELL_NAMES,
-    CHARS,
     EMPTY,
     MARKERS,
     RED,
@@ -232,26 +231,9 @@ def write(gen: Generated, out: Path, *, force: bool = False) -> list[Path]:
 
     An existing folder with world files is refused unless ``force`` (then its old variant files are
     removed first, so no stale variant lingers)."""
-    from mtrlx.io_utils import atomic_write_text
+    from mtrlx.worlds.files import prepare_world_folder, write_ascii_variants
 
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise WorldError(f"{out}: exists and is not a folder")
-    old = sorted(q for q in out.glob("*") if q.suffix.lower() in (".txt", ".png") or q.name == "world.toml") \
-        if out.is_dir() else []
-    if old and not force:
-        raise WorldError(f"{out}: already holds world files ({old[0].name}); use --force to replace them")
-    out.mkdir(parents=True, exist_ok=True)
-    for q in old:
-        q.unlink()
-    written = []
-    for v, stem in enumerate(gen.names):
-        path = out / f"{stem}.txt"
-        atomic_write_text(path, "\n".join("".join(CHARS[c] for c in row) for row in gen.variants[v]) + "\n")
-        written.append(path)
-    atomic_write_text(out / "world.toml", gen.toml)
-    written.append(out / "world.toml")
-    return written
+    return write_ascii_variants(prepare_world_folder(out, force=force), list(gen.names), gen.variants, gen.toml)
 
 
 def generate_world(params: FamilyParams, out: Path, *, force: bool = False) -> list[Path]:

@@ -295,18 +295,10 @@ def write_family(fam: Family, out: str | Path, *, force: bool = False) -> list[P
     """Write ``variants.grids`` and ``world.toml`` into ``out`` (refused where it holds world files,
     unless ``force``: then those are removed first, so no stale variant lingers)."""
     from mtrlx.io_utils import atomic_write_text
+    from mtrlx.worlds.files import prepare_world_folder
     from mtrlx.worlds.grids import GRIDS_FILE, format_grids
 
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise WorldError(f"{out}: exists and is not a folder")
-    old = sorted(q for q in out.glob("*") if q.suffix.lower() in (".txt", ".png") or q.name in ("world.toml", GRIDS_FILE)) \
-        if out.is_dir() else []
-    if old and not force:
-        raise WorldError(f"{out}: already holds world files ({old[0].name}); use --force to replace them")
-    out.mkdir(parents=True, exist_ok=True)
-    for q in old:
-        q.unlink()
+    out = prepare_world_folder(out, force=force, also=(GRIDS_FILE,))
     atomic_write_text(out / GRIDS_FILE, format_grids(fam.variants, fam.names))
     atomic_write_text(out / "world.toml", fam.toml())
     return [out / GRIDS_FILE, out / "world.toml"]
