@@ -213,3 +213,63 @@ def test_frontier_looks_first_where_the_model_disputes() -> None:
     assert (env.final_reward > 0).mean() >= 0.99
     exact = play(MTRLBayesAgent(w, posterior="exact"), w, 200, seed=4)
     assert env.t.mean() <= 1.15 * exact.t.mean()
+
+
+# 7 x 11: the marker below the start, one wall row with a doorway on the right, goals below it. The
+# "model" knows the marker and goals but draws the doorway on the left (a layout it never saw).
+LA = ["...........", ".....S.....", ".....G.....", "...........", "########..#", "...........", "B.........R"]
+LB = [r.replace("B", "x").replace("R", "B").replace("x", "R").replace("G", "Y") for r in LA]
+
+
+class ParticleSpy(HypothesisSampler):
+    """Fixed hypotheses (the wrong doorway) and ``conditional_cells`` that draws the true layout of the
+    marker colour it is shown (a perfect conditional model), recording every call."""
+
+    def __init__(self, cells: np.ndarray, truth: np.ndarray) -> None:
+        super().__init__(cells, np.ones(len(cells)))
+        self.truth, self.calls = truth, []
+
+    def conditional_cells(self, image: np.ndarray, mask: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+        self.calls.append((np.asarray(mask).astype(bool).copy(), k))
+        colour = np.asarray(image)[:, 2, 5]
+        v = 1 if colour[2] < 0.5 and colour[0] > 0.5 else 0  # yellow (1, 1, 0) vs green (0, 1, 0)
+        return np.repeat(self.truth[v][None], k, axis=0)
+
+
+@pytest.fixture(scope="module")
+def doorway(tmp_path_factory: pytest.TempPathFactory) -> World:
+    folder = tmp_path_factory.mktemp("w") / "doorway"
+    folder.mkdir()
+    (folder / "a_green.txt").write_text("\n".join(LA) + "\n")
+    (folder / "b_yellow.txt").write_text("\n".join(LB) + "\n")
+    (folder / "world.toml").write_text("max_steps = 100\n")
+    return load_world(folder)
+
+
+def test_particles_drawn_given_the_seen_map_find_a_doorway_no_state_shows(doorway: World) -> None:
+    truth = variants(doorway)
+    wrong = truth.copy()
+    wrong[:, 4] = np.array([c == "#" for c in "#..########"], dtype=np.int64)[None] * truth[0, 4, 0]
+    ep = 100
+    spy = ParticleSpy(wrong, truth)
+    with_p = evaluate(doorway, "mtrl-bayes", episodes=ep, seed=3, agent=MTRLBayesAgent(doorway, sampler=spy, epsilon=0.0))
+    assert spy.calls, "the re-draw never asked the model for particles"
+    # the particles were drawn given what the episode had seen then: at least the start's window
+    assert all(m.sum() >= 9 and k == 8 for m, k in spy.calls)
+    no_p = evaluate(doorway, "mtrl-bayes", episodes=ep, seed=3,
+                    agent=MTRLBayesAgent(doorway, sampler=ParticleSpy(wrong, truth), epsilon=0.0, particles=0))
+    best = evaluate(doorway, "bayes", episodes=ep, seed=3, options={"epsilon": 0.0})
+    assert (with_p["outcome"] == "success").all() and (no_p["outcome"] == "success").all()
+    assert (with_p["fallback"] == 1).all()
+    # both walk to the states' doorway first (nothing contradicts them before); from there the
+    # particles go straight to the real one, the fixed states alone search for it (the floor knows it)
+    assert best["steps"].mean() < with_p["steps"].mean() <= no_p["steps"].mean() - 2.0, (
+        best["steps"].mean(), with_p["steps"].mean(), no_p["steps"].mean())
+    again = evaluate(doorway, "mtrl-bayes", episodes=ep, seed=3,
+                     agent=MTRLBayesAgent(doorway, sampler=ParticleSpy(wrong, truth), epsilon=0.0))
+    assert again.equals(with_p)
+
+
+def test_particles_option_is_checked(small: World) -> None:
+    with pytest.raises(Exception, match="particles must be an integer in 0..64"):
+        MTRLBayesAgent(small, hypotheses=(variants(small), np.ones(2)), particles=65)

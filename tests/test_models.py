@@ -153,7 +153,7 @@ def test_sampler_api(toy, toy_models) -> None:
         np.testing.assert_array_equal(cells, post.state_cells())
     np.testing.assert_allclose(s.hypotheses()[1], np.exp(rbm.log_prior.numpy()), rtol=1e-9)
     np.testing.assert_allclose(alg1.hypotheses()[1], np.exp(rbm.state_log_prior()), rtol=1e-9)
-    with pytest.raises(MtrlxError, match="alg1, likelihood"):
+    with pytest.raises(MtrlxError, match="alg1, likelihood, vae"):
         PosteriorSampler(vae, rbm, posterior="rbm")
 
 
@@ -200,6 +200,40 @@ def test_alg1_samples_come_from_the_encoder_and_p_h_given_z(toy, toy_models) -> 
         # ... while the likelihood posterior, which never reads p(h | z), is unchanged
         base = PosteriorSampler(vae, rbm).sample_states(img, msk, 5, np.random.default_rng(1))
         np.testing.assert_array_equal(PosteriorSampler(vae, r).sample_states(img, msk, 5, np.random.default_rng(1)), base)
+
+
+def test_vae_posterior_decodes_the_encoders_own_draws(toy, toy_models) -> None:
+    """``posterior="vae"`` and ``conditional_cells``: z ~ N(mu, sigma^2) of the encoder given the partial
+    map, decoded by the VAE as train_vae made it (not the tuned copy, not limited to the states'
+    maps); seeded by the caller's rng; an encoder that answers another latent changes the draws."""
+    world, ds = toy
+    vae, rbm, _, _, untuned = toy_models
+    img, msk = ds.float_images()[:6], ds.masks[:6]
+    s = PosteriorSampler(untuned, rbm, posterior="vae")
+    out = s.sample(img, msk, 4, np.random.default_rng(5))
+    assert out.shape == (6, 4, 3, *world.shape)
+    np.testing.assert_array_equal(out, s.sample(img, msk, 4, np.random.default_rng(5)))
+    with torch.no_grad():
+        mu, logsig = untuned.encode(torch.from_numpy(img), torch.from_numpy(msk.astype(np.float32)))
+        eps = torch.from_numpy(np.random.default_rng(5).standard_normal((6, 4, mu.shape[1])).astype(np.float32))
+        want = untuned.decode((mu[:, None] + eps * logsig.exp()[:, None]).reshape(-1, mu.shape[1])).numpy()
+    np.testing.assert_allclose(out.reshape(want.shape), want, rtol=1e-6, atol=1e-6)
+    # the draws are the encoder's: a fixed encoder far from every state gives maps no state decodes to
+    far = copy.deepcopy(untuned)
+    far.encode = lambda x, m: (torch.full((x.shape[0], mu.shape[1]), 6.0), torch.full((x.shape[0], mu.shape[1]), -9.0))  # type: ignore[method-assign]
+    moved = PosteriorSampler(far, rbm, posterior="vae").sample(img, msk, 2, np.random.default_rng(5))
+    assert not np.allclose(moved, out[:, :2])
+    # the likelihood sampler keeps the tuned decoder for its states and draws particles with the base VAE
+    lik = PosteriorSampler(vae, rbm, base_vae=untuned)
+    cells = lik.conditional_cells(img[0], msk[0], 3, np.random.default_rng(5))
+    from mtrlx.worlds.world import EMPTY, START, rgb_to_cells
+
+    expect = rgb_to_cells(s.sample(img[:1], msk[:1], 3, np.random.default_rng(5))[0])
+    expect[expect == START] = EMPTY
+    assert cells.shape == (3, *world.shape)
+    np.testing.assert_array_equal(cells, expect)
+    # what the states answer (settling, hypotheses) is alg1's
+    np.testing.assert_array_equal(s.hidden_probs(img, msk), PosteriorSampler(untuned, rbm, posterior="alg1").hidden_probs(img, msk))
 
 
 def test_paper_literal_rbm_fit_is_reachable(toy, toy_models) -> None:

@@ -66,7 +66,7 @@ class Sampler(Protocol):
 
 
 #: Values of the model agents' ``posterior`` option (fixed names other code relies on).
-POSTERIOR_OPTIONS: tuple[str, ...] = ("alg1", "likelihood", "exact")
+POSTERIOR_OPTIONS: tuple[str, ...] = ("alg1", "likelihood", "vae", "exact")
 
 
 def load_sampler(world: World, runs: Path, seed: int, posterior: str, model: str = "vae-rbm") -> Sampler:

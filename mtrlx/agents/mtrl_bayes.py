@@ -51,10 +51,11 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy import ndimage
 
-from mtrlx.agents.base import Info, Obs, choice, probability
+from mtrlx.agents.base import Info, Obs, choice, positive_int, probability
 from mtrlx.agents.bayes import BayesAgent, BeliefAgent
 from mtrlx.agents.bonus import maps_to_cells
 from mtrlx.env import MOVES
+from mtrlx.errors import MtrlxError
 from mtrlx.planning.belief import BeliefPlanner, merge_duplicates, success_reachable
 from mtrlx.planning.horizon import bfs_distance
 from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, WALL
@@ -65,6 +66,8 @@ MODE_MODEL, MODE_REDRAWN, MODE_FRONTIER = 0, 1, 2
 MIN_REDRAWN_WEIGHT = 1e-9
 #: Memory of the re-drawn planners kept for reuse after no episode acts on them any more, MiB.
 REDRAWN_CACHE_MB = 1024
+#: Most particles one re-draw may ask for (option ``particles``): each joins the planner's hypotheses.
+MAX_PARTICLES = 64
 
 
 def model_hypotheses(sampler: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -126,10 +129,12 @@ class MTRLBayesAgent(BeliefAgent):
     name: ClassVar[str] = "mtrl-bayes"
     defaults: ClassVar[dict[str, Any]] = {
         **BeliefAgent.defaults, "posterior": "likelihood", "cell_noise": 1e-3, "model": "vae-rbm",
+        "particles": 8, "redraw_max": 12,
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **BeliefAgent.checks, "posterior": choice("likelihood", "exact"), "cell_noise": probability,
         "model": lambda n, v: str(v),  # checked against the models registry when it is loaded
+        "particles": lambda n, v: _particle_count(n, v), "redraw_max": positive_int,
     }
 
     def __init__(
@@ -145,6 +150,7 @@ class MTRLBayesAgent(BeliefAgent):
         super().__init__(world, runs=runs, seed=seed, **options)
         # Injected hypotheses or sampler (tests) win over loading; loading here makes a missing model a
         # one-line DataError before any episode runs.
+        self._sampler: Any = sampler  # draws the re-draw's particles where it can (``conditional_cells``)
         if hypotheses is not None:
             self._hyp = (np.asarray(hypotheses[0]).astype(np.int64), np.asarray(hypotheses[1], dtype=np.float64))
         elif sampler is not None:
@@ -161,6 +167,7 @@ class MTRLBayesAgent(BeliefAgent):
             sm = load_model(m, self.world, self.runs, self.seed, self._options["posterior"])
             require(sm, "hypotheses", agent=self.name, model=m)
             self._hyp = model_hypotheses(sm)
+            self._sampler = sm
         # Where the model's hypotheses differ (marker, goals): where the frontier fallback looks first.
         self._disputed_lab = ndimage.label((self._hyp[0] != self._hyp[0][:1]).any(axis=0))[0]
         self._init_planner()
@@ -181,6 +188,9 @@ class MTRLBayesAgent(BeliefAgent):
         self.own_checked = np.zeros((batch_size, H, W), dtype=bool)  # seen cells tested against own[i]
         self.walls = np.zeros((batch_size, H, W), dtype=bool)  # bumps into cells the view did not show
         self.fallbacks = np.zeros(batch_size, dtype=np.int64)  # re-draws and frontier switches, per episode
+        seq = getattr(rng.bit_generator, "seed_seq", None)
+        # the particles' own stream, derived without drawing from rng (the acting draws stay the same)
+        self._particle_rng = np.random.default_rng(seq.spawn(1)[0] if isinstance(seq, np.random.SeedSequence) else 0)
 
     def records(self) -> dict[str, Any]:
         """Adds ``fallback`` (README "Episode CSV columns"): 1 where the episode's model hypotheses were all
@@ -268,9 +278,20 @@ class MTRLBayesAgent(BeliefAgent):
         logw = np.log(np.maximum(prior, 1e-300)) + wrong * np.log(self._options["cell_noise"])
         w = np.maximum(np.exp(logw - logw.max()), MIN_REDRAWN_WEIGHT)
         drawn = overlay_seen(cells, codes, seen)
+        k = int(self._options["particles"])
+        if k and callable(getattr(self._sampler, "conditional_cells", None)):
+            # particles: maps the model draws given what is seen now, beside its fixed states
+            parts = overlay_seen(self._sampler.conditional_cells(
+                obs["image"][i], obs["mask"][i], k, self._particle_rng), codes, seen)
+            drawn = np.concatenate([drawn, parts])
+            w = np.concatenate([w, np.full(k, w.max() / k)])
         ok = success_reachable(drawn, at)
         if ok.any():
-            p = self._redrawn_planner(drawn[ok], w[ok], at)
+            drawn, w = drawn[ok], w[ok]
+            drawn, w, _ = merge_duplicates(drawn, w)
+            # the decision's cost is bounded by the planner's size: the most likely ones only
+            keep = np.sort(np.argsort(-w, kind="stable")[: int(self._options["redraw_max"])])
+            p = self._redrawn_planner(drawn[keep], w[keep], at)
             self.approx_used[i] |= p.kind == "approx"  # a re-drawn set may be too large for exact
             self.own[i] = p
             self.own_belief[i] = p.universe
@@ -317,6 +338,12 @@ class MTRLBayesAgent(BeliefAgent):
         if f.size:
             out[f] = self._frontier_q(obs["image"][f], obs["mask"][f], np.asarray(obs["position"])[f], idx[f])
         return out
+
+
+def _particle_count(name: str, v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or int(v) != v or not 0 <= int(v) <= MAX_PARTICLES:
+        raise MtrlxError(f"option {name} must be an integer in 0..{MAX_PARTICLES}, got {v!r}")
+    return int(v)
 
 
 def _nbytes(planner: Any) -> int:

@@ -66,5 +66,5 @@ PLUGIN = ModelPlugin(
     load=load,
     defaults={"vae": VAEConfig().to_dict(), "rbm": RBMConfig().to_dict()},
     capabilities=frozenset({"hypotheses", "settle", "jacobian"}),
-    posteriors=("alg1", "likelihood"),
+    posteriors=("alg1", "likelihood", "vae"),
 )

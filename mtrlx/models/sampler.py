@@ -1,6 +1,6 @@
 """Posterior samplers over whole maps: partial maps in, K full maps per input out.
 
-Two posteriors share one trained model (``runs/<world>/{vae,vae_tuned,rbm}_seed<k>.pt``);
+Three posteriors share one trained model (``runs/<world>/{vae,vae_tuned,rbm}_seed<k>.pt``);
 ``posterior=`` picks one (the agents' ``--option posterior=``):
 
 - ``"alg1"``: the paper's Algorithm 1 as written. ``z`` = encoder mean of the partial map; draw K
@@ -17,6 +17,12 @@ Two posteriors share one trained model (``runs/<world>/{vae,vae_tuned,rbm}_seed<
   nothing decisive gets exactly the prior, one seen marker cell is decisive. It decodes with
   ``vae_tuned_seed<k>.pt``, whose decoder ``train-rbm`` fitted to the RBM's states
   (``train.tune_decoder_to_states``); the encoder is not used to sample (only for the Jacobian).
+
+- ``"vae"`` (the project's, for layouts no training map shows): ``z ~ q(z | x) = N(mu, sigma^2)``,
+  the encoder's own posterior given the partial map, decoded by the VAE as ``train-vae`` made it. Its
+  samples are not limited to the RBM's states: the decoder fills the unseen cells from the seen ones
+  (``conditional_cells`` draws the same way; ``mtrl-bayes``'s re-draw takes its particles from it).
+  Where a method needs the states (``state_probs``, ``hypotheses``, settling) it is ``alg1``'s.
 
 Tuning changes the decoder's weights only, so the encoder, and with it ``encode`` and the Jacobian
 bonus, is the same in both files. The MAP latent depends only on ``h``, so there are only
@@ -45,7 +51,7 @@ from mtrlx.models.vae import MaskedConvVAE
 from mtrlx.worlds.world import EMPTY, START, World, rgb_to_cells
 
 #: The model posteriors, in the order ``model-quality`` reports them.
-POSTERIORS = ("alg1", "likelihood")
+POSTERIORS = ("alg1", "likelihood", "vae")
 
 
 class PosteriorSampler:
@@ -57,7 +63,7 @@ class PosteriorSampler:
 
     def __init__(
         self, vae: MaskedConvVAE, rbm: GaussianBernoulliRBM, *, posterior: str = "likelihood",
-        cell_noise: float = 1e-3, compose: bool = True,
+        cell_noise: float = 1e-3, compose: bool = True, base_vae: MaskedConvVAE | None = None,
     ) -> None:
         if posterior not in POSTERIORS:
             raise MtrlxError(f"posterior must be one of {', '.join(POSTERIORS)}, got {posterior!r}")
@@ -66,6 +72,9 @@ class PosteriorSampler:
         if not 0 < cell_noise < 1:
             raise MtrlxError(f"cell_noise must be in (0, 1), got {cell_noise}")
         self.vae = vae.eval()
+        #: The VAE as ``train-vae`` made it (its encoder and its own decoder): what the ``vae``
+        #: posterior and the particles decode with (the tuned decoder was fitted to the states only).
+        self.base_vae = (base_vae or vae).eval()
         self.rbm = rbm
         self.posterior = posterior
         self.cell_noise = float(cell_noise)
@@ -111,7 +120,8 @@ class PosteriorSampler:
             check_world(rmeta, world, rp, make)
         if rmeta.get("vae_sha256") not in (None, vmeta.get("sha256")):
             raise DataError(f"{rp}: fitted to another VAE than {vp.name} (remake it with `{refit}`)")
-        # alg1 decodes with the VAE as train-vae made it; the likelihood posterior with the tuned copy
+        # alg1 and vae decode with the VAE as train-vae made it; the likelihood posterior with the tuned copy
+        kwargs.setdefault("base_vae", vae)
         if posterior == "likelihood" and rmeta.get("tuned_vae_sha256"):
             tp = tuned_vae_path(runs, world_name, seed)
             vae, tmeta = load_vae(tp, make_cmd=refit)
@@ -183,7 +193,7 @@ class PosteriorSampler:
         """``(S,)`` log prior over the hypotheses that this posterior uses: the RBM's own mixture
         weights ``p(h)`` for ``"alg1"``, ``rbm.log_prior`` for ``"likelihood"`` (the product of the
         factors' marginals for composed hypotheses)."""
-        if self.posterior == "alg1":
+        if self.posterior in ("alg1", "vae"):
             return self.rbm.state_log_prior()
         ext = self.composed()
         if ext is not None:
@@ -209,7 +219,7 @@ class PosteriorSampler:
 
     def state_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """``(B, S)`` posterior over the hidden states (``rbm.states()`` order)."""
-        if self.posterior == "alg1":
+        if self.posterior in ("alg1", "vae"):
             return np.exp(self.rbm.state_log_posterior(self.encode(images, masks)))
         img = np.asarray(images, dtype=np.float32)
         msk = np.asarray(masks) > 0
@@ -227,7 +237,7 @@ class PosteriorSampler:
 
     def hidden_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """``(B, n_hidden)`` marginal ``p(h_j = 1 | x)`` under the chosen posterior."""
-        if self.posterior == "alg1":
+        if self.posterior in ("alg1", "vae"):
             return self.rbm.hidden_probs(self.encode(images, masks))
         if self.composed() is not None:  # a categorical posterior over the composed hypotheses
             return self.state_probs(images, masks)
@@ -237,7 +247,7 @@ class PosteriorSampler:
         """``(B, k)`` indices of sampled hidden states (rows of ``rbm.states()``)."""
         if k < 1:
             raise MtrlxError(f"k must be >= 1, got {k}")
-        if self.posterior == "alg1":
+        if self.posterior in ("alg1", "vae"):
             # Algorithm 1: one encoder pass, then k independent draws of the hidden layer (a
             # Bernoulli per binary unit, or one categorical for a softmax unit).
             p = self.rbm.hidden_probs(self.encode(images, masks))  # (B, n)
@@ -255,8 +265,10 @@ class PosteriorSampler:
     ) -> np.ndarray:
         """``(B, k, 3, H, W)`` float32 decoded maps. ``keep_seen`` overwrites seen cells with their
         observed colour (the agents do this themselves: samples only fill the unseen cells)."""
-        idx = self.sample_states(images, masks, k, rng)
-        out = self.state_maps()[idx]
+        if self.posterior == "vae":
+            out = self._vae_maps(images, masks, k, rng)
+        else:
+            out = self.state_maps()[self.sample_states(images, masks, k, rng)]
         if keep_seen:
             img = np.asarray(images, dtype=np.float32)
             msk = np.asarray(masks) > 0
@@ -265,6 +277,30 @@ class PosteriorSampler:
             sel = np.broadcast_to(msk[:, None, None], out.shape)
             out = np.where(sel, img[:, None], out)
         return out
+
+    def _vae_maps(self, images: np.ndarray, masks: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+        """``(B, k, 3, H, W)``: ``z ~ q(z | x) = N(mu, sigma^2)`` per input and draw, decoded (the
+        ``vae`` posterior: the encoder's own posterior, not limited to the RBM's states)."""
+        if k < 1:
+            raise MtrlxError(f"k must be >= 1, got {k}")
+        x, m = self._tensors(images, masks)
+        with torch.no_grad():
+            mu, logsig = self.base_vae.encode(x, m)
+            eps = torch.from_numpy(rng.standard_normal((mu.shape[0], k, mu.shape[1])).astype(np.float32))
+            z = (mu[:, None] + eps * logsig.exp()[:, None]).reshape(-1, mu.shape[1])
+            maps = self.base_vae.decode(z).numpy().astype(np.float32)
+        return maps.reshape(mu.shape[0], k, 3, self.height, self.width)
+
+    def conditional_cells(self, image: np.ndarray, mask: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+        """``(k, H, W)`` palette codes of ``k`` maps drawn from the VAE given one partial map: latents
+        ``z ~ q(z | x_seen) = N(mu, sigma^2)`` of the encoder, each decoded and read as its nearest
+        palette colours (start as empty). Not limited to the hidden states' maps: on a layout no
+        training map shows, the decoder fills the unseen cells from what the seen ones say (the
+        particles of ``mtrl-bayes``'s re-draw). The draws come from ``rng`` (numpy), so they repeat."""
+        maps = self._vae_maps(np.array(image, dtype=np.float32)[None], np.array(mask)[None], k, rng)[0]
+        cells = rgb_to_cells(maps)
+        cells[cells == START] = EMPTY
+        return np.asarray(cells, dtype=np.int64)
 
     def jacobian_norm(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """``(B, H, W)`` float32 ``||dz/dx_s||``: the Frobenius norm over the D latent means and the 3

@@ -1,0 +1,250 @@
+"""Layouts never seen in training: the model agents on the train and the held-out layouts of a family.
+
+    nice -n 10 python benchmarks/layouts.py run --runs /tmp/layouts      # resumable, CSVs per run
+    python benchmarks/layouts.py report --runs /tmp/layouts              # results/generalisation/layouts*
+
+The family: ``mtrlx worlds generate --layouts 24 --test 6 --seed 5`` (28 x 28; each layout draws
+its own walls with doorways and its marker site; 6 layouts, three twin pairs, held out), written to
+``RUNS/worlds/lay24``. Per model seed (11, 12, 13) the default pipeline (``ensure_models``: 2000
+random walks on the train layouts, the directed round where the data say they are thin,
+``train-vae``, ``train-rbm``; guard: the dataset names no held-out layout), then each agent on
+``--episodes`` episodes of ``--split train`` and ``--split test`` (evaluation seed = model seed, so
+``x bayes`` is paired). ``bayes`` plans over all 24 files (test layouts included: the floor);
+``mtrl-bayes [particles=0]`` re-draws from the model's fixed states only (the ablation of the
+particles), ``[redraw_max=4]`` plans each re-draw over at most 4 hypotheses (the cheap end of the
+cost bound); ``mtrl-info [posterior=vae]`` samples its maps from the encoder's posterior. Wall seconds per episode step are recorded per run (``timings.csv``): what a decision
+costs, re-draws included.
+
+The curve (``--curve``): families of 16, 64 and 256 layouts (8 held out each, seed 5), model seed
+11, the same agents on the test layouts, against ``oracle`` (``bayes`` holds at most 62
+hypotheses, so ``x bayes`` exists for the 16-layout family only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+OUT = ROOT / "results" / "generalisation"
+SEEDS = (11, 12, 13)
+REFERENCE = ("bayes", "oracle")
+MODEL_AGENTS = ("mtrl-bayes", "mtrl-bayes [particles=0]", "mtrl-bayes [redraw_max=4]", "mtrl-info",
+                "mtrl-info [posterior=vae]")
+#: Agents that sample maps and run value iteration at every replan: fewer episodes (CPU).
+SAMPLING = ("mtrl-info", "mtrl-info [posterior=vae]")
+CURVE = (16, 64, 256)
+
+
+def family(runs: Path, n: int, test: int) -> Path:
+    from mtrlx.worlds.layouts import LayoutParams, generate_layouts, write_family
+
+    d = runs / "worlds" / f"lay{n}"
+    if not (d / "world.toml").exists():
+        write_family(generate_layouts(LayoutParams(height=28, width=28, layouts=n, test=test, seed=5)), d)
+    return d
+
+
+def _agent(world: Any, label: str, runs: Path, seed: int) -> Any:
+    from mtrlx.evaluate.runner import make_agent
+
+    name, _, opt = label.partition(" [")
+    options = dict(kv.split("=") for kv in opt.rstrip("]").split(",")) if opt else {}
+    return make_agent(world, name, runs=runs, seed=seed,
+                      options={k: int(v) if v.isdigit() else v for k, v in options.items()})
+
+
+def _play(w: Any, label: str, runs: Path, seed: int, split: str, n: int, out: Path, timings: list[dict]) -> None:
+    from mtrlx.evaluate.runner import evaluate, write_csv
+
+    if out.exists():
+        return
+    agent = _agent(w, label, runs, seed)
+    t0 = time.process_time()
+    df = evaluate(w, label.split(" ")[0], episodes=n, seed=seed, runs=runs, split=split, agent=agent)
+    cpu = time.process_time() - t0
+    df.insert(1, "label", label)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_csv(df, out)
+    timings.append({"world": w.name, "agent": label, "seed": seed, "split": split, "episodes": n,
+                    "steps": int(df["steps"].sum()), "cpu_s": round(cpu, 2),
+                    "ms_per_step": round(1000 * cpu / max(1, int(df["steps"].sum())), 3),
+                    "redraw_builds": int(getattr(agent, "planner_builds", 0))})
+
+
+def _trained(runs: Path, w: Any, seed: int) -> float:
+    from mtrlx.data.collect import dataset_path, load_dataset
+    from mtrlx.models.ensure import ensure_models
+
+    t0 = time.time()
+    ensure_models(runs, w, seed)
+    ds = load_dataset(dataset_path(runs, w.name, seed), w)
+    # the guard of every run: nothing trained on a held-out layout
+    assert not set(ds.meta["variant_names"]) & set(w.test), "training data hold a test layout"
+    assert len(ds.meta["variant_names"]) == w.n_variants - len(w.test)
+    return time.time() - t0
+
+
+def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...], curve: bool) -> None:
+    from mtrlx.io_utils import atomic_write_text
+    from mtrlx.worlds.world import load_world
+
+    timings: list[dict] = []
+    tpath = runs / "timings.csv"
+    old = pd.read_csv(tpath) if tpath.exists() else pd.DataFrame()
+    jobs: list[tuple[Path, tuple[int, ...], tuple[str, ...], tuple[str, ...]]] = [
+        (family(runs, 24, 6), seeds, REFERENCE + MODEL_AGENTS, ("train", "test"))]
+    if curve:
+        jobs += [(family(runs, n, 8), (11,), (("bayes",) if n <= 62 else ()) + ("oracle", "mtrl-bayes"), ("test",))
+                 for n in CURVE]
+    for folder, ss, labels, splits in jobs:
+        w = load_world(folder, name=folder.name)
+        for seed in ss:
+            train_s = _trained(runs, w, seed)
+            timings.append({"world": w.name, "agent": "(train: collect + directed + train-vae + train-rbm)",
+                            "seed": seed, "split": "train", "wall_s": round(train_s, 1)})
+            for label in labels:
+                for split in splits:
+                    p = runs / "episodes" / f"{w.name}__{label.replace(' ', '_')}__seed{seed}_{split}.csv"
+                    _play(w, label, runs, seed, split, sample_episodes if label in SAMPLING else episodes, p,
+                          timings)
+            print(f"{w.name} seed {seed} done", flush=True)
+            new = pd.concat([old, pd.DataFrame(timings)], ignore_index=True)
+            atomic_write_text(tpath, new.to_csv(index=False))
+
+
+def report(runs: Path) -> None:
+    from generalisation import markdown, table
+
+    from mtrlx.io_utils import atomic_write_text
+
+    t = table(runs)
+    t = t[t["world"] == "lay24"] if "lay24" in set(t["world"]) else t
+    OUT.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(OUT / "layouts.csv", t.to_csv(index=False))
+    c = curve_table(runs)
+    tm = pd.read_csv(runs / "timings.csv") if (runs / "timings.csv").exists() else pd.DataFrame()
+    cost = _cost(tm)
+    md = [markdown(t), "", "How the gap changes with the number of training layouts (model seed 11, test layouts):", "",
+          _curve_md(c), "", "What a decision and a training run cost (CPU seconds on the loaded 2-core machine):", "",
+          cost]
+    atomic_write_text(OUT / "layouts.md", "\n".join(md) + "\n")
+    if not c.empty:
+        atomic_write_text(OUT / "layouts_curve.csv", c.to_csv(index=False))
+    figure(t, c, OUT / "layouts.png")
+    print("\n".join(md))
+
+
+def curve_table(runs: Path) -> pd.DataFrame:
+    rows = []
+    for n in CURVE:
+        def mean(label: str, what: str) -> float:
+            p = runs / "episodes" / f"lay{n}__{label}__seed11_test.csv"
+            if not p.exists():
+                return float("nan")
+            d = pd.read_csv(p)
+            return float((d["outcome"] == "success").mean() if what == "success" else d["steps"].mean())
+
+        if np.isnan(mean("oracle", "steps")):
+            continue
+        rows.append({"layouts": n, "train_layouts": n - 8, "oracle": mean("oracle", "steps"),
+                     "bayes": mean("bayes", "steps"), "mtrl_bayes": mean("mtrl-bayes", "steps"),
+                     "mtrl_bayes_success": mean("mtrl-bayes", "success")})
+    c = pd.DataFrame(rows)
+    if not c.empty:
+        c["x_oracle"] = (c["mtrl_bayes"] / c["oracle"]).round(4)
+        c["x_bayes"] = (c["mtrl_bayes"] / c["bayes"]).round(4)
+    return c.round(3)
+
+
+def _curve_md(c: pd.DataFrame) -> str:
+    if c.empty:
+        return "(not run: `run --curve`)"
+    out = ["| layouts (train) | oracle | bayes | mtrl-bayes | success | x oracle | x bayes |", "|---|---|---|---|---|---|---|"]
+    for r in c.itertuples():
+        b = "–" if np.isnan(r.bayes) else f"{r.bayes:.1f}"
+        xb = "– (bayes holds 62 hypotheses)" if np.isnan(r.x_bayes) else f"{r.x_bayes:.3f}"
+        out.append(f"| {r.layouts} ({r.train_layouts}) | {r.oracle:.1f} | {b} | {r.mtrl_bayes:.1f} | "
+                   f"{r.mtrl_bayes_success:.3f} | {r.x_oracle:.3f} | {xb} |")
+    return "\n".join(out)
+
+
+def _cost(tm: pd.DataFrame) -> str:
+    if tm.empty:
+        return "(no timings)"
+    out = ["| world | agent | split | runs | ms per step (mean) | re-draw planners built per episode | train wall s (mean) |",
+           "|---|---|---|---|---|---|---|"]
+    for (w, a, s), g in tm.groupby(["world", "agent", "split"], sort=False):
+        ms = g["ms_per_step"].mean() if "ms_per_step" in g and g["ms_per_step"].notna().any() else np.nan
+        builds = (g["redraw_builds"] / g["episodes"]).mean() if "redraw_builds" in g and g["episodes"].notna().any() else np.nan
+        tr = g["wall_s"].mean() if "wall_s" in g and g["wall_s"].notna().any() else np.nan
+        f = lambda v, nd: "–" if pd.isna(v) else f"{v:.{nd}f}"  # noqa: E731
+        out.append(f"| {w} | {a} | {s} | {len(g)} | {f(ms, 2)} | {f(builds, 2)} | {f(tr, 0)} |")
+    return "\n".join(out)
+
+
+def figure(t: pd.DataFrame, c: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mtrlx.io_utils import atomic_path
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
+    g = t[t["agent"] != "bayes"]
+    agents = list(dict.fromkeys(g["agent"]))
+    x = np.arange(len(agents))
+    ax = axes[0]
+    for j, (split, colour) in enumerate((("train", "#4c72b0"), ("test", "#dd8452"))):
+        s = g[g["split"] == split].set_index("agent").reindex(agents)
+        val = s["x_bayes"].to_numpy(float)
+        err = np.abs(np.vstack([val - s["x_bayes_lo"].to_numpy(float), s["x_bayes_hi"].to_numpy(float) - val]))
+        ax.bar(x + (j - 0.5) * 0.38, val, 0.38, yerr=np.nan_to_num(err), color=colour, label=f"{split} layouts", capsize=2)
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xticks(x, [a.replace(" [", "\n[") for a in agents], fontsize=7)
+    ax.set_ylabel("mean length / bayes (paired)")
+    ax.set_title("lay24: train vs held-out layouts, 3 model seeds (95% intervals)", fontsize=8)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    if not c.empty:
+        ax.plot(c["train_layouts"], c["x_oracle"], "o-", label="mtrl-bayes / oracle (test layouts)")
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(c["train_layouts"], [str(v) for v in c["train_layouts"]])
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_xlabel("training layouts")
+        ax.set_ylabel("mean length / oracle")
+        ax.legend(fontsize=7)
+    ax.set_title("the gap against the number of training layouts (model seed 11)", fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("what", choices=("run", "report"))
+    ap.add_argument("--runs", type=Path, default=Path("runs/layouts"))
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--sample-episodes", type=int, default=40, help="episodes of mtrl-info")
+    ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS), help="model seeds (a subset, to split the work)")
+    ap.add_argument("--curve", action="store_true", help="also the 16/64/256-layout families")
+    a = ap.parse_args()
+    if a.what == "run":
+        run(a.runs, a.episodes, a.sample_episodes, tuple(a.seeds), a.curve)
+    else:
+        report(a.runs)
+
+
+if __name__ == "__main__":
+    main()
