@@ -147,7 +147,7 @@ def report(runs: Path) -> None:
 def curve_table(runs: Path) -> pd.DataFrame:
     rows = []
     for n in CURVE:
-        def mean(label: str, what: str) -> float:
+        def mean(label: str, what: str, n: int = n) -> float:
             p = runs / "episodes" / f"lay{n}__{label}__seed11_test.csv"
             if not p.exists():
                 return float("nan")
