@@ -18,11 +18,16 @@ contradicts every hypothesis, or the surviving set is one no hypothesis could le
    (goal or marker) and the hypothesis another, the hypothesis's whole same-colour 4-connected region
    around it takes the seen colour (``overlay_seen``). A per-cell overlay would keep the unseen rest
    of a goal that was seen red as blue, and such chimeras sent the agent back to half-seen goals
-   (measured on ``steps4``, model seed 1: 0.84 success); hypotheses with no reachable blue cell from the
+   (measured on ``steps4``, model seed 1: 0.84 success). Beside them, ``particles`` (8) maps the model
+   draws given the seen map (``conditional_cells``: ``z ~ q(z | x_seen)`` decoded, not limited to its
+   states; on a layout no training map shows they are what fills the unseen walls), overlaid the
+   same way and sharing the best state's weight: a particle belief, resampled with what is seen
+   whenever the view has contradicted every member. Hypotheses with no reachable blue cell from the
    current position are dropped; the rest are weighted by the likelihood posterior (prior times
    ``cell_noise`` per seen cell the hypothesis got wrong, each kept at >= 1e-9 of the best so the
-   model's own mistakes rule none out), merged, and planned by a fresh planner (same option) from
-   the current position. The episode then acts on that planner, whose belief is tracked as before;
+   model's own mistakes rule none out), merged, cut to the ``redraw_max`` (12) most likely (what bounds
+   a decision's cost: an exact solve over at most ``2^12`` beliefs), and planned by a fresh planner
+   (same option) from the current position. The episode then acts on that planner, whose belief is tracked as before;
    if it breaks or turns hopeless again (another wrong cell), step 1 is redone with what is seen now.
 2. **Frontier exploration.** When no re-drawn hypothesis offers a success, the episode plans, every
    step, on its seen map with the disputed regions (4-connected cells where the model's hypotheses
@@ -56,7 +61,7 @@ from mtrlx.agents.bayes import BayesAgent, BeliefAgent
 from mtrlx.agents.bonus import maps_to_cells
 from mtrlx.env import MOVES
 from mtrlx.errors import MtrlxError
-from mtrlx.planning.belief import BeliefPlanner, merge_duplicates, success_reachable
+from mtrlx.planning.belief import HARD_MAX_HYPOTHESES, BeliefPlanner, merge_duplicates, success_reachable
 from mtrlx.planning.horizon import bfs_distance
 from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, WALL
 from mtrlx.worlds.world import World
@@ -81,6 +86,19 @@ def model_hypotheses(sampler: Any) -> tuple[np.ndarray, np.ndarray]:
     lp = np.asarray(sampler.rbm.log_prior.numpy(), dtype=np.float64)
     p = np.exp(lp - lp.max())
     return cells, p / p.sum()
+
+
+def most_likely(cells: np.ndarray, prior: np.ndarray, most: int) -> tuple[np.ndarray, np.ndarray]:
+    """Identical maps merged, then at most ``most`` of them, the most probable (file order kept; ties by
+    order): a model of a large family (hundreds of layouts, one state each) is planned over its
+    likeliest states, and the re-draw's particles stand in for the rest where the view contradicts them."""
+    if len(cells) <= most:
+        return cells, prior  # as they are (the planners merge duplicates themselves)
+    cells, prior, _ = merge_duplicates(cells, prior)
+    if len(cells) <= most:
+        return cells, prior
+    keep = np.sort(np.argsort(-prior, kind="stable")[:most])
+    return cells[keep], prior[keep] / prior[keep].sum()
 
 
 def distance_q(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -168,6 +186,7 @@ class MTRLBayesAgent(BeliefAgent):
             require(sm, "hypotheses", agent=self.name, model=m)
             self._hyp = model_hypotheses(sm)
             self._sampler = sm
+        self._hyp = most_likely(*self._hyp, HARD_MAX_HYPOTHESES)
         # Where the model's hypotheses differ (marker, goals): where the frontier fallback looks first.
         self._disputed_lab = ndimage.label((self._hyp[0] != self._hyp[0][:1]).any(axis=0))[0]
         self._init_planner()
@@ -351,4 +370,4 @@ def _nbytes(planner: Any) -> int:
     return int(planner.nbytes())
 
 
-__all__ = ["MTRLBayesAgent", "distance_q", "model_hypotheses", "overlay_seen"]
+__all__ = ["MTRLBayesAgent", "distance_q", "model_hypotheses", "most_likely", "overlay_seen"]
