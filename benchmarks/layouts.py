@@ -2,6 +2,7 @@
 
     nice -n 10 python benchmarks/layouts.py run --runs /tmp/layouts      # resumable, CSVs per run
     python benchmarks/layouts.py report --runs /tmp/layouts              # results/generalisation/layouts*
+    python benchmarks/layouts.py unseen                                  # .../unseen_layouts/summary.md
 
 The family: ``mtrlx worlds generate --layouts 24 --test 6 --seed 5`` (28 x 28; each layout draws
 its own walls with doorways and its marker site; 6 layouts, three twin pairs, held out), written to
@@ -15,7 +16,7 @@ particles), ``[redraw_max=4]`` plans each re-draw over at most 4 hypotheses (the
 cost bound); ``mtrl-info [posterior=vae]`` samples its maps from the encoder's posterior. Wall seconds per episode step are recorded per run (``timings.csv``): what a decision
 costs, re-draws included.
 
-The curve (``--curve``): families of 16, 64 and 256 layouts (8 held out each, seed 5), model seed
+The curve (``--curve 16 64 256``): families of 16, 64 and 256 layouts (8 held out each, seed 5), model seed
 11, the same agents on the test layouts, against ``oracle`` (``bayes`` holds at most 62
 hypotheses, so ``x bayes`` exists for the 16-layout family only).
 """
@@ -94,7 +95,7 @@ def _trained(runs: Path, w: Any, seed: int) -> float:
     return time.time() - t0
 
 
-def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...], curve: bool) -> None:
+def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...], curve: tuple[int, ...]) -> None:
     from mtrlx.io_utils import atomic_write_text
     from mtrlx.worlds.world import load_world
 
@@ -103,9 +104,8 @@ def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...],
     old = pd.read_csv(tpath) if tpath.exists() else pd.DataFrame()
     jobs: list[tuple[Path, tuple[int, ...], tuple[str, ...], tuple[str, ...]]] = [
         (family(runs, 24, 6), seeds, REFERENCE + MODEL_AGENTS, ("train", "test"))]
-    if curve:
-        jobs += [(family(runs, n, 8), (11,), (("bayes",) if n <= 62 else ()) + ("oracle", "mtrl-bayes"), ("test",))
-                 for n in CURVE]
+    jobs += [(family(runs, n, 8), (11,), (("bayes",) if n <= 62 else ()) + ("oracle", "mtrl-bayes"), ("test",))
+             for n in curve]
     for folder, ss, labels, splits in jobs:
         w = load_world(folder, name=folder.name)
         for seed in ss:
@@ -231,17 +231,42 @@ def figure(t: pd.DataFrame, c: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
+def unseen(folder: Path) -> None:
+    """The Done-when check: ``mtrl-bayes`` against ``bayes`` on the same test episodes of a family made
+    for it alone (the CSVs of the commands in ``results/generalisation/README.md``), paired."""
+    from mtrlx.io_utils import atomic_write_text
+
+    b = pd.read_csv(next(folder.glob("*__bayes__*_test.csv")))
+    m = pd.read_csv(next(folder.glob("*__mtrl-bayes__*_test.csv")))
+    assert (b["variant"].to_numpy() == m["variant"].to_numpy()).all(), "not the same episodes"
+    d = m["steps"].to_numpy(float) - b["steps"].to_numpy(float)
+    half = 1.96 * d.std(ddof=1) / np.sqrt(len(d))
+    rows = ["| agent | episodes | success | mean length | x bayes | paired difference (95%) | fallback |",
+            "|---|---|---|---|---|---|---|",
+            f"| `bayes` (every file, the test layouts included: the floor) | {len(b)} | "
+            f"{(b['outcome'] == 'success').mean():.3f} | {b['steps'].mean():.2f} | 1 | | |",
+            f"| `mtrl-bayes` (default) | {len(m)} | {(m['outcome'] == 'success').mean():.3f} | {m['steps'].mean():.2f} | "
+            f"{m['steps'].mean() / b['steps'].mean():.3f} | {d.mean():+.2f} [{d.mean() - half:+.2f}, {d.mean() + half:+.2f}] | "
+            f"{m['fallback'].mean():.3f} |"]
+    text = "\n".join(rows) + "\n"
+    atomic_write_text(folder / "summary.md", text)
+    print(text)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("run", "report"))
+    ap.add_argument("what", choices=("run", "report", "unseen"))
     ap.add_argument("--runs", type=Path, default=Path("runs/layouts"))
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--sample-episodes", type=int, default=40, help="episodes of mtrl-info")
     ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS), help="model seeds (a subset, to split the work)")
-    ap.add_argument("--curve", action="store_true", help="also the 16/64/256-layout families")
+    ap.add_argument("--curve", nargs="*", type=int, default=[], help="also these families (16 64 256)")
+    ap.add_argument("--dir", type=Path, default=OUT / "unseen_layouts", help="unseen: the folder of the two CSVs")
     a = ap.parse_args()
     if a.what == "run":
-        run(a.runs, a.episodes, a.sample_episodes, tuple(a.seeds), a.curve)
+        run(a.runs, a.episodes, a.sample_episodes, tuple(a.seeds), tuple(a.curve))
+    elif a.what == "unseen":
+        unseen(a.dir)
     else:
         report(a.runs)
 
