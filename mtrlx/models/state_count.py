@@ -33,6 +33,7 @@ import numpy as np
 
 from mtrlx.data.collect import Dataset
 from mtrlx.limits import max_variants
+from mtrlx.models.conflicts import exact_bounds
 from mtrlx.models.state_maps import (
     _classification_em,
     _greedy_templates,
@@ -62,11 +63,12 @@ class StateCount:
     contradicted: list[int] = field(default_factory=list)
     informative: int = 0
     unconfirmed: list[int] = field(default_factory=list)  # per template: see ``unconfirmed_cells``
+    lower_bound: int = 1  # a clique of conflicting samples (``conflicts``), where it was consulted
 
     def summary(self) -> dict[str, object]:
         return {"states_found": self.n_states, "start": self.start, "contradicted_by_count": self.contradicted,
                 "informative": self.informative, "noise_share": NOISE_SHARE,
-                "unconfirmed_cells": self.unconfirmed}
+                "unconfirmed_cells": self.unconfirmed, "lower_bound": self.lower_bound}
 
 
 def unconfirmed_cells(o: np.ndarray, s: np.ndarray, templates: np.ndarray, mism: np.ndarray | None = None) -> list[int]:
@@ -168,12 +170,32 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
     counts = [b for _, b, _ in fits]
     floor = min(counts) + NOISE_SHARE * rows.size
     pick = next(i for i, b in enumerate(counts) if b <= floor)
+    lower = 1
+    if counts[pick] > 0:
+        # The pick leaves samples contradicted: a search's failure or real maps taken for noise? The
+        # conflict graph answers exactly (``conflicts``): no count below its clique explains the
+        # data, and its colouring's templates explain every sample.
+        lower, colour = exact_bounds(o[:, 0], s[:, 0])
+        C = len(colour)
+        if C <= most:
+            grown = colour[:, None]
+            cand = min((_fit(o, s, v, grown), _unfitted(o, s, grown)), key=_n_bad)
+            while len(fits) < C:
+                fits.append((fits[-1][0], -1, "not tried"))  # a count the search did not reach
+            if not 0 <= fits[C - 1][1] <= _n_bad(cand):
+                fits[C - 1] = (cand[0], _n_bad(cand), "colouring")
+            fits = fits[:C]
+        counts = [b for _, b, _ in fits]
+        floor = min(b for b in counts if b >= 0) + NOISE_SHARE * rows.size
+        first = min(lower, len(counts)) - 1
+        tried = [i for i, b in enumerate(counts) if b >= 0 and i >= first]
+        pick = next((i for i in tried if counts[i] <= floor), min(tried, key=lambda i: counts[i]))
     maps = np.full((pick + 1, H, W), -1, dtype=np.int64)
     maps[:, var] = fits[pick][0][:, 0]
     mism = ((o[:, None] != fits[pick][0][None]) & s[:, None]).sum((2, 3))
     return StateCount(n_states=pick + 1, maps=maps, assign=mism.argmin(1), weights=_mixing_weights(mism),
                       start=fits[pick][2], contradicted=counts, informative=int(rows.size),
-                      unconfirmed=unconfirmed_cells(o, s, fits[pick][0], mism))
+                      unconfirmed=unconfirmed_cells(o, s, fits[pick][0], mism), lower_bound=lower)
 
 
 def prior_of_states(found: StateCount, state: np.ndarray, n_states: int) -> np.ndarray:
