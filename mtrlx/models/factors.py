@@ -225,7 +225,14 @@ def product_hypotheses(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray
     fac = factor_states(c, p, support)
     maps, logp = _draw(c, p, fac) if fac.n_factors else ([], [])
     out_fac, left = fac, np.zeros(0, dtype=np.int64)
-    if len(maps) <= len(support) and len(support) >= MIN_FOR_OUTLIERS and fac.independent_pairs:
+    # A complete product (every combination of its factors among the states) leaves nothing to
+    # compose, and setting states aside there only invents combinations: measured on the hand-made
+    # code8 worlds (three marker bits, 8 goals, all 8 states right), two true states set aside left
+    # six in which each goal looked like a function of two bits, and two chimeras were drawn (model
+    # quality 0.89 on goals; the prior the product of the bits' marginals, not the 0.30 ... 0.05 weights).
+    complete = bool(fac.n_factors) and len(maps) == 2**fac.n_factors
+    if (len(maps) <= len(support) and len(support) >= MIN_FOR_OUTLIERS and fac.independent_pairs
+            and not complete):
         # Step 7: states (up to MAX_OUTLIERS) whose removal leaves a product structure that draws
         # more combinations; the removed states stay hypotheses of their own.
         # Among the sets tried: the most combinations drawn, then the groups' fewest parents in
