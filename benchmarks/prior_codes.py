@@ -54,7 +54,8 @@ def variants_of(world: Any) -> np.ndarray:
     return np.stack([world.cells(v) for v in range(world.n_variants)]).astype(np.int64)
 
 
-def model_rows(world: Any, runs: Path, seed: int, episodes: int, eval_seed: int, bayes_df: Any) -> list[dict[str, Any]]:
+def model_rows(world: Any, runs: Path, seed: int, episodes: int, eval_seed: int, bayes_df: Any,
+               estimators: tuple[str, ...] = ("episodes-dirichlet", "ml-samples")) -> list[dict[str, Any]]:
     from mtrlx.agents.mtrl_bayes import MTRLBayesAgent
     from mtrlx.evaluate.runner import evaluate
     from mtrlx.models.checkpoint import rbm_path
@@ -75,6 +76,8 @@ def model_rows(world: Any, runs: Path, seed: int, episodes: int, eval_seed: int,
     for est, ag in (("episodes-dirichlet", agent),
                     ("ml-samples", MTRLBayesAgent(world, runs=runs, seed=seed,
                                                   hypotheses=(cells, np.asarray(sp.get("ml_weights", prior)))))):
+        if est not in estimators:
+            continue
         df = evaluate(world, "mtrl-bayes", episodes=episodes, seed=eval_seed, batch_size=min(500, episodes),
                       runs=runs, agent=ag)
         p = np.asarray(ag.hypotheses()[1])
@@ -127,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="0,1,2,3,4")
     ap.add_argument("--episodes", type=int, default=3000)
     ap.add_argument("--eval-seed", type=int, default=0)
+    ap.add_argument("--estimators", default="episodes-dirichlet,ml-samples",
+                    help="which priors to run mtrl-bayes with (comma-separated)")
     ap.add_argument("--sensitivity", action="store_true")
     ap.add_argument("--sigmas", default="0.05,0.1,0.2,0.4")
     ap.add_argument("--draws", type=int, default=4)
@@ -146,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             for seed in (int(s) for s in a.seeds.split(",")):
                 rows = [r for r in rows if not (r["world"] == world.name and int(r["model_seed"]) == seed)]
-                new = model_rows(world, a.runs, seed, a.episodes, a.eval_seed, bayes_df)
+                new = model_rows(world, a.runs, seed, a.episodes, a.eval_seed, bayes_df,
+                                 tuple(a.estimators.split(",")))
                 rows += new
                 for r in new:
                     print({k: r[k] for k in ("world", "model_seed", "estimator", "ratio", "diff", "diff_lo",

@@ -326,12 +326,22 @@ def tune_decoder_to_states(
         loss = train_steps(extra_round) or loss
         done += extra_round
         got = decoded()
+    spread = 0
+    if (got != maps).any():
+        # State means too close together to be drawn apart by plain steps (mtrlx.models.decoder_spread).
+        from mtrlx.models.decoder_spread import spread_stage
+
+        def drawn() -> bool:
+            return not (decoded() != maps).any()
+
+        spread = spread_stage(vae, means, target, drawn, lr=lr, max_steps=max_steps, rounds=extra_round)
+        got = decoded()
     rbm.log_prior.copy_(torch.from_numpy(np.log(freq)))
     return {"em_iterations": it, "em_converged": not changed, "cem_iterations": cem_it,
             "cem_converged": cem_ok, "state_frequencies": freq.tolist(), "state_prior": prior.summary(),
             "cells_off_target": int((got != maps).sum()), "decoder_steps": done,
             "final_loss": float(loss.detach()) if loss is not None else None,
-            "seconds": time.perf_counter() - t0}
+            "seconds": time.perf_counter() - t0, **({"spread_steps": spread} if spread else {})}
 
 
 

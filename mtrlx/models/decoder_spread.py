@@ -1,0 +1,100 @@
+"""Decoder tuning's second stage: where the state means lie too close together to be drawn apart.
+
+``state_maps.tune_decoder_to_states`` trains the decoder to draw each RBM state's map at that
+state's mean ``b + W h``. Where the VAE's codes hardly vary, the means do not either, and the
+decoder must map inputs a hundredth apart to maps that differ in a few cells. Measured on the
+hand-made one-wide corridor ``tests/worlds/corridor-thin`` (2 variants, single-cell marker and
+goals; seeds 0-5, 2000 random walks): the informative samples' codes spread 0.002-0.009 around
+their mean, the two state means lay 0.007-0.062 apart, and the two seeds whose means were closest
+(0.007 and 0.018) still had 4 goal cells drawn as walls after the 3000-step cap (the likelihood
+posterior then saw no goal there: goal score 0.000); the others needed 900-2100 steps. Plain
+gradient steps on the first layer move its output along the means' spread by lr times that
+spread, so the steps needed grow as the spread shrinks.
+
+The second stage preconditions that direction: the first decoder layer ``dec_fc1`` gets an extra
+term ``A Q (z - c)`` (``c`` the means' centre, ``Q`` whitening the centred means in their span, so
+the states sit at unit spread), ``A`` trained from zero with the rest of the decoder, then folded
+into ``dec_fc1`` (``W += A Q``, ``b -= A Q c``): the saved decoder has the architecture it had, and
+its output at the state means is what was trained. It runs only where the first stage left cells
+off target, so every decoder the first stage draws right (BW-E's, BW-H's) is the bytes it was.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+#: Singular values of the centred means below this share of the largest are not whitened (no
+#: direction to amplify there).
+RANK_TOL = 1e-6
+
+
+class _Preconditioned(nn.Module):
+    """``dec_fc1`` plus ``A Q (z - c)``."""
+
+    def __init__(self, base: nn.Linear, q: torch.Tensor, c: torch.Tensor) -> None:
+        super().__init__()
+        self.base = base
+        self.register_buffer("q", q)
+        self.register_buffer("c", c)
+        self.a = nn.Parameter(torch.zeros(base.out_features, q.shape[0], dtype=base.weight.dtype))
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.base(z) + ((z - self.c) @ self.q.T) @ self.a.T
+
+    def folded(self) -> nn.Linear:
+        out = nn.Linear(self.base.in_features, self.base.out_features)
+        with torch.no_grad():
+            aq = self.a @ self.q
+            out.weight.copy_(self.base.weight + aq)
+            out.bias.copy_(self.base.bias - aq @ self.c)
+        return out
+
+
+def whitening(means: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(Q (r, D), c (D,))``: ``Q (m - c)`` of the state means ``m`` has unit spread along each
+    of the ``r`` directions in which they vary."""
+    c = means.mean(0)
+    u, s, vt = torch.linalg.svd(means - c, full_matrices=False)
+    keep = s > RANK_TOL * float(s.max()) if s.numel() else s > 0
+    scale = float(np.sqrt(max(1, means.shape[0] - 1)))
+    return vt[keep] * (scale / s[keep])[:, None], c
+
+
+def spread_stage(vae: nn.Module, means: torch.Tensor, target: torch.Tensor, drawn: Callable[[], bool],
+                 *, lr: float, max_steps: int, rounds: int) -> int:
+    """Train the decoder with ``dec_fc1`` preconditioned (module docstring) in rounds of ``rounds``
+    steps until ``drawn()`` or ``max_steps``; fold it back. Returns the steps taken."""
+    import torch.nn.functional as F
+
+    base = vae.dec_fc1
+    q, c = whitening(means.to(base.weight.dtype))
+    if q.shape[0] == 0:
+        return 0
+    pre = _Preconditioned(base, q, c)
+    vae.dec_fc1 = pre
+    params = [p for n, p in vae.named_parameters() if n.startswith("dec_")]
+    opt = torch.optim.Adam(params, lr=lr)
+    S = means.shape[0]
+    done = 0
+    try:
+        while done < max_steps:
+            vae.train()
+            for _ in range(rounds):
+                loss = F.binary_cross_entropy_with_logits(vae.decode_logits(means), target, reduction="sum") / S
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+            vae.eval()
+            done += rounds
+            if drawn():
+                break
+    finally:
+        vae.dec_fc1 = pre.folded()
+    return done
+
+
+__all__ = ["spread_stage", "whitening"]
