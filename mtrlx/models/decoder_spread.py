@@ -27,9 +27,9 @@ import numpy as np
 import torch
 from torch import nn
 
-#: Singular values of the centred means below this share of the largest are not whitened (no
-#: direction to amplify there).
-RANK_TOL = 1e-6
+#: Singular values of the centred means below this share of the largest are not whitened (float
+#: noise, not a direction the means vary in; at most ``S - 1`` directions are kept).
+RANK_TOL = 1e-3
 
 
 class _Preconditioned(nn.Module):
@@ -57,11 +57,12 @@ class _Preconditioned(nn.Module):
 def whitening(means: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``(Q (r, D), c (D,))``: ``Q (m - c)`` of the state means ``m`` has unit spread along each
     of the ``r`` directions in which they vary."""
-    c = means.mean(0)
-    u, s, vt = torch.linalg.svd(means - c, full_matrices=False)
-    keep = s > RANK_TOL * float(s.max()) if s.numel() else s > 0
-    scale = float(np.sqrt(max(1, means.shape[0] - 1)))
-    return vt[keep] * (scale / s[keep])[:, None], c
+    m = means.double()
+    c = m.mean(0)
+    _, s, vt = torch.linalg.svd(m - c, full_matrices=False)
+    keep = (s > RANK_TOL * float(s.max())) & (torch.arange(s.numel()) < means.shape[0] - 1)
+    scale = float(np.sqrt(means.shape[0]))  # root mean square 1 over the states, per direction
+    return (vt[keep] * (scale / s[keep])[:, None]).to(means.dtype), c.to(means.dtype)
 
 
 def spread_stage(vae: nn.Module, means: torch.Tensor, target: torch.Tensor, drawn: Callable[[], bool],
