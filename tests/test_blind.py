@@ -333,6 +333,18 @@ def test_trainers_and_the_directed_round_never_read_the_stored_labels(tiny: Worl
     guard_data(tiny, tiny_data, tmp_path)
 
 
+def test_the_state_counts_exact_bounds_never_read_the_stored_labels() -> None:
+    # code8-skew seed 0: the EM's pick leaves 19 samples contradicted, so the conflict graph
+    # (models/conflicts.py) decides the count; it must decide it from the seen cells alone.
+    from mtrlx.worlds.world import load_world
+
+    ds = collect(load_world(Path(__file__).parent / "worlds" / "code8-skew"), 2000, 0)
+    info = informative_mask(ds.images, ds.masks)
+    a, b = state_count.count_states(ds, info), state_count.count_states(poisoned(ds), info)
+    assert a.lower_bound > 1, "the graph was not consulted: this test no longer covers its path"
+    assert a.summary() == b.summary() and np.array_equal(a.maps, b.maps), "the exact bounds read the stored labels"
+
+
 def test_aggregate_bootstrap_is_stratified() -> None:
     guard_aggregate()
 
