@@ -8,8 +8,9 @@ state that no sample fitting it alone saw (``train-rbm`` reports it). Measured a
 own quality on 60 random datasets (``results/scaling/thin_data.md``): it flags every wrong model
 (7 of 7) and 11 of 53 right ones, and none of the registered worlds' datasets (BW-E, BW-H included).
 With two states it cannot fire (a sample that saw a decisive cell in one state's colour fits that
-state alone); the wrong models of the hand-made two-variant corridors (docs/robustness.md) are the
-decoder's fault, which more data did not fix.
+state alone); the wrong models of the hand-made two-variant corridors (docs/robustness.md) were the
+decoder tuning's fault (state means too close to be drawn apart, ``models.decoder_spread``), which
+more data did not fix.
 
 ``thin_reason`` is that rule, read only from the data (never the variant files, their number or
 the labels stored beside the samples). ``collect_for_training`` is the default pipeline's
@@ -45,8 +46,8 @@ DIRECTED_MODES: tuple[str, ...] = ("auto", "off", "always")
 #: the default rule. Measured (docs/robustness.md): at 50 it flags both hand-made corridors
 #: (tests/worlds) on every seed (8-16 such samples per state) and no registered or 28 x 28
 #: generated dataset (fewest 151 / 117 at 8 variants; 46 at 16, already flagged), but the round it
-#: buys turned no wrong corridor model right (4 of 6 right before and after: their fault is the
-#: decoder, not the data) and one right two-wide corridor model wrong (3 of 4); so it is recorded
+#: buys turned no wrong corridor model right (4 of 6 right before and after: their fault was the
+#: decoder tuning, not the data; ``models.decoder_spread`` now draws all 6) and one right two-wide corridor model wrong (3 of 4); so it is recorded
 #: (``confirming_samples``), not acted on.
 MIN_CONFIRMING = 0
 #: Directed episodes appended where the rule fires (what ``collect --explore`` suggests, and what
