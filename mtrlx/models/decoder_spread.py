@@ -27,6 +27,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from mtrlx.models.vae import MaskedConvVAE
+
 #: Singular values of the centred means below this share of the largest are not whitened (float
 #: noise, not a direction the means vary in; at most ``S - 1`` directions are kept).
 RANK_TOL = 1e-3
@@ -34,6 +36,9 @@ RANK_TOL = 1e-3
 
 class _Preconditioned(nn.Module):
     """``dec_fc1`` plus ``A Q (z - c)``."""
+
+    q: torch.Tensor
+    c: torch.Tensor
 
     def __init__(self, base: nn.Linear, q: torch.Tensor, c: torch.Tensor) -> None:
         super().__init__()
@@ -65,18 +70,19 @@ def whitening(means: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return (vt[keep] * (scale / s[keep])[:, None]).to(means.dtype), c.to(means.dtype)
 
 
-def spread_stage(vae: nn.Module, means: torch.Tensor, target: torch.Tensor, drawn: Callable[[], bool],
+def spread_stage(vae: MaskedConvVAE, means: torch.Tensor, target: torch.Tensor, drawn: Callable[[], bool],
                  *, lr: float, max_steps: int, rounds: int) -> int:
     """Train the decoder with ``dec_fc1`` preconditioned (module docstring) in rounds of ``rounds``
     steps until ``drawn()`` or ``max_steps``; fold it back. Returns the steps taken."""
     import torch.nn.functional as F
 
     base = vae.dec_fc1
+    assert isinstance(base, nn.Linear)  # the VAE's first decoder layer (MaskedConvVAE)
     q, c = whitening(means.to(base.weight.dtype))
     if q.shape[0] == 0:
         return 0
     pre = _Preconditioned(base, q, c)
-    vae.dec_fc1 = pre
+    vae.dec_fc1 = pre  # type: ignore[assignment]  # a Linear plus the preconditioner, folded back below
     params = [p for n, p in vae.named_parameters() if n.startswith("dec_")]
     opt = torch.optim.Adam(params, lr=lr)
     S = means.shape[0]
