@@ -23,6 +23,14 @@ every sample that saw where they differ (at 112 x 112 and 16 variants still >= 2
 measured). This is model selection by the data's own misfit, the noise-free limit of a likelihood
 test; a likelihood per cell with BIC was not used because its penalty counts every goal cell as a
 parameter (thousands at 112 x 112), which would merge real variants.
+
+Where the count so picked leaves samples contradicted, the conflict graph decides
+(``mtrlx.models.conflicts``): a clique of samples that disagree pairwise proves that no count below
+its size explains the data, so the allowance may not pick one (measured: ``code8-skew``'s 0.05 map,
+18-19 samples, had been taken for noise), and a colouring's templates, which explain every sample,
+stand at their count where the EM did worse (``code16``: the EM left 67 samples contradicted at 14
+templates and the count took 12; the colouring's 16 explain all, and the clique proves 16). Where
+the pick explains every sample the graph is not built, and the count is what the EM found.
 """
 
 from __future__ import annotations
