@@ -314,3 +314,16 @@ def test_a_chimeric_state_is_set_aside_not_trusted() -> None:
     truth = _all_cells(w)
     assert all((out == truth[v]).all((1, 2)).any() for v in range(w.n_variants))  # every variant, held out too
     assert fac.outliers == (6,) and (out[-1] == chimera).all() and np.isclose(p[-1], 1 / 7)
+
+
+def test_a_complete_product_sets_no_state_aside() -> None:
+    # code8-skew: three marker bits and 8 goals, every combination a state. Setting two true states
+    # aside used to leave six in which each goal looked like a function of two bits, and two
+    # chimeras were drawn with a product prior (docs/robustness.md); the states are the hypotheses.
+    from mtrlx.models.factors import product_hypotheses
+
+    w = load_world(HERE / "code8-skew")
+    cells = _all_cells(w)
+    prior = np.asarray(w.weights, dtype=np.float64)
+    out, p, fac = product_hypotheses(cells, prior)
+    assert out is cells and p is prior and fac.outliers == ()
