@@ -133,8 +133,10 @@ def _run_to_end(algo: str, world: str, seed: int, steps: int | None, given: dict
     def evaluator(path: Path) -> dict[str, float]:
         from mtrlx.evaluate.runner import evaluate
 
+        # the stopping rule sees the train variants only: stopping on held-out episodes would be
+        # choosing the policy by its test score
         df = evaluate(w, algo, episodes=run.eval_episodes, seed=seed, runs=runs,
-                      options={"policy": str(path), "epsilon": run.epsilon})
+                      split="train" if w.test else "all", options={"policy": str(path), "epsilon": run.epsilon})
         return {"episodes": float(len(df)), "success": float((df["outcome"] == "success").mean()),
                 "return": float(df["return"].mean()), "length": float(df["steps"].mean())}
 

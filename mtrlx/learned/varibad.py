@@ -115,7 +115,9 @@ class VariBADTrainer:
 
     def __init__(self, world: World, cfg: VariBADConfig) -> None:
         cfg.check()
-        self.world, self.cfg = world, cfg
+        # never a held-out variant; and the policy's recipe digest is that of train_world(), which
+        # is what the varibad agent checks (world_digest of the world with its split would refuse it)
+        self.world, self.cfg = world.train_world(), cfg
         H, W = world.shape
         torch.manual_seed(cfg.seed)
         self.net = VariBADNet(H, W, cfg.crop, cfg.hidden, cfg.latent)
@@ -329,7 +331,7 @@ def train_varibad(world: World, cfg: VariBADConfig, out: Path,
     """Train ``cfg.steps`` (rounded up to whole updates) and write the policy file ``out``;
     ``progress(n)`` is told the ``n`` env steps of each update."""
     torch.set_num_threads(1)  # small batches: more threads only contend on a shared machine
-    tr = VariBADTrainer(world, cfg)
+    tr = VariBADTrainer(world.train_world(), cfg)  # never a held-out variant
     t0 = time.perf_counter()
     while tr.steps < cfg.steps:
         before = tr.steps
