@@ -127,6 +127,135 @@ def run(runs: Path, steps: int, episodes: int, algos: tuple[str, ...], seeds: tu
                       flush=True)
 
 
+def costs_of(runs: Path) -> dict[tuple[str, int], dict[str, Any]]:
+    """Each finished run's ``done.json``: env steps, training wall and CPU seconds (evaluations excluded)."""
+    from mtrlx.learned.runs import run_paths
+
+    out = {}
+    for algo in ALGOS:
+        for seed in SEEDS:
+            p = run_paths(runs, WORLD, algo, seed)["done"]
+            if p.is_file():
+                out[(algo, seed)] = json.loads(p.read_text())
+    return out
+
+
+def _interval(x: np.ndarray, bounds: tuple[float, float]) -> tuple[float, float, float]:
+    from mtrlx.evaluate.stats import clip_interval, mean_interval
+
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return (np.nan, np.nan, np.nan)
+    if len(x) == 1:  # one trained policy: a mean, no interval
+        return (float(x[0]), np.nan, np.nan)
+    mean, lo, hi = mean_interval(x)
+    lo, hi = clip_interval(float(lo), float(hi), bounds)
+    return float(mean), float(lo), float(hi)
+
+
+def per_seed(df: pd.DataFrame) -> pd.DataFrame:
+    """Per agent, split and seed: success rate, mean length and the paired ratio to ``bayes``'s
+    mean length on the same split and seed (the same episodes: evaluation seed = training seed)."""
+    df = df.assign(ok=(df["outcome"] == "success").astype(float))
+    per = df.groupby(["agent", "split", "seed"]).agg(success=("ok", "mean"), length=("steps", "mean"),
+                                                      episodes=("ok", "size")).reset_index()
+    ref = per[per["agent"] == "bayes"].set_index(["split", "seed"])["length"]
+    keys = list(zip(per["split"], per["seed"], strict=True))
+    per["x_bayes"] = [r / ref[k] if k in ref.index else np.nan for r, k in zip(per["length"], keys, strict=True)]
+    return per
+
+
+def table(df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]]) -> pd.DataFrame:
+    """Per agent and split: means over seeds with 95% intervals; on the test row the gap to the
+    train row, paired by seed (``success_gap`` = train - test, ``x_bayes_gap`` = test - train: both
+    positive where the held-out layouts are worse), and the training cost (mean over seeds)."""
+    per = per_seed(df)
+    rows = []
+    order = {a: i for i, a in enumerate(REFERENCE + ALGOS)}
+    for (agent, split), g in sorted(per.groupby(["agent", "split"]),
+                                    key=lambda kv: (order.get(kv[0][0], 99), SPLITS.index(kv[0][1]))):
+        row: dict[str, Any] = {"world": WORLD, "agent": agent, "split": split, "seeds": len(g),
+                               "episodes": int(g["episodes"].sum())}
+        for m, bounds in (("success", (0.0, 1.0)), ("length", (0.0, np.inf)), ("x_bayes", (0.0, np.inf))):
+            row[m], row[f"{m}_lo"], row[f"{m}_hi"] = _interval(g[m].to_numpy(float), bounds)
+        other = per[(per["agent"] == agent) & (per["split"] == "train")].set_index("seed")
+        for m, sign in (("success", 1.0), ("x_bayes", -1.0)):
+            gap = np.nan, np.nan, np.nan
+            if split == "test":
+                both = g.merge(other[[m]].add_suffix("_train"), left_on="seed", right_index=True)
+                gap = _interval(sign * (both[f"{m}_train"] - both[m]).to_numpy(float), (-np.inf, np.inf))
+            row[f"{m}_gap"], row[f"{m}_gap_lo"], row[f"{m}_gap_hi"] = gap
+        done = [costs[(agent, s)] for s in g["seed"] if (agent, s) in costs]
+        row["train_env_steps"] = float(np.mean([d["steps"] for d in done])) if done else np.nan
+        row["train_wall_s"] = float(np.mean([d["train_seconds"] for d in done])) if done else np.nan
+        row["train_cpu_s"] = float(np.mean([d["cpu_seconds"] for d in done])) if done else np.nan
+        verdict = ""
+        if split == "test" and agent not in REFERENCE:
+            ok = row["success"] >= 0.95 and row["x_bayes"] <= 1.10
+            verdict = "generalises" if ok else (
+                f"does not generalise (test success {row['success']:.2f}, x{row['x_bayes']:.2f} bayes)")
+        row["verdict"] = verdict
+        rows.append(row)
+    return pd.DataFrame(rows).round(4)
+
+
+def _cell(r: pd.Series, m: str, nd: int) -> str:
+    if pd.isna(r[m]):
+        return "–"
+    if pd.isna(r[f"{m}_lo"]):
+        return f"{r[m]:.{nd}f}"
+    return f"{r[m]:.{nd}f} [{r[f'{m}_lo']:.{nd}f}, {r[f'{m}_hi']:.{nd}f}]"
+
+
+def markdown(t: pd.DataFrame, per: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], steps: str) -> str:
+    out = [f"World `{WORLD}` (`mtrlx worlds generate --layouts 24 --test 6 --seed 5`, 28 x 28: 18 train layouts, "
+           f"6 held out); each learned row is {t['seeds'].max()} policies (training seeds {', '.join(map(str, SEEDS))}), "
+           f"{steps} env steps each on the train layouts, evaluated on {int(t['episodes'].max() / t['seeds'].max())} "
+           "episodes per split and seed (epsilon 0.1, evaluation seed = training seed); intervals: 95% over the "
+           "seeds' means. Gap: train - test success, test - train x bayes (paired by seed). Cost: mean per run, "
+           "training alone.", "",
+           "| agent | split | success | mean length | x bayes | success gap | x bayes gap | env steps | train wall s "
+           "| train CPU s | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for _, r in t.iterrows():
+        cost = ("| – | – | – " if pd.isna(r["train_env_steps"]) else
+                f"| {r['train_env_steps']:,.0f} | {r['train_wall_s']:.0f} | {r['train_cpu_s']:.0f} ")
+        out.append(f"| {r['agent']} | {r['split']} | {_cell(r, 'success', 3)} | {_cell(r, 'length', 1)} "
+                   f"| {_cell(r, 'x_bayes', 3)} | {_cell(r, 'success_gap', 3)} | {_cell(r, 'x_bayes_gap', 3)} "
+                   f"{cost}| {r['verdict']} |")
+    out += ["", "Per policy:", "", "| agent | seed | train success | test success | train x bayes | test x bayes "
+            "| env steps | train wall s |", "|---|---|---|---|---|---|---|---|"]
+    p = per[~per["agent"].isin(REFERENCE)].set_index(["agent", "seed", "split"])
+    for agent in [a for a in ALGOS if a in set(per["agent"])]:
+        for seed in sorted(set(per.loc[per["agent"] == agent, "seed"])):
+            def v(split: str, m: str) -> str:
+                k = (agent, seed, split)
+                return f"{p.loc[k, m]:.3f}" if k in p.index else "–"
+            d = costs.get((agent, seed), {})
+            out.append(f"| {agent} | {seed} | {v('train', 'success')} | {v('test', 'success')} | "
+                       f"{v('train', 'x_bayes')} | {v('test', 'x_bayes')} | {d.get('steps', '–'):,} | "
+                       f"{d.get('train_seconds', float('nan')):.0f} |")
+    return "\n".join(out) + "\n"
+
+
+def report(runs: Path, out: Path) -> None:
+    from mtrlx.errors import MtrlxError
+    from mtrlx.io_utils import atomic_write_text
+
+    files = sorted((runs / "episodes").glob(f"{WORLD}__*.csv"))
+    if not files:
+        raise MtrlxError(f"{runs / 'episodes'}: no episode CSVs; run: python benchmarks/layouts_learned.py run --runs {runs}")
+    df = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
+    costs = costs_of(runs)
+    t = table(df, costs)
+    budgets = sorted({int(d["steps"]) for d in costs.values()})
+    steps = " / ".join(f"{b:,}" for b in budgets) or "?"
+    md = markdown(t, per_seed(df), costs, steps)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "layouts_learned.csv", t.to_csv(index=False))
+    atomic_write_text(out / "layouts_learned.md", md)
+    print(md)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=("run", "report"))
@@ -142,7 +271,7 @@ def main() -> None:
     if a.what == "run":
         run(a.runs, a.steps, a.episodes, tuple(a.algos), seeds)
     else:
-        from benchmarks_report_placeholder import report  # noqa: F401  (written below)
+        report(a.runs, a.out)
 
 
 if __name__ == "__main__":
