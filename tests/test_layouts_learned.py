@@ -40,7 +40,10 @@ def _ok(args: list[str]) -> None:
     assert r.exit_code == 0, r.output
 
 
+@pytest.mark.filterwarnings("ignore:You have specified a mini-batch size")  # SB3, at this tiny budget
 @pytest.mark.parametrize("algo, extra", [
+    pytest.param("ppo", [], marks=pytest.mark.skipif(
+        __import__("importlib.util").util.find_spec("stable_baselines3") is None, reason="needs the `rl` extra")),
     ("rl2", []),
     ("varibad", []),
     ("rl2", ["--config", "experiments/learning.toml"]),  # run to the end: its evaluations too
