@@ -230,11 +230,30 @@ def markdown(t: pd.DataFrame, per: pd.DataFrame, costs: dict[tuple[str, int], di
             def v(split: str, m: str) -> str:
                 k = (agent, seed, split)
                 return f"{p.loc[k, m]:.3f}" if k in p.index else "–"
-            d = costs.get((agent, seed), {})
+            d = costs.get((agent, seed))
+            cost = f"{d['steps']:,} | {d['train_seconds']:.0f}" if d else "– | –"
             out.append(f"| {agent} | {seed} | {v('train', 'success')} | {v('test', 'success')} | "
-                       f"{v('train', 'x_bayes')} | {v('test', 'x_bayes')} | {d.get('steps', '–'):,} | "
-                       f"{d.get('train_seconds', float('nan')):.0f} |")
+                       f"{v('train', 'x_bayes')} | {v('test', 'x_bayes')} | {cost} |")
+    out += ["", *readout(t, per)]
     return "\n".join(out) + "\n"
+
+
+def readout(t: pd.DataFrame, per: pd.DataFrame) -> list[str]:
+    """One generated line per learned algorithm: what its rows say, so the docs quote no number by hand."""
+    r = t.set_index(["agent", "split"])
+    lines = []
+    for agent in [a for a in ALGOS if (a, "test") in r.index and (a, "train") in r.index]:
+        tr, te = r.loc[(agent, "train")], r.loc[(agent, "test")]
+        p = per[(per["agent"] == agent) & (per["split"] == "test")]
+        lines.append(
+            f"- **{agent}** ({int(te['seeds'])} policies): success {tr['success']:.3f} on the train layouts, "
+            f"{te['success']:.3f} on the held-out ones (gap {_cell(te, 'success_gap', 3)}); length "
+            f"{tr['x_bayes']:.3f} x `bayes` on train, {te['x_bayes']:.3f} x on test (gap {_cell(te, 'x_bayes_gap', 3)}); "
+            f"{int((p['success'] >= 0.95).sum())} of {len(p)} policies keep success >= 0.95 on the held-out layouts, "
+            f"{int((p['x_bayes'] <= 1.10).sum())} of {len(p)} walk within 1.10 x `bayes` there"
+            + ("." if pd.isna(te["train_env_steps"]) else
+               f"; one run {te['train_env_steps']:,.0f} env steps, {te['train_wall_s']:.0f} s of training."))
+    return lines
 
 
 def report(runs: Path, out: Path) -> None:
