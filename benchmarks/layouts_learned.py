@@ -134,9 +134,13 @@ def costs_of(runs: Path) -> dict[tuple[str, int], dict[str, Any]]:
     out = {}
     for algo in ALGOS:
         for seed in SEEDS:
-            p = run_paths(runs, WORLD, algo, seed)["done"]
-            if p.is_file():
-                out[(algo, seed)] = json.loads(p.read_text())
+            paths = run_paths(runs, WORLD, algo, seed)
+            if paths["done"].is_file():
+                d = json.loads(paths["done"].read_text())
+                log = pd.read_csv(paths["log"])
+                ev = log[(log["kind"] == "eval") & (log["success"] >= 0.95)]
+                d["first_095"] = int(ev["steps"].iloc[0]) if len(ev) else None  # the run's train-split evaluations
+                out[(algo, seed)] = d
     return out
 
 
@@ -222,8 +226,9 @@ def markdown(t: pd.DataFrame, per: pd.DataFrame, costs: dict[tuple[str, int], di
         out.append(f"| {r['agent']} | {r['split']} | {_cell(r, 'success', 3)} | {_cell(r, 'length', 1)} "
                    f"| {_cell(r, 'x_bayes', 3)} | {_cell(r, 'success_gap', 3)} | {_cell(r, 'x_bayes_gap', 3)} "
                    f"{cost}| {r['verdict']} |")
-    out += ["", "Per policy:", "", "| agent | seed | train success | test success | train x bayes | test x bayes "
-            "| env steps | train wall s |", "|---|---|---|---|---|---|---|---|"]
+    out += ["", "Per policy (\"train success >= 0.95 at\": the first of the run's own evaluations, 200 episodes "
+            "of the train layouts every 1M env steps, to reach it):", "", "| agent | seed | train success | test success | train x bayes | test x bayes "
+            "| train success >= 0.95 at | env steps | train wall s |", "|---|---|---|---|---|---|---|---|---|"]
     p = per[~per["agent"].isin(REFERENCE)].set_index(["agent", "seed", "split"])
     for agent in [a for a in ALGOS if a in set(per["agent"])]:
         for seed in sorted(set(per.loc[per["agent"] == agent, "seed"])):
@@ -231,7 +236,8 @@ def markdown(t: pd.DataFrame, per: pd.DataFrame, costs: dict[tuple[str, int], di
                 k = (agent, seed, split)
                 return f"{p.loc[k, m]:.3f}" if k in p.index else "–"
             d = costs.get((agent, seed))
-            cost = f"{d['steps']:,} | {d['train_seconds']:.0f}" if d else "– | –"
+            first = "–" if not d else (f"{d['first_095']:,}" if d.get("first_095") else "not reached")
+            cost = f"{first} | {d['steps']:,} | {d['train_seconds']:.0f}" if d else "– | – | –"
             out.append(f"| {agent} | {seed} | {v('train', 'success')} | {v('test', 'success')} | "
                        f"{v('train', 'x_bayes')} | {v('test', 'x_bayes')} | {cost} |")
     out += ["", *readout(t, per)]
