@@ -169,7 +169,7 @@ def per_seed(df: pd.DataFrame) -> pd.DataFrame:
     return per
 
 
-def table(df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]]) -> pd.DataFrame:
+def table(df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], max_steps: float = np.inf) -> pd.DataFrame:
     """Per agent and split: means over seeds with 95% intervals; on the test row the gap to the
     train row, paired by seed (``success_gap`` = train - test, ``x_bayes_gap`` = test - train: both
     positive where the held-out layouts are worse), and the training cost (mean over seeds)."""
@@ -180,14 +180,15 @@ def table(df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]]) -> pd.
                                     key=lambda kv: (order.get(kv[0][0], 99), SPLITS.index(kv[0][1]))):
         row: dict[str, Any] = {"world": WORLD, "agent": agent, "split": split, "seeds": len(g),
                                "episodes": int(g["episodes"].sum())}
-        for m, bounds in (("success", (0.0, 1.0)), ("length", (0.0, np.inf)), ("x_bayes", (0.0, np.inf))):
+        for m, bounds in (("success", (0.0, 1.0)), ("length", (0.0, max_steps)), ("x_bayes", (0.0, np.inf))):
             row[m], row[f"{m}_lo"], row[f"{m}_hi"] = _interval(g[m].to_numpy(float), bounds)
         other = per[(per["agent"] == agent) & (per["split"] == "train")].set_index("seed")
         for m, sign in (("success", 1.0), ("x_bayes", -1.0)):
             gap = np.nan, np.nan, np.nan
             if split == "test":
                 both = g.merge(other[[m]].add_suffix("_train"), left_on="seed", right_index=True)
-                gap = _interval(sign * (both[f"{m}_train"] - both[m]).to_numpy(float), (-np.inf, np.inf))
+                gap = _interval(sign * (both[f"{m}_train"] - both[m]).to_numpy(float),
+                                (-1.0, 1.0) if m == "success" else (-np.inf, np.inf))
             row[f"{m}_gap"], row[f"{m}_gap_lo"], row[f"{m}_gap_hi"] = gap
         done = [costs[(agent, s)] for s in g["seed"] if (agent, s) in costs]
         row["train_env_steps"] = float(np.mean([d["steps"] for d in done])) if done else np.nan
@@ -211,7 +212,8 @@ def _cell(r: pd.Series, m: str, nd: int) -> str:
     return f"{r[m]:.{nd}f} [{r[f'{m}_lo']:.{nd}f}, {r[f'{m}_hi']:.{nd}f}]"
 
 
-def markdown(t: pd.DataFrame, per: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], steps: str) -> str:
+def markdown(t: pd.DataFrame, df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], steps: str) -> str:
+    per = per_seed(df)
     out = [f"World `{WORLD}` (`mtrlx worlds generate --layouts 24 --test 6 --seed 5`, 28 x 28: 18 train layouts, "
            f"6 held out); each learned row is {t['seeds'].max()} policies (training seeds {', '.join(map(str, SEEDS))}), "
            f"{steps} env steps each on the train layouts, evaluated on {int(t['episodes'].max() / t['seeds'].max())} "
@@ -240,8 +242,25 @@ def markdown(t: pd.DataFrame, per: pd.DataFrame, costs: dict[tuple[str, int], di
             cost = f"{first} | {d['steps']:,} | {d['train_seconds']:.0f}" if d else "– | – | –"
             out.append(f"| {agent} | {seed} | {v('train', 'success')} | {v('test', 'success')} | "
                        f"{v('train', 'x_bayes')} | {v('test', 'x_bayes')} | {cost} |")
-    out += ["", *readout(t, per)]
+    out += ["", *by_layout(df), "", *readout(t, per)]
     return "\n".join(out) + "\n"
+
+
+def by_layout(df: pd.DataFrame) -> list[str]:
+    """Success per held-out layout and policy: where a policy that fails on the test split fails."""
+    te = df[(df["split"] == "test") & ~df["agent"].isin(REFERENCE)]
+    if te.empty:
+        return []
+    g = te.assign(ok=(te["outcome"] == "success").astype(float)).groupby(["variant_name", "agent", "seed"])
+    s = g["ok"].mean().unstack(["agent", "seed"])
+    n = g["ok"].size().groupby("variant_name").min()
+    cols = [c for a in ALGOS for c in sorted(s.columns) if c[0] == a]
+    out = ["Success on each held-out layout, per policy (agent seed; at least "
+           f"{int(n.min())} episodes per layout and policy):", "",
+           "| layout | " + " | ".join(f"{a} {k}" for a, k in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for v, row in s.iterrows():
+        out.append(f"| {v} | " + " | ".join(f"{row[c]:.2f}" for c in cols) + " |")
+    return out
 
 
 def readout(t: pd.DataFrame, per: pd.DataFrame) -> list[str]:
@@ -271,10 +290,10 @@ def report(runs: Path, out: Path) -> None:
         raise MtrlxError(f"{runs / 'episodes'}: no episode CSVs; run: python benchmarks/layouts_learned.py run --runs {runs}")
     df = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
     costs = costs_of(runs)
-    t = table(df, costs)
+    t = table(df, costs, float(world(runs).max_steps))
     budgets = sorted({int(d["steps"]) for d in costs.values()})
     steps = " / ".join(f"{b:,}" for b in budgets) or "?"
-    md = markdown(t, per_seed(df), costs, steps)
+    md = markdown(t, df, costs, steps)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "layouts_learned.csv", t.to_csv(index=False))
     atomic_write_text(out / "layouts_learned.md", md)

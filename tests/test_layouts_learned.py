@@ -110,5 +110,6 @@ def test_layouts_benchmark_report_pairs_with_bayes(tmp_path: Path) -> None:
     assert r.loc[("rl2", "test"), "success"] == pytest.approx(0.75)
     assert r.loc[("rl2", "test"), "success_gap"] == pytest.approx(0.25)
     assert r.loc[("rl2", "train"), "x_bayes_lo"] <= r.loc[("rl2", "train"), "x_bayes"] <= r.loc[("rl2", "train"), "x_bayes_hi"]
-    md = ll.markdown(t, ll.per_seed(pd.DataFrame(rows)), {}, "?")
+    md = ll.markdown(t, pd.DataFrame(rows).assign(variant_name="l0"), {}, "?")
     assert "| rl2 | test | 0.750 [" in md and "**rl2** (3 policies)" in md and "0 of 3 policies keep success >= 0.95" in md
+    assert "| l0 | 1.00 | 1.00 | 1.00 |" not in md and "| l0 | 0.75 | 0.75 | 0.75 |" in md  # per held-out layout
