@@ -107,7 +107,8 @@ def evaluate_all(w: Any, label: str, seed: int, runs: Path, episodes: int) -> No
         write_csv(df, p)
 
 
-def run(runs: Path, steps: int, episodes: int, algos: tuple[str, ...], seeds: tuple[int, ...]) -> None:
+def run(runs: Path, steps: int, episodes: int, algos: tuple[str, ...], seeds: tuple[int, ...],
+        continue_to: int | None = None) -> None:
     if os.nice(0) < 10:
         os.nice(10 - os.nice(0))  # a guest on a shared machine
     w = world(runs)
@@ -125,6 +126,46 @@ def run(runs: Path, steps: int, episodes: int, algos: tuple[str, ...], seeds: tu
                 evaluate_all(w, algo, seed, runs, episodes)
                 print(f"{algo} seed {seed}: {done.get('reason')} ({time.time() - t0:.0f} s with evaluation)",
                       flush=True)
+    if continue_to:
+        for seed in seeds:
+            for algo in algos:
+                longer(w, algo, seed, runs, continue_to, episodes)
+
+
+def longer(w: Any, algo: str, seed: int, runs: Path, steps: int, episodes: int) -> None:
+    """The finished run continued from its last checkpoint to ``steps`` in ``RUNS/to<steps>`` (a copy:
+    the fixed-budget run stays as it is): the same training, bit for bit, only longer."""
+    import shutil
+
+    from mtrlx.learned.runs import run_paths
+
+    src, dst = run_paths(runs, WORLD, algo, seed), run_paths(runs / f"to{steps}", WORLD, algo, seed)
+    if not dst["dir"].exists():
+        if not src["done"].is_file():
+            raise SystemExit(f"{src['dir']}: not finished; run the fixed budget first")
+        tmp = dst["dir"].with_name(dst["dir"].name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(src["dir"], tmp, ignore=shutil.ignore_patterns("policies", "done.json", "tb"))
+        tmp.rename(dst["dir"])
+    t0 = time.time()
+    done = train(w, algo, seed, runs / f"to{steps}", steps, episodes)
+    evaluate_all(w, algo, seed, runs / f"to{steps}", episodes)
+    print(f"{algo} seed {seed} to {steps:,}: {done.get('reason')} ({time.time() - t0:.0f} s with evaluation)", flush=True)
+
+
+def budget_roots(runs: Path) -> list[tuple[str, Path]]:
+    """``("", RUNS)`` and, per continuation, ``(" to 8M", RUNS/to8000000)``: the label suffix of its rows."""
+    roots = [("", runs)]
+    for d in sorted(runs.glob("to*"), key=lambda d: int(d.name[2:]) if d.name[2:].isdigit() else -1):
+        if d.name[2:].isdigit() and (d / "episodes").is_dir():
+            roots.append((f" to {int(d.name[2:]) / 1e6:g}M", d))
+    return roots
+
+
+def learned(labels: Any) -> list[str]:
+    """The learned agents' labels present, by algorithm then budget."""
+    lab = [a for a in dict.fromkeys(labels) if a not in REFERENCE]
+    return sorted(lab, key=lambda a: (ALGOS.index(a.split(" ")[0]) if a.split(" ")[0] in ALGOS else 99, len(a), a))
 
 
 def costs_of(runs: Path) -> dict[tuple[str, int], dict[str, Any]]:
@@ -132,15 +173,14 @@ def costs_of(runs: Path) -> dict[tuple[str, int], dict[str, Any]]:
     from mtrlx.learned.runs import run_paths
 
     out = {}
-    for algo in ALGOS:
-        for seed in SEEDS:
-            paths = run_paths(runs, WORLD, algo, seed)
-            if paths["done"].is_file():
-                d = json.loads(paths["done"].read_text())
-                log = pd.read_csv(paths["log"])
-                ev = log[(log["kind"] == "eval") & (log["success"] >= 0.95)]
-                d["first_095"] = int(ev["steps"].iloc[0]) if len(ev) else None  # the run's train-split evaluations
-                out[(algo, seed)] = d
+    for suffix, root, algo, seed in ((s, r, a, k) for s, r in budget_roots(runs) for a in ALGOS for k in SEEDS):
+        paths = run_paths(root, WORLD, algo, seed)
+        if paths["done"].is_file():
+            d = json.loads(paths["done"].read_text())
+            log = pd.read_csv(paths["log"])
+            ev = log[(log["kind"] == "eval") & (log["success"] >= 0.95)]
+            d["first_095"] = int(ev["steps"].iloc[0]) if len(ev) else None  # the run's train-split evaluations
+            out[(algo + suffix, seed)] = d
     return out
 
 
@@ -175,9 +215,9 @@ def table(df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], max_st
     positive where the held-out layouts are worse), and the training cost (mean over seeds)."""
     per = per_seed(df)
     rows = []
-    order = {a: i for i, a in enumerate(REFERENCE + ALGOS)}
+    order = {a: i for i, a in enumerate(list(REFERENCE) + learned(per["agent"]))}
     for (agent, split), g in sorted(per.groupby(["agent", "split"]),
-                                    key=lambda kv: (order.get(kv[0][0], 99), SPLITS.index(kv[0][1]))):
+                                    key=lambda kv: (order[kv[0][0]], SPLITS.index(kv[0][1]))):
         row: dict[str, Any] = {"world": WORLD, "agent": agent, "split": split, "seeds": len(g),
                                "episodes": int(g["episodes"].sum())}
         for m, bounds in (("success", (0.0, 1.0)), ("length", (0.0, max_steps)), ("x_bayes", (0.0, np.inf))):
@@ -232,9 +272,9 @@ def markdown(t: pd.DataFrame, df: pd.DataFrame, costs: dict[tuple[str, int], dic
             "of the train layouts every 1M env steps, to reach it):", "", "| agent | seed | train success | test success | train x bayes | test x bayes "
             "| train success >= 0.95 at | env steps | train wall s |", "|---|---|---|---|---|---|---|---|---|"]
     p = per[~per["agent"].isin(REFERENCE)].set_index(["agent", "seed", "split"])
-    for agent in [a for a in ALGOS if a in set(per["agent"])]:
+    for agent in learned(per["agent"]):
         for seed in sorted(set(per.loc[per["agent"] == agent, "seed"])):
-            def v(split: str, m: str) -> str:
+            def v(split: str, m: str, agent: str = agent, seed: int = seed) -> str:
                 k = (agent, seed, split)
                 return f"{p.loc[k, m]:.3f}" if k in p.index else "–"
             d = costs.get((agent, seed))
@@ -254,7 +294,7 @@ def by_layout(df: pd.DataFrame) -> list[str]:
     g = te.assign(ok=(te["outcome"] == "success").astype(float)).groupby(["variant_name", "agent", "seed"])
     s = g["ok"].mean().unstack(["agent", "seed"])
     n = g["ok"].size().groupby("variant_name").min()
-    cols = [c for a in ALGOS for c in sorted(s.columns) if c[0] == a]
+    cols = [c for a in learned(te["agent"]) for c in sorted(s.columns) if c[0] == a]
     out = ["Success on each held-out layout, per policy (agent seed; at least "
            f"{int(n.min())} episodes per layout and policy):", "",
            "| layout | " + " | ".join(f"{a} {k}" for a, k in cols) + " |", "|---" * (len(cols) + 1) + "|"]
@@ -267,7 +307,7 @@ def readout(t: pd.DataFrame, per: pd.DataFrame) -> list[str]:
     """One generated line per learned algorithm: what its rows say, so the docs quote no number by hand."""
     r = t.set_index(["agent", "split"])
     lines = []
-    for agent in [a for a in ALGOS if (a, "test") in r.index and (a, "train") in r.index]:
+    for agent in [a for a in learned(per["agent"]) if (a, "test") in r.index and (a, "train") in r.index]:
         tr, te = r.loc[(agent, "train")], r.loc[(agent, "test")]
         p = per[(per["agent"] == agent) & (per["split"] == "test")]
         lines.append(
@@ -285,13 +325,17 @@ def report(runs: Path, out: Path) -> None:
     from mtrlx.errors import MtrlxError
     from mtrlx.io_utils import atomic_write_text
 
-    files = sorted((runs / "episodes").glob(f"{WORLD}__*.csv"))
-    if not files:
+    parts = []
+    for suffix, root in budget_roots(runs):
+        for f in sorted((root / "episodes").glob(f"{WORLD}__*.csv")):
+            e = pd.read_csv(f)
+            parts.append(e.assign(agent=e["agent"] + suffix) if suffix else e)
+    if not parts:
         raise MtrlxError(f"{runs / 'episodes'}: no episode CSVs; run: python benchmarks/layouts_learned.py run --runs {runs}")
-    df = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
+    df = pd.concat(parts, ignore_index=True)
     costs = costs_of(runs)
     t = table(df, costs, float(world(runs).max_steps))
-    budgets = sorted({int(d["steps"]) for d in costs.values()})
+    budgets = sorted({int(d["steps"]) for k, d in costs.items() if " to " not in k[0]})
     steps = " / ".join(f"{b:,}" for b in budgets) or "?"
     md = markdown(t, df, costs, steps)
     out.mkdir(parents=True, exist_ok=True)
@@ -310,10 +354,12 @@ def main() -> None:
     ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS), help="the training (and evaluation) seeds")
     ap.add_argument("--seed", type=int, default=None, help="one seed alone (same as --seeds K)")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--continue-to", type=int, default=None,
+                    help="then continue each finished run of --algos to this many env steps (RUNS/to<N>, a copy)")
     a = ap.parse_args()
     seeds = (a.seed,) if a.seed is not None else tuple(a.seeds)
     if a.what == "run":
-        run(a.runs, a.steps, a.episodes, tuple(a.algos), seeds)
+        run(a.runs, a.steps, a.episodes, tuple(a.algos), seeds, a.continue_to)
     else:
         report(a.runs, a.out)
 
