@@ -49,7 +49,7 @@ REFERENCE = ("bayes", "oracle")
 SPLITS = ("train", "test")
 CONFIG = ROOT / "experiments" / "learning.toml"
 #: the `mtrlx worlds generate` recipe of the family (the issue's)
-LAYOUTS = dict(height=28, width=28, layouts=24, test=6, seed=5)
+LAYOUTS: dict[str, Any] = dict(height=28, width=28, layouts=24, test=6, seed=5)
 
 
 def world(runs: Path) -> Any:
@@ -247,9 +247,8 @@ def table(df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], max_st
 def _cell(r: pd.Series, m: str, nd: int) -> str:
     if pd.isna(r[m]):
         return "–"
-    if pd.isna(r[f"{m}_lo"]):
-        return f"{r[m]:.{nd}f}"
-    return f"{r[m]:.{nd}f} [{r[f'{m}_lo']:.{nd}f}, {r[f'{m}_hi']:.{nd}f}]"
+    x, lo, hi = (round(float(r[k]), nd) + 0.0 for k in (m, f"{m}_lo", f"{m}_hi"))  # + 0.0: no "-0.000"
+    return f"{x:.{nd}f}" if pd.isna(lo) else f"{x:.{nd}f} [{lo:.{nd}f}, {hi:.{nd}f}]"
 
 
 def markdown(t: pd.DataFrame, df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], steps: str) -> str:
@@ -259,7 +258,8 @@ def markdown(t: pd.DataFrame, df: pd.DataFrame, costs: dict[tuple[str, int], dic
            f"{steps} env steps each on the train layouts, evaluated on {int(t['episodes'].max() / t['seeds'].max())} "
            "episodes per split and seed (epsilon 0.1, evaluation seed = training seed); intervals: 95% over the "
            "seeds' means. Gap: train - test success, test - train x bayes (paired by seed). Cost: mean per run, "
-           "training alone.", "",
+           "training alone." + (" Rows `A to N`: the same runs continued from their last checkpoint to N env steps "
+                                "(`run --continue-to`)." if any(" to " in a for a in t["agent"]) else ""), "",
            "| agent | split | success | mean length | x bayes | success gap | x bayes gap | env steps | train wall s "
            "| train CPU s | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, r in t.iterrows():
