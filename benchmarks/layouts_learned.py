@@ -2,6 +2,7 @@
 train layouts of a family of layouts, evaluated on the train and the held-out (test) layouts.
 
     nohup nice -n 10 python benchmarks/layouts_learned.py run --runs /work/lay-learned > run.log 2>&1 &
+    nice -n 10 python benchmarks/layouts_learned.py run --runs /work/lay-learned --algos rl2 --continue-to 8000000
     python benchmarks/layouts_learned.py report --runs /work/lay-learned   # results/generalisation/
 
 World: ``mtrlx worlds generate --layouts 24 --test 6 --seed 5`` (28 x 28, 24 layouts, 6 held out:
@@ -16,7 +17,10 @@ episode CSV that exists is kept. Then each policy on ``--episodes`` (200) episod
 train`` and of ``--split test``, the evaluation seed equal to the training seed, beside ``bayes``
 (the floor: every file of the family) and ``oracle`` on the same splits and seeds, so ``x bayes``
 is the paired ratio of mean lengths. PPO and RL² for all seeds come first, VariBAD after them (it
-is dropped when the time runs out: ``--algos``).
+is dropped when the time runs out: ``--algos``). ``--continue-to N`` then continues each finished
+run of ``--algos`` from its last checkpoint to N env steps, in a copy (``RUNS/to<N>``: the fixed
+budget's run stays as it was), and evaluates it the same way; ``report`` gives those policies their
+own rows (``rl2 to 8M``).
 
 ``report`` writes ``results/generalisation/layouts_learned.csv`` and ``layouts_learned.md`` (the
 table docs/generalisation.md includes): per algorithm and split the success rate, mean length and
