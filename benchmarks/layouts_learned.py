@@ -2,7 +2,7 @@
 train layouts of a family of layouts, evaluated on the train and the held-out (test) layouts.
 
     nohup nice -n 10 python benchmarks/layouts_learned.py run --runs /work/lay-learned > run.log 2>&1 &
-    nice -n 10 python benchmarks/layouts_learned.py run --runs /work/lay-learned --algos rl2 --continue-to 8000000
+    nice -n 10 python benchmarks/layouts_learned.py run --runs /work/lay-learned --algos rl2 varibad --continue-to 8000000
     python benchmarks/layouts_learned.py report --runs /work/lay-learned   # results/generalisation/
 
 World: ``mtrlx worlds generate --layouts 24 --test 6 --seed 5`` (28 x 28, 24 layouts, 6 held out:
