@@ -99,9 +99,6 @@ def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...],
     from mtrlx.io_utils import atomic_write_text
     from mtrlx.worlds.world import load_world
 
-    timings: list[dict] = []
-    tpath = runs / "timings.csv"
-    old = pd.read_csv(tpath) if tpath.exists() else pd.DataFrame()
     jobs: list[tuple[Path, tuple[int, ...], tuple[str, ...], tuple[str, ...]]] = [
         (family(runs, 24, 6), seeds, REFERENCE + MODEL_AGENTS, ("train", "test"))]
     jobs += [(family(runs, n, 8), (11,), (("bayes",) if n <= 62 else ()) + ("oracle", "mtrl-bayes"), ("test",))
@@ -109,17 +106,23 @@ def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...],
     for folder, ss, labels, splits in jobs:
         w = load_world(folder, name=folder.name)
         for seed in ss:
+            # one timings file per (world, seed): runs of other seeds may write theirs at the same time
+            tpath = runs / "timings" / f"{w.name}_seed{seed}.csv"
+            old = pd.read_csv(tpath) if tpath.exists() else pd.DataFrame()
+            timings: list[dict] = []
             train_s = _trained(runs, w, seed)
-            timings.append({"world": w.name, "agent": "(train: collect + directed + train-vae + train-rbm)",
-                            "seed": seed, "split": "train", "wall_s": round(train_s, 1)})
+            if train_s > 1.0:  # 0 where the models were already there: the first run's figure stays
+                timings.append({"world": w.name, "agent": "(train: collect + directed + train-vae + train-rbm)",
+                                "seed": seed, "split": "train", "wall_s": round(train_s, 1)})
             for label in labels:
                 for split in splits:
                     p = runs / "episodes" / f"{w.name}__{label.replace(' ', '_')}__seed{seed}_{split}.csv"
                     _play(w, label, runs, seed, split, sample_episodes if label in SAMPLING else episodes, p,
                           timings)
             print(f"{w.name} seed {seed} done", flush=True)
-            new = pd.concat([old, pd.DataFrame(timings)], ignore_index=True)
-            atomic_write_text(tpath, new.to_csv(index=False))
+            if timings:
+                tpath.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write_text(tpath, pd.concat([old, pd.DataFrame(timings)], ignore_index=True).to_csv(index=False))
 
 
 def report(runs: Path) -> None:
@@ -132,7 +135,8 @@ def report(runs: Path) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / "layouts.csv", t.to_csv(index=False))
     c = curve_table(runs)
-    tm = pd.read_csv(runs / "timings.csv") if (runs / "timings.csv").exists() else pd.DataFrame()
+    parts = [pd.read_csv(f) for f in sorted((runs / "timings").glob("*.csv"))]
+    tm = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
     cost = _cost(tm)
     md = [markdown(t), "", "How the gap changes with the number of training layouts (model seed 11, test layouts):", "",
           _curve_md(c), "", "What a decision and a training run cost (CPU seconds on the loaded 2-core machine):", "",
@@ -186,7 +190,7 @@ def _cost(tm: pd.DataFrame) -> str:
     for (w, a, s), g in tm.groupby(["world", "agent", "split"], sort=False):
         ms = g["ms_per_step"].mean() if "ms_per_step" in g and g["ms_per_step"].notna().any() else np.nan
         builds = (g["redraw_builds"] / g["episodes"]).mean() if "redraw_builds" in g and g["episodes"].notna().any() else np.nan
-        tr = g["wall_s"].mean() if "wall_s" in g and g["wall_s"].notna().any() else np.nan
+        tr = g["wall_s"][g["wall_s"] > 1].mean() if "wall_s" in g and (g["wall_s"] > 1).any() else np.nan
         f = lambda v, nd: "–" if pd.isna(v) else f"{v:.{nd}f}"  # noqa: E731
         out.append(f"| {w} | {a} | {s} | {len(g)} | {f(ms, 2)} | {f(builds, 2)} | {f(tr, 0)} |")
     return "\n".join(out)
