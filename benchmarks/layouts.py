@@ -150,7 +150,8 @@ def report(runs: Path) -> None:
 
 def curve_table(runs: Path) -> pd.DataFrame:
     rows = []
-    for n in CURVE:
+    held = {24: 6}  # the main family joins the curve at its own split; the curve's families hold out 8
+    for n in sorted({24, *CURVE}):
         def mean(label: str, what: str, n: int = n) -> float:
             p = runs / "episodes" / f"lay{n}__{label}__seed11_test.csv"
             if not p.exists():
@@ -160,7 +161,7 @@ def curve_table(runs: Path) -> pd.DataFrame:
 
         if np.isnan(mean("oracle", "steps")):
             continue
-        rows.append({"layouts": n, "train_layouts": n - 8, "oracle": mean("oracle", "steps"),
+        rows.append({"layouts": n, "train_layouts": n - held.get(n, 8), "oracle": mean("oracle", "steps"),
                      "bayes": mean("bayes", "steps"), "mtrl_bayes": mean("mtrl-bayes", "steps"),
                      "mtrl_bayes_success": mean("mtrl-bayes", "success")})
     c = pd.DataFrame(rows)
@@ -191,6 +192,8 @@ def _cost(tm: pd.DataFrame) -> str:
         ms = g["ms_per_step"].mean() if "ms_per_step" in g and g["ms_per_step"].notna().any() else np.nan
         builds = (g["redraw_builds"] / g["episodes"]).mean() if "redraw_builds" in g and g["episodes"].notna().any() else np.nan
         tr = g["wall_s"][g["wall_s"] > 1].mean() if "wall_s" in g and (g["wall_s"] > 1).any() else np.nan
+        if pd.isna(ms) and pd.isna(tr):
+            continue  # a training row of models that were already there: nothing measured
         f = lambda v, nd: "–" if pd.isna(v) else f"{v:.{nd}f}"  # noqa: E731
         out.append(f"| {w} | {a} | {s} | {len(g)} | {f(ms, 2)} | {f(builds, 2)} | {f(tr, 0)} |")
     return "\n".join(out)
