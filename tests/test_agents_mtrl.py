@@ -254,7 +254,7 @@ def test_options_are_checked(tiny: World) -> None:
     assert opts["posterior"] == "alg1" and MTRL0Agent(tiny, sampler=s).options()["posterior"] == "alg1"
     assert MTRLInfoAgent(tiny, sampler=s).options()["posterior"] == "likelihood"
     assert opts["persist_mode"] == "plan"
-    with pytest.raises(MtrlxError, match="alg1, likelihood, exact"):
+    with pytest.raises(MtrlxError, match="alg1, likelihood, vae, exact"):
         MTRL0Agent(tiny, sampler=s, posterior="model")
 
 
