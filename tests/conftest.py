@@ -87,3 +87,19 @@ def quad_toy(tmp_path: Path) -> Path:
         (folder / f"{chr(97 + i)}_{m}.txt").write_text(_quad_variant(m, i))
     (folder / "world.toml").write_text("max_steps = 20\n")
     return folder
+
+
+@pytest.fixture
+def env_worlds(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, ...]]:
+    """The variant names of every BatchedGridEnv built while the test runs (the train-only guards)."""
+    from mtrlx.env import batched
+
+    seen: list[tuple[str, ...]] = []
+    orig = batched.BatchedGridEnv.__init__
+
+    def spy(self, world, *a, **k):  # type: ignore[no-untyped-def]
+        orig(self, world, *a, **k)
+        seen.append(tuple(self.world.variant_names))
+
+    monkeypatch.setattr(batched.BatchedGridEnv, "__init__", spy)
+    return seen

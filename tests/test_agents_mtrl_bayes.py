@@ -22,14 +22,19 @@ A = ["R.........B", "...........", "...........", ".....S.....", "...........", 
 B = [r.replace("R", "x").replace("B", "R").replace("x", "B").replace("G", "Y") for r in A]
 
 
-@pytest.fixture(scope="module")
-def small(tmp_path_factory: pytest.TempPathFactory) -> World:
-    folder = tmp_path_factory.mktemp("w") / "small"
+def two_variants(tmp_path_factory: pytest.TempPathFactory, name: str, a: list[str], b: list[str]) -> World:
+    """A world folder of two variants, ``a_green`` and ``b_yellow``, 100 steps."""
+    folder = tmp_path_factory.mktemp("w") / name
     folder.mkdir()
-    (folder / "a_green.txt").write_text("\n".join(A) + "\n")
-    (folder / "b_yellow.txt").write_text("\n".join(B) + "\n")
+    (folder / "a_green.txt").write_text("\n".join(a) + "\n")
+    (folder / "b_yellow.txt").write_text("\n".join(b) + "\n")
     (folder / "world.toml").write_text("max_steps = 100\n")
     return load_world(folder)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> World:
+    return two_variants(tmp_path_factory, "small", A, B)
 
 
 def variants(w: World) -> np.ndarray:
@@ -238,12 +243,7 @@ class ParticleSpy(HypothesisSampler):
 
 @pytest.fixture(scope="module")
 def doorway(tmp_path_factory: pytest.TempPathFactory) -> World:
-    folder = tmp_path_factory.mktemp("w") / "doorway"
-    folder.mkdir()
-    (folder / "a_green.txt").write_text("\n".join(LA) + "\n")
-    (folder / "b_yellow.txt").write_text("\n".join(LB) + "\n")
-    (folder / "world.toml").write_text("max_steps = 100\n")
-    return load_world(folder)
+    return two_variants(tmp_path_factory, "doorway", LA, LB)
 
 
 def test_particles_drawn_given_the_seen_map_find_a_doorway_no_state_shows(doorway: World) -> None:

@@ -88,20 +88,6 @@ def test_env_draws_from_the_split_and_all_is_unchanged() -> None:
 
 
 # ----------------------------------------------------------------------------- nothing that learns sees a test variant
-@pytest.fixture()
-def env_worlds(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, ...]]:
-    """The variant names of every BatchedGridEnv built while the test runs."""
-    from mtrlx.env import batched
-
-    seen: list[tuple[str, ...]] = []
-    orig = batched.BatchedGridEnv.__init__
-
-    def spy(self, world, *a, **k):  # type: ignore[no-untyped-def]
-        orig(self, world, *a, **k)
-        seen.append(tuple(self.world.variant_names))
-
-    monkeypatch.setattr(batched.BatchedGridEnv, "__init__", spy)
-    return seen
 
 
 def test_collectors_and_trainers_never_build_a_test_variant(env_worlds: list, tmp_path: Path) -> None:

@@ -19,20 +19,6 @@ from mtrlx.worlds.world import load_world
 runner = CliRunner()
 
 
-@pytest.fixture
-def env_worlds(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, ...]]:
-    """The variant names of every BatchedGridEnv built while the test runs."""
-    from mtrlx.env import batched
-
-    seen: list[tuple[str, ...]] = []
-    orig = batched.BatchedGridEnv.__init__
-
-    def spy(self, world, *a, **k):  # type: ignore[no-untyped-def]
-        orig(self, world, *a, **k)
-        seen.append(tuple(self.world.variant_names))
-
-    monkeypatch.setattr(batched.BatchedGridEnv, "__init__", spy)
-    return seen
 
 
 def _ok(args: list[str]) -> None:

@@ -59,6 +59,23 @@ class _Preconditioned(nn.Module):
         return out
 
 
+def decoder_steps(vae: MaskedConvVAE, opt: torch.optim.Optimizer, means: torch.Tensor, target: torch.Tensor,
+                  n: int) -> torch.Tensor | None:
+    """``n`` Adam steps of the decoder toward drawing ``target (S, 3, H, W)`` from the state means
+    (binary cross-entropy per state); the last loss (None for ``n`` = 0). Both tuning stages use it."""
+    import torch.nn.functional as F
+
+    vae.train()
+    loss = None
+    for _ in range(n):
+        loss = F.binary_cross_entropy_with_logits(vae.decode_logits(means), target, reduction="sum") / means.shape[0]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    vae.eval()
+    return loss
+
+
 def whitening(means: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``(Q (r, D), c (D,))``: ``Q (m - c)`` of the state means ``m`` has unit spread along each
     of the ``r`` directions in which they vary."""
@@ -74,8 +91,6 @@ def spread_stage(vae: MaskedConvVAE, means: torch.Tensor, target: torch.Tensor, 
                  *, lr: float, max_steps: int, rounds: int) -> int:
     """Train the decoder with ``dec_fc1`` preconditioned (module docstring) in rounds of ``rounds``
     steps until ``drawn()`` or ``max_steps``; fold it back. Returns the steps taken."""
-    import torch.nn.functional as F
-
     base = vae.dec_fc1
     assert isinstance(base, nn.Linear)  # the VAE's first decoder layer (MaskedConvVAE)
     q, c = whitening(means.to(base.weight.dtype))
@@ -85,17 +100,10 @@ def spread_stage(vae: MaskedConvVAE, means: torch.Tensor, target: torch.Tensor, 
     vae.dec_fc1 = pre  # type: ignore[assignment]  # a Linear plus the preconditioner, folded back below
     params = [p for n, p in vae.named_parameters() if n.startswith("dec_")]
     opt = torch.optim.Adam(params, lr=lr)
-    S = means.shape[0]
     done = 0
     try:
         while done < max_steps:
-            vae.train()
-            for _ in range(rounds):
-                loss = F.binary_cross_entropy_with_logits(vae.decode_logits(means), target, reduction="sum") / S
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-            vae.eval()
+            decoder_steps(vae, opt, means, target, rounds)
             done += rounds
             if drawn():
                 break
@@ -104,4 +112,4 @@ def spread_stage(vae: MaskedConvVAE, means: torch.Tensor, target: torch.Tensor, 
     return done
 
 
-__all__ = ["spread_stage", "whitening"]
+__all__ = ["decoder_steps", "spread_stage", "whitening"]

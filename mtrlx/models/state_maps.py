@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from mtrlx.data.collect import Dataset
+from mtrlx.models.decoder_spread import decoder_steps
 from mtrlx.models.prior import fit_state_prior, ml_weights
 from mtrlx.models.rbm import GaussianBernoulliRBM
 from mtrlx.models.vae import MaskedConvVAE
@@ -306,15 +306,7 @@ def tune_decoder_to_states(
         return got
 
     def train_steps(n: int) -> torch.Tensor | None:
-        vae.train()
-        loss = None
-        for _ in range(n):
-            loss = F.binary_cross_entropy_with_logits(vae.decode_logits(means), target, reduction="sum") / S
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-        vae.eval()
-        return loss
+        return decoder_steps(vae, opt, means, target, n)
 
     loss = train_steps(steps)
     done = steps
