@@ -145,7 +145,20 @@ def report(runs: Path) -> None:
     if not c.empty:
         atomic_write_text(OUT / "layouts_curve.csv", c.to_csv(index=False))
     figure(t, c, OUT / "layouts.png")
+    _provenance(OUT / "layouts_provenance.json", runs, {"seeds": sorted({int(x) for x in tm.get("seed", [])}),
+                                                       "worlds": sorted(set(t["world"]))})
     print("\n".join(md))
+
+
+def _provenance(path: Path, runs: Path, what: dict[str, Any]) -> None:
+    """Where the files beside it came from: the command, its runs folder, the package versions and
+    git commit of the report (the episode CSVs carry each run's agent options and seeds)."""
+    import json
+
+    from mtrlx.io_utils import atomic_write_text, provenance
+
+    atomic_write_text(path, json.dumps({"command": " ".join(["python", *sys.argv]), "runs": str(runs), **what,
+                                        **provenance()}, indent=2, sort_keys=True) + "\n")
 
 
 def curve_table(runs: Path) -> pd.DataFrame:
@@ -257,6 +270,7 @@ def unseen(folder: Path) -> None:
             f"{m['fallback'].mean():.3f} |"]
     text = "\n".join(rows) + "\n"
     atomic_write_text(folder / "summary.md", text)
+    _provenance(folder / "provenance.json", folder, {"episodes": len(m), "seed": int(m["seed"].iloc[0])})
     print(text)
 
 
