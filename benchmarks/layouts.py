@@ -164,7 +164,8 @@ def _provenance(path: Path, runs: Path, what: dict[str, Any]) -> None:
 def curve_table(runs: Path) -> pd.DataFrame:
     rows = []
     held = {24: 6}  # the main family joins the curve at its own split; the curve's families hold out 8
-    for n in sorted({24, *CURVE}):
+    done = {int(f.name.split("__")[0][3:]) for f in (runs / "episodes").glob("lay*__oracle__seed11_test.csv")}
+    for n in sorted(done | {24}):
         def mean(label: str, what: str, n: int = n) -> float:
             p = runs / "episodes" / f"lay{n}__{label}__seed11_test.csv"
             if not p.exists():
