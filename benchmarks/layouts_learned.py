@@ -215,7 +215,7 @@ def per_seed(df: pd.DataFrame) -> pd.DataFrame:
 
 def table(df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], max_steps: float = np.inf) -> pd.DataFrame:
     """Per agent and split: means over seeds with 95% intervals; on the test row the gap to the
-    train row, paired by seed (``success_gap`` = train - test, ``x_bayes_gap`` = test - train: both
+    train row, paired by seed (``held_out_drop`` = train - test success, ``x_bayes_gap`` = test - train: both
     positive where the held-out layouts are worse), and the training cost (mean over seeds)."""
     per = per_seed(df)
     rows = []
@@ -233,7 +233,9 @@ def table(df: pd.DataFrame, costs: dict[tuple[str, int], dict[str, Any]], max_st
                 both = g.merge(other[[m]].add_suffix("_train"), left_on="seed", right_index=True)
                 gap = _interval(sign * (both[f"{m}_train"] - both[m]).to_numpy(float),
                                 (-1.0, 1.0) if m == "success" else (-np.inf, np.inf))
-            row[f"{m}_gap"], row[f"{m}_gap_lo"], row[f"{m}_gap_hi"] = gap
+            # the success gap is named apart from the rates: it is a difference, in [-1, 1]
+            name = "held_out_drop" if m == "success" else f"{m}_gap"
+            row[name], row[f"{name}_lo"], row[f"{name}_hi"] = gap
         done = [costs[(agent, s)] for s in g["seed"] if (agent, s) in costs]
         row["train_env_steps"] = float(np.mean([d["steps"] for d in done])) if done else np.nan
         row["train_wall_s"] = float(np.mean([d["train_seconds"] for d in done])) if done else np.nan
@@ -270,7 +272,7 @@ def markdown(t: pd.DataFrame, df: pd.DataFrame, costs: dict[tuple[str, int], dic
         cost = ("| – | – | – " if pd.isna(r["train_env_steps"]) else
                 f"| {r['train_env_steps']:,.0f} | {r['train_wall_s']:.0f} | {r['train_cpu_s']:.0f} ")
         out.append(f"| {r['agent']} | {r['split']} | {_cell(r, 'success', 3)} | {_cell(r, 'length', 1)} "
-                   f"| {_cell(r, 'x_bayes', 3)} | {_cell(r, 'success_gap', 3)} | {_cell(r, 'x_bayes_gap', 3)} "
+                   f"| {_cell(r, 'x_bayes', 3)} | {_cell(r, 'held_out_drop', 3)} | {_cell(r, 'x_bayes_gap', 3)} "
                    f"{cost}| {r['verdict']} |")
     out += ["", "Per policy (\"train success >= 0.95 at\": the first of the run's own evaluations, 200 episodes "
             "of the train layouts every 1M env steps, to reach it):", "", "| agent | seed | train success | test success | train x bayes | test x bayes "
@@ -316,7 +318,7 @@ def readout(t: pd.DataFrame, per: pd.DataFrame) -> list[str]:
         p = per[(per["agent"] == agent) & (per["split"] == "test")]
         lines.append(
             f"- **{agent}** ({int(te['seeds'])} policies): success {tr['success']:.3f} on the train layouts, "
-            f"{te['success']:.3f} on the held-out ones (gap {_cell(te, 'success_gap', 3)}); length "
+            f"{te['success']:.3f} on the held-out ones (gap {_cell(te, 'held_out_drop', 3)}); length "
             f"{tr['x_bayes']:.3f} x `bayes` on train, {te['x_bayes']:.3f} x on test (gap {_cell(te, 'x_bayes_gap', 3)}); "
             f"{int((p['success'] >= 0.95).sum())} of {len(p)} policies keep success >= 0.95 on the held-out layouts, "
             f"{int((p['x_bayes'] <= 1.10).sum())} of {len(p)} walk within 1.10 x `bayes` there"

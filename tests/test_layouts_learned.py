@@ -94,7 +94,7 @@ def test_layouts_benchmark_report_pairs_with_bayes(tmp_path: Path) -> None:
     want = ((3 * 150 + 200) / 4 / 50 + (3 * 100 + 200) / 4 / 50 + (3 * 96 + 200) / 4 / 48) / 3
     assert r.loc[("rl2", "test"), "x_bayes"] == pytest.approx(want, abs=1e-4)
     assert r.loc[("rl2", "test"), "success"] == pytest.approx(0.75)
-    assert r.loc[("rl2", "test"), "success_gap"] == pytest.approx(0.25)
+    assert r.loc[("rl2", "test"), "held_out_drop"] == pytest.approx(0.25)
     assert r.loc[("rl2", "train"), "x_bayes_lo"] <= r.loc[("rl2", "train"), "x_bayes"] <= r.loc[("rl2", "train"), "x_bayes_hi"]
     md = ll.markdown(t, pd.DataFrame(rows).assign(variant_name="l0"), {}, "?")
     assert "| rl2 | test | 0.750 [" in md and "**rl2** (3 policies)" in md and "0 of 3 policies keep success >= 0.95" in md
