@@ -95,6 +95,16 @@ def positive_int(name: str, v: Any) -> int:
     return int(v)
 
 
+def int_in(lo: int, hi: int) -> Callable[[str, Any], int]:
+    """An option check: an integer in ``lo..hi``."""
+    def check(name: str, v: Any) -> int:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or int(v) != v or not lo <= int(v) <= hi:
+            raise MtrlxError(f"option {name} must be an integer in {lo}..{hi}, got {v!r}")
+        return int(v)
+
+    return check
+
+
 def probability(name: str, v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not 0.0 <= float(v) <= 1.0:
         raise MtrlxError(f"option {name} must be a number in [0, 1], got {v!r}")

@@ -56,11 +56,10 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy import ndimage
 
-from mtrlx.agents.base import Info, Obs, choice, positive_int, probability
+from mtrlx.agents.base import Info, Obs, choice, int_in, positive_int, probability
 from mtrlx.agents.bayes import BayesAgent, BeliefAgent
 from mtrlx.agents.bonus import maps_to_cells
 from mtrlx.env import MOVES
-from mtrlx.errors import MtrlxError
 from mtrlx.planning.belief import HARD_MAX_HYPOTHESES, BeliefPlanner, merge_duplicates, success_reachable
 from mtrlx.planning.horizon import bfs_distance
 from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, WALL
@@ -152,7 +151,7 @@ class MTRLBayesAgent(BeliefAgent):
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **BeliefAgent.checks, "posterior": choice("likelihood", "exact"), "cell_noise": probability,
         "model": lambda n, v: str(v),  # checked against the models registry when it is loaded
-        "particles": lambda n, v: _particle_count(n, v), "redraw_max": positive_int,
+        "particles": int_in(0, MAX_PARTICLES), "redraw_max": positive_int,
     }
 
     def __init__(
@@ -247,8 +246,7 @@ class MTRLBayesAgent(BeliefAgent):
         weights (to the bit) and the first beliefs at ``at`` (which hypotheses agree on the window
         there); the dense one does not depend on ``at`` otherwise, the reachable-state one does. The
         search keeps state (its table, its random stream) and is never shared."""
-        cells, prior, _ = merge_duplicates(cells, prior)
-        H, W = self.world.shape
+        H, W = self.world.shape  # cells come merged (``_redraw``)
         rr, cc = self.world.offsets[:, 0] + at[0], self.world.offsets[:, 1] + at[1]
         inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
         view = cells[:, rr[inside], cc[inside]]  # (S, cells of the window at ``at``)
@@ -357,12 +355,6 @@ class MTRLBayesAgent(BeliefAgent):
         if f.size:
             out[f] = self._frontier_q(obs["image"][f], obs["mask"][f], np.asarray(obs["position"])[f], idx[f])
         return out
-
-
-def _particle_count(name: str, v: Any) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or int(v) != v or not 0 <= int(v) <= MAX_PARTICLES:
-        raise MtrlxError(f"option {name} must be an integer in 0..{MAX_PARTICLES}, got {v!r}")
-    return int(v)
 
 
 def _nbytes(planner: Any) -> int:

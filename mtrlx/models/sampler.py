@@ -77,6 +77,8 @@ class PosteriorSampler:
         self.base_vae = (base_vae or vae).eval()
         self.rbm = rbm
         self.posterior = posterior
+        #: alg1 and vae read the states through the RBM's p(h | z) (vae only draws its maps apart)
+        self._via_rbm = posterior in ("alg1", "vae")
         self.cell_noise = float(cell_noise)
         self.height, self.width = vae.height, vae.width
         self.n_hidden = rbm.n_hidden
@@ -193,7 +195,7 @@ class PosteriorSampler:
         """``(S,)`` log prior over the hypotheses that this posterior uses: the RBM's own mixture
         weights ``p(h)`` for ``"alg1"``, ``rbm.log_prior`` for ``"likelihood"`` (the product of the
         factors' marginals for composed hypotheses)."""
-        if self.posterior in ("alg1", "vae"):
+        if self._via_rbm:
             return self.rbm.state_log_prior()
         ext = self.composed()
         if ext is not None:
@@ -219,7 +221,7 @@ class PosteriorSampler:
 
     def state_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """``(B, S)`` posterior over the hidden states (``rbm.states()`` order)."""
-        if self.posterior in ("alg1", "vae"):
+        if self._via_rbm:
             return np.exp(self.rbm.state_log_posterior(self.encode(images, masks)))
         img = np.asarray(images, dtype=np.float32)
         msk = np.asarray(masks) > 0
@@ -237,7 +239,7 @@ class PosteriorSampler:
 
     def hidden_probs(self, images: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """``(B, n_hidden)`` marginal ``p(h_j = 1 | x)`` under the chosen posterior."""
-        if self.posterior in ("alg1", "vae"):
+        if self._via_rbm:
             return self.rbm.hidden_probs(self.encode(images, masks))
         if self.composed() is not None:  # a categorical posterior over the composed hypotheses
             return self.state_probs(images, masks)
@@ -247,7 +249,7 @@ class PosteriorSampler:
         """``(B, k)`` indices of sampled hidden states (rows of ``rbm.states()``)."""
         if k < 1:
             raise MtrlxError(f"k must be >= 1, got {k}")
-        if self.posterior in ("alg1", "vae"):
+        if self._via_rbm:
             # Algorithm 1: one encoder pass, then k independent draws of the hidden layer (a
             # Bernoulli per binary unit, or one categorical for a softmax unit).
             p = self.rbm.hidden_probs(self.encode(images, masks))  # (B, n)
