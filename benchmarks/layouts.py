@@ -3,6 +3,7 @@
     nice -n 10 python benchmarks/layouts.py run --runs /tmp/layouts      # resumable, CSVs per run
     python benchmarks/layouts.py report --runs /tmp/layouts              # results/generalisation/layouts*
     python benchmarks/layouts.py unseen                                  # .../unseen_layouts/summary.md
+    python benchmarks/layouts.py floor --runs /tmp/layouts               # .../layouts_floor.*: walls known
 
 The family: ``mtrlx worlds generate --layouts 24 --test 6 --seed 5`` (28 x 28; each layout draws
 its own walls with doorways and its marker site; 6 layouts, three twin pairs, held out), written to
@@ -11,7 +12,8 @@ random walks on the train layouts, the directed round where the data say they ar
 ``train-vae``, ``train-rbm``; guard: the dataset names no held-out layout), then each agent on
 ``--episodes`` episodes of ``--split train`` and ``--split test`` (evaluation seed = model seed, so
 ``x bayes`` is paired). ``bayes`` plans over all 24 files (test layouts included: the floor);
-``mtrl-bayes [particles=0]`` re-draws from the model's fixed states only (the ablation of the
+``mtrl-bayes [redraw=overlay]`` is the re-draw before 2026-12-24 (each state overlaid with the seen map,
+its training walls kept), ``[particles=0]`` re-draws without the particles' walls (the ablation of the
 particles), ``[redraw_max=4]`` plans each re-draw over at most 4 hypotheses (the cheap end of the
 cost bound); ``mtrl-info [posterior=vae]`` samples its maps from the encoder's posterior. Wall seconds per episode step are recorded per run (``timings.csv``): what a decision
 costs, re-draws included.
@@ -39,8 +41,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 OUT = ROOT / "results" / "generalisation"
 SEEDS = (11, 12, 13)
 REFERENCE = ("bayes", "oracle")
-MODEL_AGENTS = ("mtrl-bayes", "mtrl-bayes [particles=0]", "mtrl-bayes [redraw_max=4]", "mtrl-info",
-                "mtrl-info [posterior=vae]")
+MODEL_AGENTS = ("mtrl-bayes", "mtrl-bayes [redraw=overlay]", "mtrl-bayes [particles=0]", "mtrl-bayes [redraw_max=4]",
+                "mtrl-info", "mtrl-info [posterior=vae]")
 #: Agents that sample maps and run value iteration at every replan: fewer episodes (CPU).
 SAMPLING = ("mtrl-info", "mtrl-info [posterior=vae]")
 CURVE = (16, 64, 256)
@@ -252,6 +254,71 @@ def figure(t: pd.DataFrame, c: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
+def walls_known_world(w: Any) -> Any:
+    """The hypotheses of the floor that knows a held-out layout's walls but not its marker: each
+    held-out layout's walls with every object set (marker and goals: the coloured cells) that a
+    train layout shows, weighted by how many train layouts show it. ``bayes`` over them is the best
+    any agent that is not told where the marker is can do, given the walls."""
+    from mtrlx.worlds.cells import EMPTY, RED, START, WALL
+    from mtrlx.worlds.world import World
+
+    cells = np.stack([w.cells(v) for v in range(w.n_variants)])
+    test = [w.variant_names.index(t) for t in w.test]
+    objects: dict[bytes, list[Any]] = {}
+    for u in (v for v in range(w.n_variants) if v not in test):
+        o = np.where(cells[u] >= RED, cells[u], EMPTY)
+        objects.setdefault(o.tobytes(), [o, 0])[1] += 1
+    maps, weights, done = [], [], set()
+    for v in test:
+        wall = cells[v] == WALL
+        if wall.tobytes() in done:
+            continue
+        done.add(wall.tobytes())
+        for o, n in objects.values():
+            if not (wall & (o != EMPTY)).any():
+                m = np.where(wall, WALL, o).astype(np.int8)
+                m[w.start] = START
+                maps.append(m)
+                weights.append(n)
+    p = np.array(weights, dtype=float)
+    return World(name=f"{w.name}-walls-known", variants=np.stack(maps), variant_names=tuple(f"h{i:03d}" for i in range(len(maps))),
+                 weights=p / p.sum(), start=w.start, max_steps=w.max_steps, view_size=w.view_size)
+
+
+def floor(runs: Path, seeds: tuple[int, ...], unseen_world: Path) -> None:
+    """``layouts_floor.{csv,md}``: ``bayes`` told the held-out layout's walls (not its marker) beside
+    ``bayes`` over every file, on the same test episodes (the episode CSVs of ``run``, and the
+    Done-when family of ``unseen``)."""
+    from mtrlx.agents.bayes import BayesAgent
+    from mtrlx.evaluate.runner import evaluate
+    from mtrlx.io_utils import atomic_write_text
+    from mtrlx.worlds.world import load_world
+
+    rows = []
+    cases = [(runs / "worlds" / "lay24", s, runs / "episodes" / f"lay24__bayes__seed{s}_test.csv") for s in seeds]
+    done = OUT / "unseen_layouts"
+    if (unseen_world / "world.toml").exists():
+        cases.append((unseen_world, 11, done / "lay2026__bayes__seed11_test.csv"))
+    for folder, seed, ref in cases:
+        w = load_world(folder, name=folder.name)
+        b = pd.read_csv(ref)
+        agent = BayesAgent(walls_known_world(w), seed=seed)
+        f = evaluate(w, "bayes", episodes=len(b), seed=seed, agent=agent, split="test")
+        assert (f["variant"].to_numpy() == b["variant"].to_numpy()).all(), "not the same episodes"
+        d = f["steps"].to_numpy(float) - b["steps"].to_numpy(float)
+        rows.append({"world": w.name, "seed": seed, "episodes": len(b), "bayes": round(b["steps"].mean(), 3),
+                     "walls_known": round(f["steps"].mean(), 3), "ratio": round(f["steps"].mean() / b["steps"].mean(), 4),
+                     "episodes_that_differ": int((d != 0).sum()), "hypotheses": agent.world.n_variants})
+    t = pd.DataFrame(rows)
+    atomic_write_text(OUT / "layouts_floor.csv", t.to_csv(index=False))
+    md = ["| family | model seed | test episodes | `bayes` (every file) | `bayes` told the walls only | ratio | episodes that differ | hypotheses |",
+          "|---|---|---|---|---|---|---|---|"]
+    md += [f"| {r.world} | {r.seed} | {r.episodes} | {r.bayes:.2f} | {r.walls_known:.2f} | {r.ratio:.4f} | "
+           f"{r.episodes_that_differ} | {r.hypotheses} |" for r in t.itertuples()]
+    atomic_write_text(OUT / "layouts_floor.md", "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
 def unseen(folder: Path) -> None:
     """The Done-when check: ``mtrl-bayes`` against ``bayes`` on the same test episodes of a family made
     for it alone (the CSVs of the commands in ``results/generalisation/README.md``), paired."""
@@ -277,18 +344,22 @@ def unseen(folder: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("run", "report", "unseen"))
+    ap.add_argument("what", choices=("run", "report", "unseen", "floor"))
     ap.add_argument("--runs", type=Path, default=Path("runs/layouts"))
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--sample-episodes", type=int, default=40, help="episodes of mtrl-info")
     ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS), help="model seeds (a subset, to split the work)")
     ap.add_argument("--curve", nargs="*", type=int, default=[], help="also these families (16 64 256)")
     ap.add_argument("--dir", type=Path, default=OUT / "unseen_layouts", help="unseen: the folder of the two CSVs")
+    ap.add_argument("--unseen-world", type=Path, default=Path("/tmp/unseen/lay2026"),
+                    help="floor: the Done-when family (results/generalisation/README.md)")
     a = ap.parse_args()
     if a.what == "run":
         run(a.runs, a.episodes, a.sample_episodes, tuple(a.seeds), tuple(a.curve))
     elif a.what == "unseen":
         unseen(a.dir)
+    elif a.what == "floor":
+        floor(a.runs, tuple(a.seeds), a.unseen_world)
     else:
         report(a.runs)
 

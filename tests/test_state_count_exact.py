@@ -13,7 +13,7 @@ from mtrlx.data.collect import collect
 from mtrlx.models import conflicts
 from mtrlx.models.state_count import count_states
 from mtrlx.models.state_maps import informative_mask
-from mtrlx.worlds.world import load_world
+from mtrlx.worlds.world import World, load_world
 
 WORLDS = Path(__file__).parent / "worlds"
 
@@ -74,3 +74,35 @@ def test_an_exact_pick_never_consults_the_graph() -> None:
     found = count_states(ds, informative_mask(ds.images, ds.masks))
     assert found.n_states == 2 and found.start == "greedy" and found.lower_bound == 1
     assert found.contradicted[-1] == 0
+
+
+def code_world(bits: int) -> World:
+    """A hand-made world of ``2^bits`` maps (no generator makes it): an open 13 x 13 room, a row of
+    ``bits`` marker cells across the top (green 0, yellow 1), the blue goal in the bottom-left corner
+    on even codes and the bottom-right on odd ones, red in the other."""
+    from mtrlx.worlds.cells import BLUE, EMPTY, GREEN, RED, START, YELLOW
+
+    n = 2 ** bits
+    maps = np.full((n, 13, 13), EMPTY, dtype=np.int8)
+    for k in range(n):
+        for b in range(bits):
+            maps[k, 0, 2 + 2 * b] = YELLOW if k >> b & 1 else GREEN
+        maps[k, 12, 0], maps[k, 12, 12] = (RED, BLUE) if k & 1 else (BLUE, RED)
+        maps[k, 6, 6] = START
+    return World(name=f"code{n}-room", variants=maps, variant_names=tuple(f"c{k:03d}" for k in range(n)),
+                 weights=np.full(n, 1.0 / n), start=(6, 6), max_steps=120)
+
+
+def test_a_family_of_many_maps_is_counted_by_the_graph_alone() -> None:
+    # 32 maps: a clique proves >= 24, so the colouring stands without the EM search (which fits every
+    # count from 1 on the way: hours at 56 maps)
+    ds = collect(code_world(5), 3000, 0)
+    found = count_states(ds, informative_mask(ds.images, ds.masks))
+    assert found.start == "colouring" and found.lower_bound == 32
+    assert found.n_states == 32 and found.contradicted[-1] == 0
+    # the templates are the 32 true maps, cell by cell, on the 7 cells that vary (5 markers, 2 goals)
+    w = code_world(5)
+    var = found.maps[0] >= 0
+    assert var.sum() == 7
+    truth = {tuple(w.cells(k)[var].tolist()) for k in range(32)}
+    assert {tuple(m[var].tolist()) for m in found.maps} == truth

@@ -13,22 +13,24 @@ A model can be wrong. The fallback, per episode, when its belief is *broken* (a 
 contradicts every hypothesis, or the surviving set is one no hypothesis could lead to) or *hopeless*
 (no surviving hypothesis offers a reachable success from where the agent stands):
 
-1. **Re-drawn hypotheses.** Every model hypothesis gets the seen cells overlaid (and, where a bump
-   showed a wall the view did not, that wall). Objects are solid: where a seen cell shows one colour
-   (goal or marker) and the hypothesis another, the hypothesis's whole same-colour 4-connected region
-   around it takes the seen colour (``overlay_seen``). A per-cell overlay would keep the unseen rest
-   of a goal that was seen red as blue, and such chimeras sent the agent back to half-seen goals
-   (measured on ``steps4``, model seed 1: 0.84 success). Beside them, ``particles`` (8) maps the model
-   draws given the seen map (``conditional_cells``: ``z ~ q(z | x_seen)`` decoded, not limited to its
-   states; on a layout no training map shows they are what fills the unseen walls), overlaid the
-   same way and sharing the best state's weight: a particle belief, resampled with what is seen
-   whenever the view has contradicted every member. Hypotheses with no reachable blue cell from the
-   current position are dropped; the rest are weighted by the likelihood posterior (prior times
-   ``cell_noise`` per seen cell the hypothesis got wrong, each kept at >= 1e-9 of the best so the
-   model's own mistakes rule none out), merged, cut to the ``redraw_max`` (12) most likely (what bounds
-   a decision's cost: an exact solve over at most ``2^12`` beliefs), and planned by a fresh planner
-   (same option) from the current position. The episode then acts on that planner, whose belief is tracked as before;
-   if it breaks or turns hopeless again (another wrong cell), step 1 is redone with what is seen now.
+1. **Re-drawn hypotheses** (``mtrlx.agents.redraw``, option ``redraw``). By default (``product``) the
+   model's states give the objects (goals and markers: each state's coloured cells, weighted by its
+   prior times ``cell_noise`` per seen cell they get wrong) and the walls come apart: the seen walls
+   and bumps, plus on unseen cells the walls every state draws (the model's sure walls), or a
+   particle's walls (``particles`` (8) maps the model draws given the seen map,
+   ``conditional_cells``: ``z ~ q(z | x_seen)`` decoded). Each wall map is crossed with every object
+   set, so the goal colouring stays as uncertain as the model says it is whatever the walls. Objects
+   are solid: where a seen cell shows one colour and a hypothesis another, the hypothesis's whole
+   same-colour 4-connected region takes the seen colour (``overlay_seen``; a per-cell overlay kept the
+   unseen rest of a goal seen red as blue, and such chimeras sent the agent back to half-seen goals:
+   0.84 success on ``steps4``, model seed 1). ``redraw=overlay`` is the re-draw before 2026-12-24 (each
+   state overlaid with the seen map, its own walls kept). Hypotheses with no reachable blue cell from
+   the current position are dropped; the rest are merged and cut to the ``redraw_max`` (16) most likely
+   (what bounds a decision's cost: an exact solve over at most ``2^16`` beliefs), and planned by a
+   fresh planner (same option) from the current position: a particle belief, drawn again with what is
+   seen whenever the view contradicts every member. The episode then acts on that planner, whose
+   belief is tracked as before; if it breaks or turns hopeless again (another wrong cell), step 1 is
+   redone with what is seen now.
 2. **Frontier exploration.** When no re-drawn hypothesis offers a success, the episode plans, every
    step, on its seen map with the disputed regions (4-connected cells where the model's hypotheses
    differ: marker and goal sites) of which it has seen nothing yet counted as a success (+1,
@@ -59,6 +61,7 @@ from scipy import ndimage
 from mtrlx.agents.base import Info, Obs, choice, int_in, positive_int, probability
 from mtrlx.agents.bayes import BayesAgent, BeliefAgent
 from mtrlx.agents.bonus import maps_to_cells
+from mtrlx.agents.redraw import REDRAWS, overlay_seen, redraw_hypotheses
 from mtrlx.env import MOVES
 from mtrlx.planning.belief import HARD_MAX_HYPOTHESES, BeliefPlanner, merge_duplicates, success_reachable
 from mtrlx.planning.horizon import bfs_distance
@@ -66,8 +69,6 @@ from mtrlx.worlds.cells import BLUE, EMPTY, RED, START, WALL
 from mtrlx.worlds.world import World
 
 MODE_MODEL, MODE_REDRAWN, MODE_FRONTIER = 0, 1, 2
-#: Smallest weight a re-drawn hypothesis keeps, relative to the most likely one.
-MIN_REDRAWN_WEIGHT = 1e-9
 #: Memory of the re-drawn planners kept for reuse after no episode acts on them any more, MiB.
 REDRAWN_CACHE_MB = 1024
 #: Most particles one re-draw may ask for (option ``particles``): each joins the planner's hypotheses.
@@ -121,37 +122,18 @@ def distance_q(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q, d
 
 
-def overlay_seen(cells: np.ndarray, codes: np.ndarray, seen: np.ndarray) -> np.ndarray:
-    """``(S, H, W)`` hypotheses ``cells`` with the seen map ``codes (H, W)`` (where ``seen``) laid over
-    them; a hypothesis region of one colour (>= ``RED``: a goal or a marker) that a seen cell shows in
-    another colour is repainted in the seen colour throughout (the one most seen there, on a tie)."""
-    drawn = np.array(cells, dtype=np.int64, copy=True)
-    coloured = seen & (codes >= RED)
-    for s in range(len(drawn)):
-        hyp = cells[s]
-        clash = coloured & (hyp >= RED) & (hyp != codes)
-        for colour in np.unique(hyp[clash]).tolist():
-            lab, _ = ndimage.label(hyp == colour)  # 4-connected
-            for comp in np.unique(lab[clash & (hyp == colour)]).tolist():
-                region = lab == comp
-                shown = codes[region & coloured]
-                vals, counts = np.unique(shown[shown != colour], return_counts=True)
-                drawn[s][region] = int(vals[counts.argmax()])
-    return np.where(seen[None], codes[None], drawn)
-
-
 class MTRLBayesAgent(BeliefAgent):
     """Project's own: exact belief-space planning over the trained model's decoded hypotheses."""
 
     name: ClassVar[str] = "mtrl-bayes"
     defaults: ClassVar[dict[str, Any]] = {
         **BeliefAgent.defaults, "posterior": "likelihood", "cell_noise": 1e-3, "model": "vae-rbm",
-        "particles": 8, "redraw_max": 12,
+        "particles": 8, "redraw_max": 16, "redraw": "product",
     }
     checks: ClassVar[dict[str, Callable[[str, Any], Any]]] = {
         **BeliefAgent.checks, "posterior": choice("likelihood", "exact"), "cell_noise": probability,
         "model": lambda n, v: str(v),  # checked against the models registry when it is loaded
-        "particles": int_in(0, MAX_PARTICLES), "redraw_max": positive_int,
+        "particles": int_in(0, MAX_PARTICLES), "redraw_max": positive_int, "redraw": choice(*REDRAWS),
     }
 
     def __init__(
@@ -290,18 +272,14 @@ class MTRLBayesAgent(BeliefAgent):
         self.fallbacks[i] += 1
         at = (int(pos[0]), int(pos[1]))
         codes, seen = self._seen_cells(obs["image"][i], obs["mask"][i], i)
-        cells, prior = self._hyp
-        wrong = ((cells != codes[None]) & seen[None]).sum(axis=(1, 2))
-        logw = np.log(np.maximum(prior, 1e-300)) + wrong * np.log(self._options["cell_noise"])
-        w = np.maximum(np.exp(logw - logw.max()), MIN_REDRAWN_WEIGHT)
-        drawn = overlay_seen(cells, codes, seen)
         k = int(self._options["particles"])
+        parts = None
         if k and callable(getattr(self._sampler, "conditional_cells", None)):
             # particles: maps the model draws given what is seen now, beside its fixed states
-            parts = overlay_seen(self._sampler.conditional_cells(
-                obs["image"][i], obs["mask"][i], k, self._particle_rng), codes, seen)
-            drawn = np.concatenate([drawn, parts])
-            w = np.concatenate([w, np.full(k, w.max() / k)])
+            parts = self._sampler.conditional_cells(obs["image"][i], obs["mask"][i], k, self._particle_rng)
+        drawn, w = redraw_hypotheses(self._options["redraw"], *self._hyp, codes, seen, parts,
+                                     cell_noise=float(self._options["cell_noise"]),
+                                     most=int(self._options["redraw_max"]))
         ok = success_reachable(drawn, at)
         if ok.any():
             drawn, w = drawn[ok], w[ok]

@@ -31,6 +31,15 @@ its size explains the data, so the allowance may not pick one (measured: ``code8
 stand at their count where the EM did worse (``code16``: the EM left 67 samples contradicted at 14
 templates and the count took 12; the colouring's 16 explain all, and the clique proves 16). Where
 the pick explains every sample the graph is not built, and the count is what the EM found.
+
+A family of many maps is counted by the graph alone. The EM search fits every count from 1, up to
+four fits a count, and one fit of 56 templates to 3,000 samples took 28 s (a 64-layout family's
+count ran past 72 minutes, and its EM at 56 templates still left 1,115 samples contradicted). So
+the graph is built first wherever there are ``PROVEN_FIRST`` (24) informative samples or more, and
+where its clique proves at least ``PROVEN_FIRST`` maps the colouring's templates stand (they explain
+every sample; the clique says how far above the fewest they can be) without the EM (``start``
+"colouring"). Below that proof the search runs as above: the registered worlds (at most 16 maps)
+are counted as they were.
 """
 
 from __future__ import annotations
@@ -55,6 +64,9 @@ from mtrlx.worlds.world import EMPTY, PALETTE_F
 NOISE_SHARE = 0.01
 #: Re-seed moves tried per count while samples stay contradicted.
 RESEEDS = 3
+#: Where a clique proves at least this many maps, the conflict graph's colouring is the count (see
+#: the module docstring: the EM search's cost grows with every count it fits on the way there).
+PROVEN_FIRST = 24
 
 
 @dataclass
@@ -140,9 +152,12 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
     rows = np.flatnonzero(info)
     obs, seen = _observed_cells(ds, rows)
     var = informative_cells(ds)
-    H, W = var.shape
     o, s = obs[:, var][:, None], seen[:, var][:, None]
     v = np.ones((1, int(var.sum())), dtype=bool)
+    if rows.size >= PROVEN_FIRST:
+        lower, colour = exact_bounds(o[:, 0], s[:, 0])
+        if lower >= PROVEN_FIRST and len(colour) <= most:
+            return _counted(o, s, var, colour[:, None], "colouring", rows.size, lower)
     fits: list[tuple[np.ndarray, int, str]] = []
     prev: tuple[np.ndarray, np.ndarray] | None = None
     for S in range(1, most + 1):
@@ -198,12 +213,21 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
         first = min(lower, len(counts)) - 1
         tried = [i for i, b in enumerate(counts) if b >= 0 and i >= first]
         pick = next((i for i in tried if counts[i] <= floor), min(tried, key=lambda i: counts[i]))
-    maps = np.full((pick + 1, H, W), -1, dtype=np.int64)
-    maps[:, var] = fits[pick][0][:, 0]
-    mism = ((o[:, None] != fits[pick][0][None]) & s[:, None]).sum((2, 3))
-    return StateCount(n_states=pick + 1, maps=maps, assign=mism.argmin(1), weights=_mixing_weights(mism),
-                      start=fits[pick][2], contradicted=counts, informative=int(rows.size),
-                      unconfirmed=unconfirmed_cells(o, s, fits[pick][0], mism), lower_bound=lower)
+    return _counted(o, s, var, fits[pick][0], fits[pick][2], rows.size, lower, counts)
+
+
+def _counted(o: np.ndarray, s: np.ndarray, var: np.ndarray, templates: np.ndarray, start: str, informative: int,
+             lower: int, counts: list[int] | None = None) -> StateCount:
+    """The ``StateCount`` of ``templates (S, 1, K)`` on the variable cells ``var``."""
+    templates = np.where(templates < 0, EMPTY, templates)
+    maps = np.full((len(templates), *var.shape), -1, dtype=np.int64)
+    maps[:, var] = templates[:, 0]
+    mism = ((o[:, None] != templates[None]) & s[:, None]).sum((2, 3))
+    if counts is None:  # the colouring alone: every sample explained at its count
+        counts = [-1] * (len(templates) - 1) + [int((mism.min(1) > 0).sum())]
+    return StateCount(n_states=len(templates), maps=maps, assign=mism.argmin(1), weights=_mixing_weights(mism),
+                      start=start, contradicted=counts, informative=int(informative),
+                      unconfirmed=unconfirmed_cells(o, s, templates, mism), lower_bound=lower)
 
 
 def prior_of_states(found: StateCount, state: np.ndarray, n_states: int) -> np.ndarray:
