@@ -12,8 +12,8 @@ random walks on the train layouts, the directed round where the data say they ar
 ``train-vae``, ``train-rbm``; guard: the dataset names no held-out layout), then each agent on
 ``--episodes`` episodes of ``--split train`` and ``--split test`` (evaluation seed = model seed, so
 ``x bayes`` is paired). ``bayes`` plans over all 24 files (test layouts included: the floor);
-``mtrl-bayes [redraw=overlay]`` is the re-draw before 2026-12-24 (each state overlaid with the seen map,
-its training walls kept), ``[particles=0]`` re-draws without the particles' walls (the ablation of the
+``mtrl-bayes [redraw=overlay,redraw_max=12]`` is the re-draw before 2026-12-24 (each state overlaid with
+the seen map, its training walls kept, at most 12 hypotheses), ``[particles=0]`` re-draws without the particles' walls (the ablation of the
 particles), ``[redraw_max=4]`` plans each re-draw over at most 4 hypotheses (the cheap end of the
 cost bound); ``mtrl-info [posterior=vae]`` samples its maps from the encoder's posterior. Wall seconds per episode step are recorded per run (``timings.csv``): what a decision
 costs, re-draws included.
@@ -41,11 +41,14 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 OUT = ROOT / "results" / "generalisation"
 SEEDS = (11, 12, 13)
 REFERENCE = ("bayes", "oracle")
-MODEL_AGENTS = ("mtrl-bayes", "mtrl-bayes [redraw=overlay]", "mtrl-bayes [particles=0]", "mtrl-bayes [redraw_max=4]",
+MODEL_AGENTS = ("mtrl-bayes", "mtrl-bayes [redraw=overlay,redraw_max=12]", "mtrl-bayes [particles=0]", "mtrl-bayes [redraw_max=4]",
                 "mtrl-info", "mtrl-info [posterior=vae]")
 #: Agents that sample maps and run value iteration at every replan: fewer episodes (CPU).
 SAMPLING = ("mtrl-info", "mtrl-info [posterior=vae]")
 CURVE = (16, 64, 256)
+#: ``bayes`` told a held-out layout's walls, not its marker (``walls_known_world``): the curve's floor at
+#: every size (``bayes`` over the files holds at most 62 hypotheses).
+WALLS_KNOWN = "bayes [walls known]"
 
 
 def family(runs: Path, n: int, test: int) -> Path:
@@ -58,7 +61,11 @@ def family(runs: Path, n: int, test: int) -> Path:
 
 
 def _agent(world: Any, label: str, runs: Path, seed: int) -> Any:
+    from mtrlx.agents.bayes import BayesAgent
     from mtrlx.evaluate.runner import make_agent
+
+    if label == WALLS_KNOWN:
+        return BayesAgent(walls_known_world(world), seed=seed)
 
     name, _, opt = label.partition(" [")
     options = dict(kv.split("=") for kv in opt.rstrip("]").split(",")) if opt else {}
@@ -103,8 +110,8 @@ def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...],
 
     jobs: list[tuple[Path, tuple[int, ...], tuple[str, ...], tuple[str, ...]]] = [
         (family(runs, 24, 6), seeds, REFERENCE + MODEL_AGENTS, ("train", "test"))]
-    jobs += [(family(runs, n, 8), (11,), (("bayes",) if n <= 62 else ()) + ("oracle", "mtrl-bayes"), ("test",))
-             for n in curve]
+    jobs += [(family(runs, n, 8), (11,), (("bayes",) if n <= 62 else ()) + ("oracle", WALLS_KNOWN, "mtrl-bayes"),
+              ("test",)) for n in curve]
     for folder, ss, labels, splits in jobs:
         w = load_world(folder, name=folder.name)
         for seed in ss:
@@ -178,24 +185,26 @@ def curve_table(runs: Path) -> pd.DataFrame:
         if np.isnan(mean("oracle", "steps")):
             continue
         rows.append({"layouts": n, "train_layouts": n - held.get(n, 8), "oracle": mean("oracle", "steps"),
-                     "bayes": mean("bayes", "steps"), "mtrl_bayes": mean("mtrl-bayes", "steps"),
-                     "mtrl_bayes_success": mean("mtrl-bayes", "success")})
+                     "bayes": mean("bayes", "steps"), "walls_known": mean(WALLS_KNOWN.replace(" ", "_"), "steps"),
+                     "mtrl_bayes": mean("mtrl-bayes", "steps"), "mtrl_bayes_success": mean("mtrl-bayes", "success")})
     c = pd.DataFrame(rows)
     if not c.empty:
         c["x_oracle"] = (c["mtrl_bayes"] / c["oracle"]).round(4)
         c["x_bayes"] = (c["mtrl_bayes"] / c["bayes"]).round(4)
+        c["x_walls_known"] = (c["mtrl_bayes"] / c["walls_known"]).round(4)
     return c.round(3)
 
 
 def _curve_md(c: pd.DataFrame) -> str:
     if c.empty:
         return "(not run: `run --curve`)"
-    out = ["| layouts (train) | oracle | bayes | mtrl-bayes | success | x oracle | x bayes |", "|---|---|---|---|---|---|---|"]
+    out = ["| layouts (train) | oracle | bayes | bayes told the walls | mtrl-bayes | success | x oracle | x bayes | "
+           "x bayes told the walls |", "|---|---|---|---|---|---|---|---|---|"]
+    f = lambda v, nd, none="–": none if np.isnan(v) else f"{v:.{nd}f}"  # noqa: E731
     for r in c.itertuples():
-        b = "–" if np.isnan(r.bayes) else f"{r.bayes:.1f}"
-        xb = "– (bayes holds 62 hypotheses)" if np.isnan(r.x_bayes) else f"{r.x_bayes:.3f}"
-        out.append(f"| {r.layouts} ({r.train_layouts}) | {r.oracle:.1f} | {b} | {r.mtrl_bayes:.1f} | "
-                   f"{r.mtrl_bayes_success:.3f} | {r.x_oracle:.3f} | {xb} |")
+        out.append(f"| {r.layouts} ({r.train_layouts}) | {r.oracle:.1f} | {f(r.bayes, 1)} | {f(r.walls_known, 1)} | "
+                   f"{r.mtrl_bayes:.1f} | {r.mtrl_bayes_success:.3f} | {r.x_oracle:.3f} | "
+                   f"{f(r.x_bayes, 3, '– (bayes holds 62 hypotheses)')} | {f(r.x_walls_known, 3)} |")
     return "\n".join(out)
 
 
@@ -241,11 +250,12 @@ def figure(t: pd.DataFrame, c: pd.DataFrame, path: Path) -> None:
     ax = axes[1]
     if not c.empty:
         ax.plot(c["train_layouts"], c["x_oracle"], "o-", label="mtrl-bayes / oracle (test layouts)")
+        ax.plot(c["train_layouts"], c["x_walls_known"], "s-", label="mtrl-bayes / bayes told the walls")
         ax.set_xscale("log", base=2)
         ax.set_xticks(c["train_layouts"], [str(v) for v in c["train_layouts"]])
         ax.axhline(1.0, color="k", lw=0.8)
         ax.set_xlabel("training layouts")
-        ax.set_ylabel("mean length / oracle")
+        ax.set_ylabel("mean length / reference")
         ax.legend(fontsize=7)
     ax.set_title("the gap against the number of training layouts (model seed 11)", fontsize=8)
     fig.tight_layout()
@@ -290,7 +300,7 @@ def floor(runs: Path, seeds: tuple[int, ...], unseen_world: Path) -> None:
     ``bayes`` over every file, on the same test episodes (the episode CSVs of ``run``, and the
     Done-when family of ``unseen``)."""
     from mtrlx.agents.bayes import BayesAgent
-    from mtrlx.evaluate.runner import evaluate
+    from mtrlx.evaluate.runner import evaluate, write_csv
     from mtrlx.io_utils import atomic_write_text
     from mtrlx.worlds.world import load_world
 
@@ -305,6 +315,9 @@ def floor(runs: Path, seeds: tuple[int, ...], unseen_world: Path) -> None:
         agent = BayesAgent(walls_known_world(w), seed=seed)
         f = evaluate(w, "bayes", episodes=len(b), seed=seed, agent=agent, split="test")
         assert (f["variant"].to_numpy() == b["variant"].to_numpy()).all(), "not the same episodes"
+        if ref.parent == runs / "episodes":  # the curve's floor for the main family
+            f.insert(1, "label", WALLS_KNOWN)
+            write_csv(f, ref.parent / ref.name.replace("__bayes__", f"__{WALLS_KNOWN.replace(' ', '_')}__"))
         d = f["steps"].to_numpy(float) - b["steps"].to_numpy(float)
         rows.append({"world": w.name, "seed": seed, "episodes": len(b), "bayes": round(b["steps"].mean(), 3),
                      "walls_known": round(f["steps"].mean(), 3), "ratio": round(f["steps"].mean() / b["steps"].mean(), 4),

@@ -65,6 +65,14 @@ MIN_FOR_OUTLIERS = 6
 #: Most factors searched for (2^6 = 64 combinations), and most candidate sets tried.
 MAX_FACTORS = 6
 MAX_SUBSETS = 50_000
+#: Most nodes of the clique search visited per factor count: the candidate sets bound what is tried,
+#: this bounds the search for them (a 56-layout family, whose candidates are every wall cell's
+#: partition of the states, searched for 6-cliques for over ten minutes before it was bounded).
+MAX_VISITS = 500_000
+#: Most (candidate set, cell group) pairs scored by ``_parents`` in all: the registered and generated
+#: compositional worlds score at most 40; a 56-layout family's sets told its states apart by the
+#: thousand, each scored over hundreds of wall-cell groups.
+MAX_SCORED = 2_000
 
 
 @dataclass(frozen=True)
@@ -117,14 +125,20 @@ def _parents(labels: np.ndarray, F: np.ndarray) -> tuple[int, ...]:
     return tuple(range(K))
 
 
-def _cliques(adj: np.ndarray, k: int, chosen: tuple[int, ...] = (), start: int = 0):  # type: ignore[no-untyped-def]
-    """Every ``k``-subset (increasing) of the nodes of ``adj`` that is a clique."""
+def _cliques(adj: np.ndarray, k: int, chosen: tuple[int, ...] = (), start: int = 0,
+             budget: list[int] | None = None):  # type: ignore[no-untyped-def]
+    """Every ``k``-subset (increasing) of the nodes of ``adj`` that is a clique, in order, until
+    ``MAX_VISITS`` nodes of the search were visited."""
+    budget = [MAX_VISITS] if budget is None else budget
     if len(chosen) == k:
         yield chosen
         return
     for i in range(start, len(adj)):
+        budget[0] -= 1
+        if budget[0] < 0:
+            return
         if all(adj[i, j] for j in chosen):
-            yield from _cliques(adj, k, chosen + (i,), i + 1)
+            yield from _cliques(adj, k, chosen + (i,), i + 1, budget)
 
 
 def _supported(cells: np.ndarray, prior: np.ndarray) -> np.ndarray:
@@ -135,9 +149,11 @@ def _supported(cells: np.ndarray, prior: np.ndarray) -> np.ndarray:
     return support[np.sort(first)]
 
 
-def factor_states(cells: np.ndarray, prior: np.ndarray, support: np.ndarray | None = None) -> Factoring:
+def factor_states(cells: np.ndarray, prior: np.ndarray, support: np.ndarray | None = None,
+                  budget: list[int] | None = None) -> Factoring:
     """Split the supported state maps (or the states ``support``) into independent binary factors
-    (module docstring, steps 1-4)."""
+    (module docstring, steps 1-4). ``budget``: the clique search's node visits left, shared by the
+    calls that pass the same list (``MAX_VISITS`` for this call alone otherwise)."""
     c = np.asarray(cells)
     support = _supported(c, prior) if support is None else np.asarray(support, dtype=np.int64)
     S = len(support)
@@ -167,13 +183,18 @@ def factor_states(cells: np.ndarray, prior: np.ndarray, support: np.ndarray | No
     indep = np.logical_and.reduce([x.any(-1) for x in both])
     pairs = int(np.triu(indep, 1).sum())
     best: tuple[int, tuple[int, ...]] | None = None
+    scored = 0
     for K in range(2, min(MAX_FACTORS, len(cands)) + 1):
         if 2**K < S:
             continue
-        for sub in itertools.islice(_cliques(indep, K), MAX_SUBSETS):
+        for sub in itertools.islice(_cliques(indep, K, budget=budget if budget is not None else [MAX_VISITS]),
+                                    MAX_SUBSETS):
             F = C[list(sub)].T
-            if len(np.unique(F, axis=0)) < S:
+            if len(np.unique(F.astype(np.int64) @ (1 << np.arange(K)))) < S:
                 continue  # does not tell the states apart
+            scored += len(parts)
+            if scored > MAX_SCORED and best is not None:
+                break
             cost = sum(len(_parents(lab, F)) for lab in parts)
             if best is None or cost < best[0]:
                 best = (cost, sub)
@@ -239,10 +260,13 @@ def product_hypotheses(cells: np.ndarray, prior: np.ndarray) -> tuple[np.ndarray
         # total (a state that is a chimera of two factors' values splits their cells into groups of
         # their own with more parents), then the fewest states set aside.
         best: tuple[tuple[int, int, int], Factoring, list[np.ndarray], list[float], np.ndarray] | None = None
+        budget = [MAX_VISITS]  # one for every set tried: 34 states make 595 sets
         for r in range(1, MAX_OUTLIERS + 1):
             for drop in itertools.combinations(range(len(support)), r):
+                if budget[0] <= 0:
+                    break
                 keep = np.delete(support, list(drop))
-                f = factor_states(c, p, keep)
+                f = factor_states(c, p, keep, budget)
                 if not f.n_factors:
                     continue
                 m, lp = _draw(c, p, f)
