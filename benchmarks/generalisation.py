@@ -117,10 +117,12 @@ def _train_learned(runs: Path, w: Any, seed: int, steps: int) -> list[str]:
     return list(LEARNED)
 
 
-def table(runs: Path) -> pd.DataFrame:
+def table(runs: Path, pattern: str = "*.csv") -> pd.DataFrame:
+    """Per (world, agent, split): the rates over the seeds of the episode CSVs ``pattern`` names (each
+    world's ``bayes`` among them: ``x bayes`` is paired)."""
     from mtrlx.evaluate.stats import clip_interval, mean_interval
 
-    files = sorted((runs / "episodes").glob("*.csv"))
+    files = sorted((runs / "episodes").glob(pattern))
     df = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
     df["ok"] = (df["outcome"] == "success").astype(float)
     if "fallback" not in df.columns:

@@ -18,9 +18,11 @@ particles), ``[redraw_max=4]`` plans each re-draw over at most 4 hypotheses (the
 cost bound); ``mtrl-info [posterior=vae]`` samples its maps from the encoder's posterior. Wall seconds per episode step are recorded per run (``timings.csv``): what a decision
 costs, re-draws included.
 
-The curve (``--curve 16 64 256``): families of 16, 64 and 256 layouts (8 held out each, seed 5), model seed
-11, the same agents on the test layouts, against ``oracle`` (``bayes`` holds at most 62
-hypotheses, so ``x bayes`` exists for the 16-layout family only).
+The curve (``--curve 16 40 64 256``): families of that many layouts (8 held out each, seed 5), model
+seed 11, the same agents on the test layouts, against ``oracle``, ``bayes`` (at most 62 hypotheses: up to
+40 layouts) and ``bayes [walls known]`` (``walls_known_world``: the held-out layouts' walls with every
+train marker-and-goals set, at any size). ``floor`` puts that floor beside ``bayes`` on the main
+family's and the Done-when family's test episodes.
 """
 
 from __future__ import annotations
@@ -139,8 +141,8 @@ def report(runs: Path) -> None:
 
     from mtrlx.io_utils import atomic_write_text
 
-    t = table(runs)
-    t = t[t["world"] == "lay24"] if "lay24" in set(t["world"]) else t
+    t = table(runs, "lay24__*.csv")
+    t = t[t["agent"] != WALLS_KNOWN].reset_index(drop=True)  # a floor: layouts_floor.md has it
     OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / "layouts.csv", t.to_csv(index=False))
     c = curve_table(runs)

@@ -313,3 +313,17 @@ def test_a_complete_product_sets_no_state_aside() -> None:
     prior = np.asarray(w.weights, dtype=np.float64)
     out, p, fac = product_hypotheses(cells, prior)
     assert out is cells and p is prior and fac.outliers == ()
+
+
+def test_the_clique_search_stops_at_its_budget() -> None:
+    # a complete graph of 30 nodes has C(30, 6) = 593,775 6-cliques: the search visits 1,000 nodes
+    from math import comb
+
+    from mtrlx.models.factors import _cliques
+
+    adj = ~np.eye(30, dtype=bool)
+    budget = [1000]
+    got = list(_cliques(adj, 6, budget=budget))
+    assert budget[0] < 0 and 0 < len(got) < comb(30, 6)
+    assert got == sorted(got) and all(len(set(c)) == 6 for c in got)
+    assert len(list(_cliques(adj[:8, :8], 3))) == comb(8, 3)  # unbounded where the graph is small

@@ -71,9 +71,14 @@ def test_particles_bring_their_walls_beside_the_sure_map() -> None:
     assert len(maps) == 4  # (sure map, the particles' map) x two object sets
     assert (maps[:, 4, 3] == WALL).sum() == 2
     assert w[maps[:, 4, 3] == WALL].sum() == pytest.approx(w[maps[:, 4, 3] != WALL].sum())
-    # redraw_max bounds the set: one wall map when only two maps fit
+    # redraw_max bounds the set, half of it for object sets: with two maps, the likelier object set
+    # (the first on a tie) on both wall maps
     few, _ = product_hypotheses(STATES, PRIOR, codes, seen, np.stack([particle] * 2), cell_noise=1e-3, most=2)
-    assert len(few) == 2 and (few[:, 4, 3] == EMPTY).all()
+    assert len(few) == 2 and sorted(few[:, 4, 3].tolist()) == [EMPTY, WALL]
+    assert (few[:, 0, 0] == GREEN).all()
+    # without particles the whole set goes to object sets, on the sure map
+    alone, _ = product_hypotheses(STATES, PRIOR, codes, seen, None, cell_noise=1e-3, most=2)
+    assert len(alone) == 2 and {tuple(m[0, [0, 8]]) for m in alone} == {(GREEN, EMPTY), (EMPTY, YELLOW)}
 
 
 def test_a_seen_object_rules_out_the_states_that_disagree_with_it() -> None:

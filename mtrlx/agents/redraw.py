@@ -10,8 +10,9 @@ Two ways to build them (option ``redraw``):
   bumps, plus, on unseen cells, (a) the walls *every* state draws (what the model is sure of: the whole
   layout where the states share one, nothing on a family of layouts) and (b) each particle's walls
   (``conditional_cells``: maps the VAE draws given the seen map). Each wall map is crossed with every
-  object set: ``redraw_max // n_objects`` wall maps (at least one; the sure map first, then the
-  particles), weight half the sure map's and half the particles', times the objects' weight.
+  object set: the ``redraw_max // 2`` likeliest object sets (all of them where there are fewer) and
+  ``redraw_max // n_objects`` wall maps (the sure map first, then the particles; the sure map alone
+  without particles), weight half the sure map's and half the particles', times the objects' weight.
 - ``overlay`` (before 2026-12-24): every state overlaid with the seen map (``overlay_seen``), its own
   walls on the unseen cells, plus the particles overlaid the same way; weights as above but over whole
   maps; the ``redraw_max`` most likely kept.
@@ -82,11 +83,13 @@ def product_hypotheses(cells: np.ndarray, prior: np.ndarray, codes: np.ndarray, 
     wrong = seen[None] & ((obj >= RED) | (codes >= RED)[None]) & (obj != codes[None])
     wo = _relative(np.log(np.maximum(prior, 1e-300)) + wrong.sum(axis=(1, 2)) * np.log(cell_noise))
     obj, wo, _ = merge_duplicates(obj, wo)
-    order = np.argsort(-wo, kind="stable")[:most]
+    drawn = particles is not None and len(particles) > 0
+    # room for a particle's walls beside the sure map: at most half the set goes to object sets
+    order = np.argsort(-wo, kind="stable")[: max(1, most // 2) if drawn else most]
     sure = (cells == WALL).all(axis=0)
     walls = [sure]
-    ww = [0.5 if particles is not None and len(particles) else 1.0]
-    if particles is not None and len(particles):
+    ww = [0.5 if drawn else 1.0]
+    if drawn:
         walls += list(particles == WALL)
         ww += [0.5 / len(particles)] * len(particles)
     walls_a = np.where(seen[None], (codes == WALL)[None], np.stack(walls))
