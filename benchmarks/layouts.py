@@ -234,7 +234,7 @@ def figure(t: pd.DataFrame, c: pd.DataFrame, path: Path) -> None:
 
     from mtrlx.io_utils import atomic_path
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     g = t[t["agent"] != "bayes"]
     agents = list(dict.fromkeys(g["agent"]))
     x = np.arange(len(agents))
@@ -245,7 +245,7 @@ def figure(t: pd.DataFrame, c: pd.DataFrame, path: Path) -> None:
         err = np.abs(np.vstack([val - s["x_bayes_lo"].to_numpy(float), s["x_bayes_hi"].to_numpy(float) - val]))
         ax.bar(x + (j - 0.5) * 0.38, val, 0.38, yerr=np.nan_to_num(err), color=colour, label=f"{split} layouts", capsize=2)
     ax.axhline(1.0, color="k", lw=0.8)
-    ax.set_xticks(x, [a.replace(" [", "\n[") for a in agents], fontsize=7)
+    ax.set_xticks(x, [a.replace(" [", "\n[").replace(",", ",\n") for a in agents], fontsize=6, rotation=25)
     ax.set_ylabel("mean length / bayes (paired)")
     ax.set_title("lay24: train vs held-out layouts, 3 model seeds (95% intervals)", fontsize=8)
     ax.legend(fontsize=7)
