@@ -1,7 +1,8 @@
 """Layouts never seen in training: the model agents on the train and the held-out layouts of a family.
 
     nice -n 10 python benchmarks/layouts.py run --runs /tmp/layouts      # resumable, CSVs per run
-    python benchmarks/layouts.py report --runs /tmp/layouts              # results/generalisation/layouts*
+    nice -n 10 python benchmarks/layouts.py run --runs /tmp/layouts-data --seeds --curve 64 --walks-per-layout 111
+    python benchmarks/layouts.py report --runs /tmp/layouts --scaled /tmp/layouts-data  # .../layouts*
     python benchmarks/layouts.py unseen                                  # .../unseen_layouts/summary.md
     python benchmarks/layouts.py floor --runs /tmp/layouts               # .../layouts_floor.*: walls known
 
@@ -48,6 +49,9 @@ MODEL_AGENTS = ("mtrl-bayes", "mtrl-bayes [redraw=overlay,redraw_max=12]", "mtrl
 #: Agents that sample maps and run value iteration at every replan: fewer episodes (CPU).
 SAMPLING = ("mtrl-info", "mtrl-info [posterior=vae]")
 CURVE = (16, 64, 256)
+#: Random walks per train layout of the curve with data that grow with the family: the main family's
+#: 2,000 walks over its 18 train layouts.
+SCALED = 111
 #: ``bayes`` told a held-out layout's walls, not its marker (``walls_known_world``): the curve's floor at
 #: every size (``bayes`` over the files holds at most 62 hypotheses).
 WALLS_KNOWN = "bayes [walls known]"
@@ -93,12 +97,13 @@ def _play(w: Any, label: str, runs: Path, seed: int, split: str, n: int, out: Pa
                     "redraw_builds": int(getattr(agent, "planner_builds", 0))})
 
 
-def _trained(runs: Path, w: Any, seed: int) -> float:
+def _trained(runs: Path, w: Any, seed: int, walks_per_layout: int | None = None) -> float:
     from mtrlx.data.collect import dataset_path, load_dataset
     from mtrlx.models.ensure import ensure_models
 
     t0 = time.time()
-    ensure_models(runs, w, seed)
+    walks = None if walks_per_layout is None else walks_per_layout * (w.n_variants - len(w.test))
+    ensure_models(runs, w, seed, episodes=walks)
     ds = load_dataset(dataset_path(runs, w.name, seed), w)
     # the guard of every run: nothing trained on a held-out layout
     assert not set(ds.meta["variant_names"]) & set(w.test), "training data hold a test layout"
@@ -106,7 +111,8 @@ def _trained(runs: Path, w: Any, seed: int) -> float:
     return time.time() - t0
 
 
-def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...], curve: tuple[int, ...]) -> None:
+def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...], curve: tuple[int, ...],
+        walks_per_layout: int | None = None) -> None:
     from mtrlx.io_utils import atomic_write_text
     from mtrlx.worlds.world import load_world
 
@@ -121,7 +127,7 @@ def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...],
             tpath = runs / "timings" / f"{w.name}_seed{seed}.csv"
             old = pd.read_csv(tpath) if tpath.exists() else pd.DataFrame()
             timings: list[dict] = []
-            train_s = _trained(runs, w, seed)
+            train_s = _trained(runs, w, seed, walks_per_layout)
             if train_s > 1.0:  # 0 where the models were already there: the first run's figure stays
                 timings.append({"world": w.name, "agent": "(train: collect + directed + train-vae + train-rbm)",
                                 "seed": seed, "split": "train", "wall_s": round(train_s, 1)})
@@ -136,7 +142,7 @@ def run(runs: Path, episodes: int, sample_episodes: int, seeds: tuple[int, ...],
                 atomic_write_text(tpath, pd.concat([old, pd.DataFrame(timings)], ignore_index=True).to_csv(index=False))
 
 
-def report(runs: Path) -> None:
+def report(runs: Path, scaled: Path | None = None) -> None:
     from generalisation import markdown, table
 
     from mtrlx.io_utils import atomic_write_text
@@ -146,6 +152,9 @@ def report(runs: Path) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / "layouts.csv", t.to_csv(index=False))
     c = curve_table(runs)
+    if scaled is not None and (scaled / "episodes").exists():  # the curve with data that grow with the family
+        c = pd.concat([c.assign(walks="2,000"), curve_table(scaled, main=False).assign(walks=f"{SCALED} per layout")],
+                      ignore_index=True)
     parts = [pd.read_csv(f) for f in sorted((runs / "timings").glob("*.csv"))]
     tm = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
     cost = _cost(tm)
@@ -172,11 +181,11 @@ def _provenance(path: Path, runs: Path, what: dict[str, Any]) -> None:
                                         **provenance()}, indent=2, sort_keys=True) + "\n")
 
 
-def curve_table(runs: Path) -> pd.DataFrame:
+def curve_table(runs: Path, main: bool = True) -> pd.DataFrame:
     rows = []
     held = {24: 6}  # the main family joins the curve at its own split; the curve's families hold out 8
     done = {int(f.name.split("__")[0][3:]) for f in (runs / "episodes").glob("lay*__oracle__seed11_test.csv")}
-    for n in sorted(done | {24}):
+    for n in sorted(done | ({24} if main else set())):
         def mean(label: str, what: str, n: int = n) -> float:
             p = runs / "episodes" / f"lay{n}__{label}__seed11_test.csv"
             if not p.exists():
@@ -200,11 +209,14 @@ def curve_table(runs: Path) -> pd.DataFrame:
 def _curve_md(c: pd.DataFrame) -> str:
     if c.empty:
         return "(not run: `run --curve`)"
-    out = ["| layouts (train) | oracle | bayes | bayes told the walls | mtrl-bayes | success | x oracle | x bayes | "
-           "x bayes told the walls |", "|---|---|---|---|---|---|---|---|---|"]
+    walks = "walks" in c.columns
+    out = ["| layouts (train) |" + (" random walks |" if walks else "") + " oracle | bayes | bayes told the walls | "
+           "mtrl-bayes | success | x oracle | x bayes | x bayes told the walls |",
+           "|---|" + ("---|" if walks else "") + "---|---|---|---|---|---|---|---|"]
     f = lambda v, nd, none="–": none if np.isnan(v) else f"{v:.{nd}f}"  # noqa: E731
     for r in c.itertuples():
-        out.append(f"| {r.layouts} ({r.train_layouts}) | {r.oracle:.1f} | {f(r.bayes, 1)} | {f(r.walls_known, 1)} | "
+        w = f" {r.walks} |" if walks else ""
+        out.append(f"| {r.layouts} ({r.train_layouts}) |{w} {r.oracle:.1f} | {f(r.bayes, 1)} | {f(r.walls_known, 1)} | "
                    f"{r.mtrl_bayes:.1f} | {r.mtrl_bayes_success:.3f} | {r.x_oracle:.3f} | "
                    f"{f(r.x_bayes, 3, '– (bayes holds 62 hypotheses)')} | {f(r.x_walls_known, 3)} |")
     return "\n".join(out)
@@ -251,10 +263,16 @@ def figure(t: pd.DataFrame, c: pd.DataFrame, path: Path) -> None:
     ax.legend(fontsize=7)
     ax = axes[1]
     if not c.empty:
-        ax.plot(c["train_layouts"], c["x_oracle"], "o-", label="mtrl-bayes / oracle (test layouts)")
-        ax.plot(c["train_layouts"], c["x_walls_known"], "s-", label="mtrl-bayes / bayes told the walls")
+        base = c[c["walks"] == "2,000"] if "walks" in c.columns else c
+        ax.plot(base["train_layouts"], base["x_oracle"], "o-", label="mtrl-bayes / oracle (test layouts)")
+        ax.plot(base["train_layouts"], base["x_walls_known"], "s-", label="mtrl-bayes / bayes told the walls")
+        if "walks" in c.columns and len(base) < len(c):
+            more = c[c["walks"] != "2,000"]
+            ax.plot(more["train_layouts"], more["x_walls_known"], "D", color="C2",
+                    label=f"... with {SCALED} walks per train layout")
         ax.set_xscale("log", base=2)
-        ax.set_xticks(c["train_layouts"], [str(v) for v in c["train_layouts"]])
+        ticks = sorted(set(c["train_layouts"].tolist()))
+        ax.set_xticks(ticks, [str(v) for v in ticks])
         ax.axhline(1.0, color="k", lw=0.8)
         ax.set_xlabel("training layouts")
         ax.set_ylabel("mean length / reference")
@@ -365,18 +383,21 @@ def main() -> None:
     ap.add_argument("--sample-episodes", type=int, default=40, help="episodes of mtrl-info")
     ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS), help="model seeds (a subset, to split the work)")
     ap.add_argument("--curve", nargs="*", type=int, default=[], help="also these families (16 64 256)")
+    ap.add_argument("--walks-per-layout", type=int, default=None,
+                    help=f"run: random walks per train layout (default: 2,000 in all; {SCALED}: the main family's share)")
+    ap.add_argument("--scaled", type=Path, default=None, help="report: the runs folder of --walks-per-layout")
     ap.add_argument("--dir", type=Path, default=OUT / "unseen_layouts", help="unseen: the folder of the two CSVs")
     ap.add_argument("--unseen-world", type=Path, default=Path("/tmp/unseen/lay2026"),
                     help="floor: the Done-when family (results/generalisation/README.md)")
     a = ap.parse_args()
     if a.what == "run":
-        run(a.runs, a.episodes, a.sample_episodes, tuple(a.seeds), tuple(a.curve))
+        run(a.runs, a.episodes, a.sample_episodes, tuple(a.seeds), tuple(a.curve), a.walks_per_layout)
     elif a.what == "unseen":
         unseen(a.dir)
     elif a.what == "floor":
         floor(a.runs, tuple(a.seeds), a.unseen_world)
     else:
-        report(a.runs)
+        report(a.runs, a.scaled)
 
 
 if __name__ == "__main__":
