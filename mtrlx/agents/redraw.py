@@ -66,7 +66,8 @@ def _relative(logw: np.ndarray) -> np.ndarray:
 
 def overlay_hypotheses(cells: np.ndarray, prior: np.ndarray, codes: np.ndarray, seen: np.ndarray,
                        particles: np.ndarray | None, *, cell_noise: float, most: int) -> tuple[np.ndarray, np.ndarray]:
-    """``redraw=overlay``: ``(maps, weights)``, at most ``most`` (module docstring)."""
+    """``redraw=overlay``: ``(maps, weights)``, every state and particle (the caller keeps the ``most``
+    likeliest; module docstring)."""
     wrong = ((cells != codes[None]) & seen[None]).sum(axis=(1, 2))
     w = _relative(np.log(np.maximum(prior, 1e-300)) + wrong * np.log(cell_noise))
     drawn = overlay_seen(cells, codes, seen)

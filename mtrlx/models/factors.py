@@ -187,8 +187,7 @@ def factor_states(cells: np.ndarray, prior: np.ndarray, support: np.ndarray | No
     for K in range(2, min(MAX_FACTORS, len(cands)) + 1):
         if 2**K < S:
             continue
-        for sub in itertools.islice(_cliques(indep, K, budget=budget if budget is not None else [MAX_VISITS]),
-                                    MAX_SUBSETS):
+        for sub in itertools.islice(_cliques(indep, K, budget=budget), MAX_SUBSETS):
             F = C[list(sub)].T
             if len(np.unique(F.astype(np.int64) @ (1 << np.arange(K)))) < S:
                 continue  # does not tell the states apart

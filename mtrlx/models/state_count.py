@@ -154,10 +154,9 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
     var = informative_cells(ds)
     o, s = obs[:, var][:, None], seen[:, var][:, None]
     v = np.ones((1, int(var.sum())), dtype=bool)
-    if rows.size >= PROVEN_FIRST:
-        lower, colour = exact_bounds(o[:, 0], s[:, 0])
-        if lower >= PROVEN_FIRST and len(colour) <= most:
-            return _counted(o, s, var, colour[:, None], "colouring", rows.size, lower)
+    bounds = exact_bounds(o[:, 0], s[:, 0]) if rows.size >= PROVEN_FIRST else None
+    if bounds is not None and bounds[0] >= PROVEN_FIRST and len(bounds[1]) <= most:
+        return _counted(o, s, var, bounds[1][:, None], "colouring", rows.size, bounds[0])
     fits: list[tuple[np.ndarray, int, str]] = []
     prev: tuple[np.ndarray, np.ndarray] | None = None
     for S in range(1, most + 1):
@@ -198,7 +197,7 @@ def count_states(ds: Dataset, info: np.ndarray, *, max_states: int | None = None
         # The pick leaves samples contradicted: a search's failure or real maps taken for noise? The
         # conflict graph answers exactly (``conflicts``): no count below its clique explains the
         # data, and its colouring's templates explain every sample.
-        lower, colour = exact_bounds(o[:, 0], s[:, 0])
+        lower, colour = bounds if bounds is not None else exact_bounds(o[:, 0], s[:, 0])  # built once
         C = len(colour)
         if C <= most:
             grown = colour[:, None]
